@@ -1,0 +1,5 @@
+#!/usr/bin/env bash
+# README command 1: set up if needed, then run the main job on the embedded sample scene.
+source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+OUT="${1:-$REPO/output/sample}"
+exec "$PY" "$REPO/scripts/sportreg_batch.py" --reference "$REPO/sample_scenes/sample_swing.bvh" --out "$OUT"

@@ -1,0 +1,16 @@
+"""The one place where bpy objects and core arrays meet.
+
+Everything that converts between Blender data (armatures, actions, cameras) and
+``core`` objects (Skeleton, PostureSequence, PinholeCamera) lives in this package.
+"""
+
+from .armature import (armature_from_skeleton, joint_heads_world, postures_from_armature,
+                       skeleton_from_armature, write_postures)
+from .camera import camera_from_blender, camera_to_blender
+from .reference_io import export_reference, import_reference, load_reference
+
+__all__ = [
+    "armature_from_skeleton", "joint_heads_world", "postures_from_armature", "skeleton_from_armature",
+    "write_postures", "camera_from_blender", "camera_to_blender", "export_reference", "import_reference",
+    "load_reference",
+]

@@ -1,0 +1,72 @@
+"""The README's main job, run as users run it: a subprocess on the embedded sample."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sportreg_paths import REPO
+
+SAMPLE = REPO / "sample_scenes" / "sample_swing.bvh"
+
+
+def run(args, tmp_path):
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "blender_user"))
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
+
+
+def test_main_job_on_the_sample(tmp_path):
+    out = tmp_path / "out"
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok"
+    assert summary["figures"]["n_frames"] == 60 and summary["figures"]["n_joints"] == 31
+    assert summary["figures"]["joint_frames_within_limits_fraction"] == 1.0
+    assert summary["figures"]["joints_visible_fraction"] == 1.0
+    arrays = np.load(out / "reference.npz")
+    assert arrays["frame_joint_xyz_m"].shape == (60, 31, 3)
+    assert arrays["frame_joint_colrow_px"].shape == (60, 31, 2)
+    # Standing figure: feet near the floor, head ~1.6-1.8 m up at address.
+    z = arrays["frame_joint_xyz_m"][0, :, 2]
+    assert z.min() == pytest.approx(0.0, abs=0.12) and 1.4 < z.max() < 1.8
+    assert (out / "reference.blend").stat().st_size > 0
+    assert (out / "reference_skeleton.png").stat().st_size > 0
+
+
+def test_bad_reference_exits_non_zero_and_keeps_a_summary(tmp_path):
+    out = tmp_path / "out"
+    bad = tmp_path / "broken.bvh"
+    bad.write_text(SAMPLE.read_text().replace("CHANNELS 3", "CHANNELS 2", 1))
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(bad), "--out", str(out)], tmp_path)
+    assert res.returncode == 2
+    assert "broken.bvh" in res.stderr and "CHANNELS says 2 channels but lists 3" in res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "broken.bvh" in summary["message"]
+
+
+def test_bad_parameter_exits_non_zero(tmp_path):
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(tmp_path),
+               "--camera-distance-m", "-1"], tmp_path)
+    assert res.returncode == 2
+    assert "distance_m" in res.stderr
+
+
+def test_sample_scene_regenerates_identically(tmp_path):
+    res = run([str(REPO / "scripts" / "make_sample_scene.py"), "--out", str(tmp_path)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    new, old = (tmp_path / "sample_swing.bvh").read_text().split(), SAMPLE.read_text().split()
+    assert len(new) == len(old)
+
+    def number(tok):
+        try:
+            return float(tok)
+        except ValueError:
+            return None
+    pairs = [(number(a), number(b), a, b) for a, b in zip(new, old)]
+    assert all(a == b for x, y, a, b in pairs if x is None or y is None)
+    # Written with 6 decimals: allow rounding flips ("-0.000000" vs "0.000000", last digit).
+    assert max(abs(x - y) for x, y, _, _ in pairs if x is not None and y is not None) < 2e-6
