@@ -253,6 +253,16 @@ def skeleton_from_rest_points(joint_names, parent_indices, heads_m, tails_m, z_h
             z = alt - y * (alt @ y)
         z /= np.linalg.norm(z)
         world_r[j] = np.column_stack([np.cross(y, z), y, z])
+    tails_local = np.column_stack([np.zeros(n), lengths, np.zeros(n)])
+    return skeleton_from_rest_frames(joint_names, parents, heads, world_r, tails_local)
+
+
+def skeleton_from_rest_frames(joint_names, parent_indices, heads_m, world_rotations, tail_offsets_m):
+    """A skeleton from world rest heads (J, 3) and world rest frames (J, 3, 3); tails in each joint's frame."""
+    heads = np.asarray(heads_m, dtype=float)
+    world_r = np.asarray(world_rotations, dtype=float)
+    parents = np.asarray(parent_indices, dtype=int)
+    n = len(joint_names)
     offsets = np.empty((n, 3))
     local_r = np.empty((n, 3, 3))
     offsets[0] = heads[0]
@@ -261,8 +271,7 @@ def skeleton_from_rest_points(joint_names, parent_indices, heads_m, tails_m, z_h
         p = parents[j]
         offsets[j] = world_r[p].T @ (heads[j] - heads[p])
         local_r[j] = world_r[p].T @ world_r[j]
-    tails_local = np.column_stack([np.zeros(n), lengths, np.zeros(n)])
-    return Skeleton(tuple(joint_names), parents, offsets, matrix_to_quat(local_r), tails_local)
+    return Skeleton(tuple(joint_names), parents, offsets, matrix_to_quat(local_r), tail_offsets_m)
 
 
 def rotate_skeleton(skeleton, postures, rotation, translation_m=(0.0, 0.0, 0.0)):

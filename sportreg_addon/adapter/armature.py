@@ -11,8 +11,9 @@ from bpy_extras import anim_utils
 from mathutils import Matrix
 
 from ...core.errors import InputFileError, ParameterError, SportregError
-from ...core.rotations import matrix_to_quat, quat_make_continuous
-from ...core.skeleton import PostureSequence, Skeleton, local_rotations_from_world
+from ...core.rotations import quat_angle_rad, quat_make_continuous
+from ...core.skeleton import (PostureSequence, forward_kinematics, local_rotations_from_world,
+                              skeleton_from_rest_frames)
 
 
 def _topological_bones(arm_data):
@@ -67,15 +68,7 @@ def skeleton_from_armature(ob):
         tails[i] = (0.0, b.length * scale, 0.0)
         if b.parent is not None:
             parents[i] = index[b.parent.name]
-    offsets = np.empty((n, 3))
-    local_r = np.empty((n, 3, 3))
-    offsets[0] = rest_world_x[0]
-    local_r[0] = rest_world_r[0]
-    for i in range(1, n):
-        p = parents[i]
-        offsets[i] = rest_world_r[p].T @ (rest_world_x[i] - rest_world_x[p])
-        local_r[i] = rest_world_r[p].T @ rest_world_r[i]
-    return Skeleton(tuple(b.name for b in bones), parents, offsets, matrix_to_quat(local_r), tails)
+    return skeleton_from_rest_frames([b.name for b in bones], parents, rest_world_x, rest_world_r, tails)
 
 
 def _action_frame_range(ob):
@@ -154,7 +147,6 @@ def joint_heads_world(ob, frames, names):
 
 def armature_from_skeleton(skeleton, name="sportreg_armature", collection=None):
     """A new armature object (at the world origin) whose rest pose is ``skeleton``."""
-    from ...core.skeleton import forward_kinematics
     tails_local = skeleton.rest_tail_offsets_m
     lengths = np.linalg.norm(tails_local, axis=1)
     off_axis = np.linalg.norm(tails_local[:, [0, 2]], axis=1)
@@ -191,6 +183,19 @@ def armature_from_skeleton(skeleton, name="sportreg_armature", collection=None):
     return ob
 
 
+def _check_same_rest(armature_skeleton, skeleton, name, tol_m=1e-4, tol_rad=1e-4):
+    """Writing local rotations only reproduces ``skeleton`` if the armature's world rest pose is the same."""
+    order = [armature_skeleton.index(n) for n in skeleton.joint_names]
+    off = np.abs(armature_skeleton.rest_offsets_m[order][1:] - skeleton.rest_offsets_m[1:]).max(initial=0)
+    root = np.abs(armature_skeleton.rest_offsets_m[order[0]] - skeleton.rest_offsets_m[0]).max()
+    ang = quat_angle_rad(armature_skeleton.rest_rotations_wxyz[order], skeleton.rest_rotations_wxyz).max()
+    if max(off, root) > tol_m or ang > tol_rad:
+        raise ParameterError(
+            f"armature '{name}' does not have the rest pose of `skeleton` in world space (offsets differ by "
+            f"{max(off, root):.4g} m, rest frames by {np.degrees(ang):.3g} deg); build it with "
+            "armature_from_skeleton or place it at the skeleton's frame.")
+
+
 def write_postures(ob, skeleton, postures, action_name=None, frame_start=None):
     """Keyframe ``postures`` on ``ob`` (made by :func:`armature_from_skeleton` or matching it).
 
@@ -203,14 +208,13 @@ def write_postures(ob, skeleton, postures, action_name=None, frame_start=None):
     missing = [n for n in skeleton.joint_names if n not in bones]
     if missing:
         raise ParameterError(f"armature '{ob.name}' lacks bones {missing}.")
+    _check_same_rest(skeleton_from_armature(ob), skeleton, ob.name)
     start = postures.start_frame if frame_start is None else int(frame_start)
     frames = np.arange(start, start + postures.n_frames, dtype=float)
     mw, scale = _object_rigid_and_scale(ob)
-    root_bone = bones[skeleton.joint_names[0]]
-    rest_root = np.array(root_bone.matrix_local)
-    # World root position -> pose-bone location in the root's rest frame (armature space).
-    root_arm = (postures.root_translation_m - mw[:3, 3]) @ (mw[:3, :3] / scale)  # world -> armature rotation
-    root_arm = root_arm / scale
+    rest_root = np.array(bones[skeleton.joint_names[0]].matrix_local)
+    # World root position -> armature space -> pose-bone location in the root's rest frame.
+    root_arm = (postures.root_translation_m - mw[:3, 3]) @ mw[:3, :3] / scale ** 2
     location = (root_arm - rest_root[:3, 3]) @ rest_root[:3, :3]
     quats = quat_make_continuous(postures.local_rotations_wxyz, axis=0)
 

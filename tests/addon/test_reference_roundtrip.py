@@ -69,3 +69,14 @@ def test_export_and_reimport_keeps_joint_heads(golf, tmp_path, suffix):
     names = list(again.skeleton.joint_names)
     order = [names.index(n) for n in golf.skeleton.joint_names]
     assert np.abs(fk.joint_xyz_m[:, order] - expected).max() < TOL_M
+
+
+def test_writing_onto_an_armature_with_another_rest_pose_is_refused(golf):
+    from mathutils import Matrix
+
+    from sportreg.core.errors import ParameterError
+    target = armature_from_skeleton(golf.skeleton, name="moved")
+    target.matrix_world = Matrix.Translation((1.0, 0.0, 0.0))
+    bpy.context.view_layer.update()
+    with pytest.raises(ParameterError, match="armature 'moved' does not have the rest pose"):
+        write_postures(target, golf.skeleton, golf.postures)
