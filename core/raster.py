@@ -1,0 +1,171 @@
+"""Numpy rasteriser: pixel-centre coverage of front-facing triangles, as Blender renders them.
+
+Pixel coordinates are (col, row), origin at the image's top-left corner; pixel
+(i, j) is covered by a triangle when its centre (i + 0.5, j + 0.5) lies inside
+the triangle's projection. Front-facing = counter-clockwise as seen by the camera
+(outward winding, see ``body_model``); back faces are culled. Triangles with a
+vertex closer than ``NEAR_M`` to the camera plane are dropped, not clipped.
+
+All triangles of a call are rasterised together: each triangle's bounding box of
+pixel centres is enumerated in one flat array (no Python loop per triangle or per
+sample), edge functions select the covered centres, and depth (perspective-correct
+through inverse depth) resolves labels.
+"""
+
+import numpy as np
+
+from .errors import ParameterError
+
+NEAR_M = 1e-3
+
+
+def project_points(vertices_world_m, camera):
+    """(..., 3) -> ((..., 2) (col, row) px, (...) depth m). Distortion is ignored: renders are pinhole."""
+    x = np.asarray(vertices_world_m, dtype=float)
+    xc = x @ camera.rotation.T + camera.translation_m
+    depth = xc[..., 2]
+    safe = np.where(depth > NEAR_M, depth, 1.0)
+    uv = np.stack([camera.fx_px * xc[..., 0] / safe + camera.cx_px,
+                   camera.fy_px * xc[..., 1] / safe + camera.cy_px], axis=-1)
+    return uv, depth
+
+
+def _covered(uv, depth, tris, width, height, need_depth):
+    """Covered pixel centres of front-facing triangles.
+
+    ``uv`` (V, 2), ``depth`` (V,), ``tris`` (T, 3). Returns (triangle index, flat pixel index[, inverse depth])
+    for every covered (triangle, pixel) pair.
+    """
+    p0, p1, p2 = uv[tris[:, 0]], uv[tris[:, 1]], uv[tris[:, 2]]
+    # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
+    area = (p1[:, 0] - p0[:, 0]) * (p2[:, 1] - p0[:, 1]) - (p1[:, 1] - p0[:, 1]) * (p2[:, 0] - p0[:, 0])
+    ok = (area < 0) & np.all(depth[tris] > NEAR_M, axis=1)
+    lo = np.minimum(np.minimum(p0, p1), p2)
+    hi = np.maximum(np.maximum(p0, p1), p2)
+    i0 = np.maximum(np.ceil(lo[:, 0] - 0.5), 0).astype(np.int64)
+    j0 = np.maximum(np.ceil(lo[:, 1] - 0.5), 0).astype(np.int64)
+    i1 = np.minimum(np.floor(hi[:, 0] - 0.5), width - 1).astype(np.int64)
+    j1 = np.minimum(np.floor(hi[:, 1] - 0.5), height - 1).astype(np.int64)
+    bw = i1 - i0 + 1
+    bh = j1 - j0 + 1
+    ok &= (bw > 0) & (bh > 0) & np.isfinite(area)
+    sel = np.nonzero(ok)[0]
+    counts = bw[sel] * bh[sel]
+    total = int(counts.sum())
+    empty = (np.empty(0, np.int64), np.empty(0, np.int64)) + ((np.empty(0),) if need_depth else ())
+    if total == 0:
+        return empty
+    tri = np.repeat(sel, counts)
+    start = np.repeat(np.cumsum(counts) - counts, counts)
+    k = np.arange(total) - start
+    bw_t = bw[tri]
+    px = i0[tri] + k % bw_t
+    py = j0[tri] + k // bw_t
+    cx = px + 0.5
+    cy = py + 0.5
+    a, b, c = p0[tri], p1[tri], p2[tri]
+    # Edge functions, sign-matched to the (negative) area: all <= 0 inside.
+    e0 = (b[:, 0] - a[:, 0]) * (cy - a[:, 1]) - (b[:, 1] - a[:, 1]) * (cx - a[:, 0])
+    e1 = (c[:, 0] - b[:, 0]) * (cy - b[:, 1]) - (c[:, 1] - b[:, 1]) * (cx - b[:, 0])
+    e2 = (a[:, 0] - c[:, 0]) * (cy - c[:, 1]) - (a[:, 1] - c[:, 1]) * (cx - c[:, 0])
+    inside = (e0 <= 0) & (e1 <= 0) & (e2 <= 0)
+    tri = tri[inside]
+    pix = py[inside] * width + px[inside]
+    if not need_depth:
+        return tri, pix
+    area_t = area[tri]
+    # Barycentric weight of each vertex = opposite edge function / area.
+    w0 = e1[inside] / area_t
+    w1 = e2[inside] / area_t
+    w2 = e0[inside] / area_t
+    inv_d = 1.0 / depth[tris[tri]]
+    inv_depth = w0 * inv_d[:, 0] + w1 * inv_d[:, 1] + w2 * inv_d[:, 2]
+    return tri, pix, inv_depth
+
+
+def _check(vertices_world_m, triangles, camera):
+    v = np.asarray(vertices_world_m, dtype=float)
+    t = np.asarray(triangles)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ParameterError(f"`vertices_world_m` must be (V, 3), got {v.shape}.")
+    if t.ndim != 2 or t.shape[1] != 3:
+        raise ParameterError(f"`triangles` must be (T, 3), got {t.shape}.")
+    return v, t
+
+
+def rasterize_mask(vertices_world_m, triangles, camera):
+    """(H, W) bool silhouette: pixels whose centre a front-facing triangle covers."""
+    v, t = _check(vertices_world_m, triangles, camera)
+    w, h = camera.width_px, camera.height_px
+    uv, depth = project_points(v, camera)
+    _, pix = _covered(uv, depth, t, w, h, need_depth=False)
+    mask = np.zeros(h * w, dtype=bool)
+    mask[pix] = True
+    return mask.reshape(h, w)
+
+
+def rasterize_labels(vertices_world_m, triangles, triangle_labels, camera):
+    """((H, W) int32 label of the nearest front face, -1 for background; (H, W) depth m, inf for background)."""
+    v, t = _check(vertices_world_m, triangles, camera)
+    labels_in = np.asarray(triangle_labels)
+    w, h = camera.width_px, camera.height_px
+    uv, depth = project_points(v, camera)
+    tri, pix, inv_depth = _covered(uv, depth, t, w, h, need_depth=True)
+    labels = np.full(h * w, -1, dtype=np.int32)
+    depth_map = np.full(h * w, np.inf)
+    if len(pix):
+        # Nearest first within each pixel, then the first entry of each pixel wins.
+        order = np.lexsort((-inv_depth, pix))
+        pix_s = pix[order]
+        first = np.ones(len(pix_s), dtype=bool)
+        first[1:] = pix_s[1:] != pix_s[:-1]
+        win = order[first]
+        labels[pix[win]] = labels_in[tri[win]]
+        depth_map[pix[win]] = 1.0 / inv_depth[win]
+    return labels.reshape(h, w), depth_map.reshape(h, w)
+
+
+class NumpyRenderer:
+    """Renders a BodyModel's silhouettes and part label maps with the numpy rasteriser.
+
+    The same interface is offered by the Blender renderers in ``sportreg_addon.render``.
+    """
+
+    def __init__(self, body):
+        self.body = body
+
+    def render_mask(self, posed_vertices_m, camera):
+        return rasterize_mask(posed_vertices_m, self.body.triangles, camera)
+
+    def render_labels(self, posed_vertices_m, camera):
+        """(H, W) int32 part index (into ``body.part_names``), -1 for background."""
+        return rasterize_labels(posed_vertices_m, self.body.triangles, self.body.triangle_part, camera)[0]
+
+
+def rasterize_part_samples(base_mask, part_vertices_local_m, part_triangles, rotations, translations_m, camera,
+                           window=None):
+    """Silhouettes of one part at N poses, each composed with ``base_mask`` (all other parts).
+
+    ``rotations`` (N, 3, 3) and ``translations_m`` (N, 3) place the part's local vertices in world.
+    ``window`` = (row0, row1, col0, col1) restricts the output to that image window (the part
+    must project inside it for the result to be complete). Returns (N, rows, cols) bool.
+    """
+    rot = np.asarray(rotations, dtype=float)
+    trans = np.asarray(translations_m, dtype=float)
+    n = len(rot)
+    if rot.shape != (n, 3, 3) or trans.shape != (n, 3):
+        raise ParameterError("`rotations` must be (N, 3, 3) and `translations_m` (N, 3).")
+    h, w = camera.height_px, camera.width_px
+    r0, r1, c0, c1 = (0, h, 0, w) if window is None else window
+    wh, ww = r1 - r0, c1 - c0
+    verts = part_vertices_local_m @ rot.transpose(0, 2, 1) + trans[:, None]  # (N, Vp, 3)
+    n_v = verts.shape[1]
+    uv, depth = project_points(verts.reshape(-1, 3), camera)
+    uv = uv - [c0, r0]  # rasterise directly into the window
+    tris = (np.asarray(part_triangles)[None] + (np.arange(n) * n_v)[:, None, None]).reshape(-1, 3)
+    tri, pix = _covered(uv, depth, tris, ww, wh, need_depth=False)
+    sample = tri // len(part_triangles)
+    out = np.empty((n, wh, ww), dtype=bool)
+    out[:] = base_mask[r0:r1, c0:c1]
+    out.reshape(-1)[sample * (wh * ww) + pix] = True
+    return out
