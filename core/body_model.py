@@ -143,8 +143,8 @@ def _mirrored_table(table):
     return out
 
 
-def mannequin(skeleton, radii_m=None, left_joint="LeftUpLeg", right_joint="RightUpLeg", n_segments=12,
-              n_rings=5, up_world=(0.0, 0.0, 1.0)):
+def mannequin(skeleton, radii_m=None, left_joint="LeftUpLeg", right_joint="RightUpLeg", n_segments=10,
+              n_rings=4, up_world=(0.0, 0.0, 1.0)):
     """A body of tapered capsules, one per bone long enough to carry one.
 
     A bone's segment runs from its head to its tail, or to the mean of its children's

@@ -6,10 +6,10 @@ the triangle's projection. Front-facing = counter-clockwise as seen by the camer
 (outward winding, see ``body_model``); back faces are culled. Triangles with a
 vertex closer than ``NEAR_M`` to the camera plane are dropped, not clipped.
 
-All triangles of a call are rasterised together: each triangle's bounding box of
-pixel centres is enumerated in one flat array (no Python loop per triangle or per
-sample), edge functions select the covered centres, and depth (perspective-correct
-through inverse depth) resolves labels.
+All triangles of a call are rasterised together, in flat arrays (no Python loop per
+triangle or per sample): each triangle's pixel rows, then on each row the span of
+pixel centres between its edges; depth (perspective-correct through inverse depth)
+resolves labels.
 """
 
 import numpy as np
@@ -34,53 +34,63 @@ def _covered(uv, depth, tris, width, height, need_depth):
     """Covered pixel centres of front-facing triangles.
 
     ``uv`` (V, 2), ``depth`` (V,), ``tris`` (T, 3). Returns (triangle index, flat pixel index[, inverse depth])
-    for every covered (triangle, pixel) pair.
+    for every covered (triangle, pixel) pair. Work is proportional to the rows and pixels covered: each
+    (triangle, pixel row) pair gets the span of centres between the triangle's edges on that row.
     """
-    p0, p1, p2 = uv[tris[:, 0]], uv[tris[:, 1]], uv[tris[:, 2]]
+    tris = np.asarray(tris)
+    x0, x1, x2 = uv[tris[:, 0], 0], uv[tris[:, 1], 0], uv[tris[:, 2], 0]
+    y0, y1, y2 = uv[tris[:, 0], 1], uv[tris[:, 1], 1], uv[tris[:, 2], 1]
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
     # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
-    area = (p1[:, 0] - p0[:, 0]) * (p2[:, 1] - p0[:, 1]) - (p1[:, 1] - p0[:, 1]) * (p2[:, 0] - p0[:, 0])
-    ok = (area < 0) & np.all(depth[tris] > NEAR_M, axis=1)
-    lo = np.minimum(np.minimum(p0, p1), p2)
-    hi = np.maximum(np.maximum(p0, p1), p2)
-    i0 = np.maximum(np.ceil(lo[:, 0] - 0.5), 0).astype(np.int64)
-    j0 = np.maximum(np.ceil(lo[:, 1] - 0.5), 0).astype(np.int64)
-    i1 = np.minimum(np.floor(hi[:, 0] - 0.5), width - 1).astype(np.int64)
-    j1 = np.minimum(np.floor(hi[:, 1] - 0.5), height - 1).astype(np.int64)
-    bw = i1 - i0 + 1
-    bh = j1 - j0 + 1
-    ok &= (bw > 0) & (bh > 0) & np.isfinite(area)
+    d = depth[tris]
+    ok = (area < 0) & (d[:, 0] > NEAR_M) & (d[:, 1] > NEAR_M) & (d[:, 2] > NEAR_M) & np.isfinite(area)
+    # Written with pairwise minimum/maximum: reductions over a length-3 axis are slow in numpy.
+    j0 = np.maximum(np.ceil(np.minimum(np.minimum(y0, y1), y2) - 0.5), 0)
+    j1 = np.minimum(np.floor(np.maximum(np.maximum(y0, y1), y2) - 0.5), height - 1)
+    ok &= (j1 >= j0) & (np.maximum(np.maximum(x0, x1), x2) > 0.5) & (np.minimum(np.minimum(x0, x1), x2)
+                                                                      < width - 0.5)
     sel = np.nonzero(ok)[0]
-    counts = bw[sel] * bh[sel]
-    total = int(counts.sum())
+    n_rows = (j1[sel] - j0[sel] + 1).astype(np.int64)
     empty = (np.empty(0, np.int64), np.empty(0, np.int64)) + ((np.empty(0),) if need_depth else ())
+    if n_rows.sum() == 0:
+        return empty
+    tri = np.repeat(sel, n_rows)
+    row = (j0[tri] + np.arange(len(tri)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)).astype(np.int64)
+    y = row + 0.5
+    lo = np.full(len(tri), np.inf)
+    hi = np.full(len(tri), -np.inf)
+    xs, ys = (x0, x1, x2), (y0, y1, y2)
+    for k in range(3):  # edge k runs from vertex k to vertex k + 1
+        ax, ay = xs[k][tri], ys[k][tri]
+        bx, by = xs[(k + 1) % 3][tri], ys[(k + 1) % 3][tri]
+        crosses = (np.minimum(ay, by) <= y) & (np.maximum(ay, by) >= y)
+        dy = by - ay
+        flat = dy == 0  # a horizontal edge on this row contributes both its ends
+        x = ax + (y - ay) * (bx - ax) / np.where(flat, 1.0, dy)
+        lo = np.where(crosses, np.minimum(lo, np.where(flat, np.minimum(ax, bx), x)), lo)
+        hi = np.where(crosses, np.maximum(hi, np.where(flat, np.maximum(ax, bx), x)), hi)
+    i0 = np.maximum(np.ceil(lo - 0.5), 0)
+    i1 = np.minimum(np.floor(hi - 0.5), width - 1)
+    n_px = np.where(i1 >= i0, i1 - i0 + 1, 0).astype(np.int64)
+    total = int(n_px.sum())
     if total == 0:
         return empty
-    tri = np.repeat(sel, counts)
-    start = np.repeat(np.cumsum(counts) - counts, counts)
-    k = np.arange(total) - start
-    bw_t = bw[tri]
-    px = i0[tri] + k % bw_t
-    py = j0[tri] + k // bw_t
-    cx = px + 0.5
-    cy = py + 0.5
-    a, b, c = p0[tri], p1[tri], p2[tri]
-    # Edge functions, sign-matched to the (negative) area: all <= 0 inside.
-    e0 = (b[:, 0] - a[:, 0]) * (cy - a[:, 1]) - (b[:, 1] - a[:, 1]) * (cx - a[:, 0])
-    e1 = (c[:, 0] - b[:, 0]) * (cy - b[:, 1]) - (c[:, 1] - b[:, 1]) * (cx - b[:, 0])
-    e2 = (a[:, 0] - c[:, 0]) * (cy - c[:, 1]) - (a[:, 1] - c[:, 1]) * (cx - c[:, 0])
-    inside = (e0 <= 0) & (e1 <= 0) & (e2 <= 0)
-    tri = tri[inside]
-    pix = py[inside] * width + px[inside]
+    span = np.repeat(np.arange(len(tri)), n_px)
+    col = (i0[span] + np.arange(total) - np.repeat(np.cumsum(n_px) - n_px, n_px)).astype(np.int64)
+    tri_px = tri[span]
+    pix = row[span] * width + col
     if not need_depth:
-        return tri, pix
-    area_t = area[tri]
-    # Barycentric weight of each vertex = opposite edge function / area.
-    w0 = e1[inside] / area_t
-    w1 = e2[inside] / area_t
-    w2 = e0[inside] / area_t
-    inv_d = 1.0 / depth[tris[tri]]
-    inv_depth = w0 * inv_d[:, 0] + w1 * inv_d[:, 1] + w2 * inv_d[:, 2]
-    return tri, pix, inv_depth
+        return tri_px, pix
+    # Perspective-correct depth: barycentric weights (edge function of the opposite edge / area)
+    # interpolate inverse depth linearly in the image.
+    q = uv[tris[tri_px]]
+    cx, cy = col + 0.5, row[span] + 0.5
+    w = np.empty((total, 3))
+    for k in range(3):
+        s, e = q[:, (k + 1) % 3], q[:, (k + 2) % 3]
+        w[:, k] = ((e[:, 0] - s[:, 0]) * (cy - s[:, 1]) - (e[:, 1] - s[:, 1]) * (cx - s[:, 0])) / area[tri_px]
+    inv_depth = (w / depth[tris[tri_px]]).sum(axis=1)
+    return tri_px, pix, inv_depth
 
 
 def _check(vertices_world_m, triangles, camera):

@@ -7,7 +7,8 @@ Definition (S: rendered body region, S': observed body region, both (H, W) bool)
 * E, E' are the region edges: pixels of the region with a 4-neighbour outside it
   (outside the image counts as outside the region).
 * c(A -> B) = mean over pixels p of A of min(DT_B(p), tau) in pixels, with DT_B the
-  exact Euclidean distance to the nearest pixel of B (OpenCV's precise transform);
+  distance to the nearest pixel of B: OpenCV's 5x5 chamfer transform by default
+  (within ~2% of Euclidean, 3x faster), exact Euclidean with ``exact_distances``;
   when A is empty it is tau (nothing to match), and when both are empty 0.
 * s = sqrt(|S'|) px, the observed body's size (the image diagonal when S' is empty),
   and tau = ``truncation_rel * s``: the edge term is in units of body size, so d_S
@@ -32,6 +33,11 @@ class SilhouetteDistanceParams:
     overlap_weight: float = 1.0  # w_o, dimensionless
     edge_weight: float = 1.0  # w_e, dimensionless
     truncation_rel: float = 0.15  # tau / s: chamfer distances saturate at 15% of the body's size
+    exact_distances: bool = False  # exact Euclidean distance transform instead of the 5x5 chamfer one
+
+    @property
+    def distance_mask(self):
+        return cv2.DIST_MASK_PRECISE if self.exact_distances else cv2.DIST_MASK_5
 
     def __post_init__(self):
         if self.overlap_weight < 0 or self.edge_weight < 0:
@@ -56,12 +62,16 @@ def _edges_stack(masks):
     return masks & ~inner
 
 
-def edge_distance_px(edges):
-    """Exact Euclidean distance (px, float32) of every pixel to the nearest edge pixel; inf if none."""
+# The 5x5 chamfer metric is at least this fraction of the Euclidean one: windows and tile gaps use it.
+_CHAMFER_MIN_RATIO = 0.95
+
+
+def edge_distance_px(edges, mask=cv2.DIST_MASK_5):
+    """Distance (px, float32) of every pixel to the nearest edge pixel; inf if none."""
     e = np.asarray(edges, dtype=bool)
     if not e.any():
         return np.full(e.shape, np.inf, dtype=np.float32)
-    return cv2.distanceTransform((~e).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return cv2.distanceTransform((~e).astype(np.uint8), cv2.DIST_L2, mask)
 
 
 def body_scale_px(observed):
@@ -93,8 +103,8 @@ def silhouette_distance(rendered, observed, params=SilhouetteDistanceParams()):
     scale = body_scale_px(obs)
     tau = params.truncation_rel * scale
     e, e_obs = region_edges(s), region_edges(obs)
-    dt_obs = np.minimum(edge_distance_px(e_obs), tau)
-    dt_s = np.minimum(edge_distance_px(e), tau)
+    dt_obs = np.minimum(edge_distance_px(e_obs, params.distance_mask), tau)
+    dt_s = np.minimum(edge_distance_px(e, params.distance_mask), tau)
     inter = np.count_nonzero(s & obs)
     union = np.count_nonzero(s | obs)
     return float(_combine(inter, union, dt_obs[e].sum(dtype=np.float64), np.count_nonzero(e),
@@ -124,12 +134,12 @@ class PartSampleScorer:
         self.obs, self.base, self.camera, self.params = obs, base, camera, params
         self.scale = body_scale_px(obs)
         self.tau = params.truncation_rel * self.scale
-        self.margin_px = int(np.ceil(self.tau)) + 1
+        self.margin_px = int(np.ceil(self.tau / _CHAMFER_MIN_RATIO)) + 1
         self.e_obs = region_edges(obs)
-        self.dt_obs = np.minimum(edge_distance_px(self.e_obs), self.tau)
+        self.dt_obs = np.minimum(edge_distance_px(self.e_obs, params.distance_mask), self.tau)
         self.base_padded = np.pad(base, 1)  # outside the image is outside the region
         self.e_base = region_edges(base)
-        self.dt_base = np.minimum(edge_distance_px(self.e_base), self.tau)
+        self.dt_base = np.minimum(edge_distance_px(self.e_base, params.distance_mask), self.tau)
         self.inter_base = np.count_nonzero(base & obs)
         self.union_base = np.count_nonzero(base | obs)
         self.fwd_sum_base = self.dt_obs[self.e_base].sum(dtype=np.float64)
@@ -190,7 +200,7 @@ class PartSampleScorer:
         gap = self.margin_px + 1
         mosaic = np.ones((n, th + gap, tw), dtype=np.uint8)
         mosaic[:, :th] = ~tiles
-        dt = cv2.distanceTransform(mosaic.reshape(-1, tw), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dt = cv2.distanceTransform(mosaic.reshape(-1, tw), cv2.DIST_L2, self.params.distance_mask)
         dt = np.minimum(dt.reshape(n, th + gap, tw)[:, :th], self.tau)
         q0, q1, p0, p1 = r2[0] - win[0], r2[1] - win[0], r2[2] - win[2], r2[3] - win[2]
         e_obs_r2 = self.e_obs[r2[0]:r2[1], r2[2]:r2[3]]

@@ -12,6 +12,7 @@ from sportreg.core.silhouette import (PartSampleScorer, SilhouetteDistanceParams
 from sportreg.core.skeleton import forward_kinematics
 
 P = SilhouetteDistanceParams()
+EXACT = SilhouetteDistanceParams(exact_distances=True)
 
 
 def square(shape, top, left, size):
@@ -59,7 +60,8 @@ def test_shift_by_k_pixels():
     for k in (1, 2, 4, 8):
         s = square((80, 100), 20, 20 + k, 30)
         d = silhouette_distance(s, obs)
-        assert d == pytest.approx(brute_force_distance(s, obs), abs=1e-9)
+        assert silhouette_distance(s, obs, EXACT) == pytest.approx(brute_force_distance(s, obs), abs=1e-9)
+        assert d == pytest.approx(brute_force_distance(s, obs), rel=0.02)
         # The overlap term alone is 1 - (a - k) / (a + k) for a side of a = 30 px.
         no_edges = silhouette_distance(s, obs, SilhouetteDistanceParams(edge_weight=0.0))
         assert no_edges == pytest.approx(1 - (30 - k) / (30 + k))
@@ -95,7 +97,8 @@ def test_random_blobs_match_the_brute_force_definition():
     for _ in range(10):
         a = rng.random((30, 40)) < 0.5
         b = rng.random((30, 40)) < 0.4
-        assert silhouette_distance(a, b) == pytest.approx(brute_force_distance(a, b), abs=1e-9)
+        assert silhouette_distance(a, b, EXACT) == pytest.approx(brute_force_distance(a, b, EXACT), abs=1e-9)
+        assert silhouette_distance(a, b) == pytest.approx(brute_force_distance(a, b), rel=0.02)
 
 
 def scene(width, height, eye):
@@ -123,11 +126,13 @@ def test_part_sample_scores_equal_full_image_distances(part_name, eye, size):
     rot = fk.rotation_matrices[5, joint] @ quat_to_matrix(rotvec_to_quat(rng.normal(scale=0.6, size=(n, 3))))
     trans = fk.joint_xyz_m[5, joint] + rng.normal(scale=0.05, size=(n, 3))
     got = PartSampleScorer(observed, base, cam).distances(local, tris, rot, trans)
+    got_exact = PartSampleScorer(observed, base, cam, EXACT).distances(local, tris, rot, trans)
     for k in range(n):
         v = base_v.copy()
         v[body.vertex_part == part] = local @ rot[k].T + trans[k]
         full = rasterize_mask(v, body.triangles, cam)
         assert got[k] == pytest.approx(silhouette_distance(full, observed), abs=1e-9), k
+        assert got_exact[k] == pytest.approx(silhouette_distance(full, observed, EXACT), abs=1e-9), k
     assert np.ptp(got) > 0.01  # the samples really differ
 
 
