@@ -20,7 +20,8 @@ from ..core.errors import ParameterError, SportregError
 from ..core.joint_limits import cmu_default_limits
 from ..core.overlay import contact_sheet, draw_skeleton
 from ..core.skeleton import forward_kinematics
-from .adapter import armature_from_skeleton, camera_to_blender, load_reference, write_postures
+from ..core.body_model import mannequin
+from .adapter import armature_from_skeleton, body_objects, camera_to_blender, load_reference, write_postures
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +125,8 @@ def run_reference_job(job, progress=None):
         if job.save_blend:
             scene = bpy.context.scene
             copy = armature_from_skeleton(ref.skeleton, name="sportreg_reference")
+            if limits is not None:  # CMU-named skeleton: show the mannequin body on it
+                body_objects(mannequin(ref.skeleton), ref.skeleton, copy, name_prefix="reference_body")
             write_postures(copy, ref.skeleton, ref.postures)
             cam_ob = bpy.data.objects.new("sportreg_camera", bpy.data.cameras.new("sportreg_camera"))
             scene.collection.objects.link(cam_ob)
