@@ -1,0 +1,125 @@
+"""Stage 2 dynamic programming: temporal correspondence C (paper section 5, eq. 5-6).
+
+Paper symbols -> names: L' + 1 -> ``n_video_frames`` (rows, t'), L + 1 -> ``n_ref_frames``
+(columns, t), C(t') -> ``correspondence``, w = ceil(k L / L') -> ``window``,
+d(t', t) -> ``cost``, D(t', t) -> accumulated cost.
+
+A path gives one reference frame t = C(t') per video frame. The predecessor of
+(t', t) is one of (t' - 1, t - 1 - i), i = 0..w, so C strictly increases by 1 to
+w + 1 frames per video frame. Closed ends: C(0) = 0 and C(L') = L; with
+``open_begin`` / ``open_end`` the first / last video frame may match any reference
+frame. When the video has more frames than the reference (L' > L) no strictly
+increasing path exists; then ``allow_repeats`` (on by default in that case only)
+also admits i = -1 (C(t') = C(t' - 1)).
+
+Ties: among equal predecessors the later reference frame (smallest i) wins, and
+with an open end the later final frame wins; so of all least-cost paths the one
+returned is the largest when compared from its last frame backwards.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d
+
+from .errors import ParameterError
+
+
+@dataclass
+class TemporalResult:
+    status: str  # "ok", "degenerate" (one video frame) or "no_path" (all paths have infinite cost)
+    message: str
+    correspondence: np.ndarray  # (n_video,) reference frame index per video frame
+    frame_cost: np.ndarray  # (n_video,) d(t', C(t'))
+    total_cost: float
+    mean_cost: float  # E_C, eq. 5
+    window: int
+    timings_s: dict = field(default_factory=dict)
+
+
+def window_size(n_ref_frames, n_video_frames, k):
+    """w = ceil(k L / L') with L = n_ref - 1, L' = n_video - 1."""
+    if not k > 0:
+        raise ParameterError(f"`k` must be positive (the paper uses k >= 1), got {k}.")
+    big_l, small_l = n_ref_frames - 1, n_video_frames - 1
+    return int(math.ceil(k * big_l / small_l)) if small_l > 0 else big_l
+
+
+def _band(n_video, n_ref, w, repeats, open_begin, open_end):
+    """Per video frame, the range [lo, hi] of reference frames some admissible path can visit.
+
+    Everything outside it is pruned: it cannot lie on a path that starts and ends as required.
+    """
+    tv = np.arange(n_video)
+    step_min, step_max = (0 if repeats else 1), w + 1
+    last = n_ref - 1
+    lo = np.zeros(n_video, dtype=int) if open_begin else np.minimum(tv * step_min, last)
+    hi = np.full(n_video, last) if open_begin else np.minimum(tv * step_max, last)
+    if not open_end:
+        lo = np.maximum(lo, last - (n_video - 1 - tv) * step_max)
+        hi = np.minimum(hi, last - (n_video - 1 - tv) * step_min)
+    return np.maximum(lo, 0), hi
+
+
+def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repeats=None):
+    """Least-cost monotone path through ``cost`` (n_video, n_ref); see the module docstring."""
+    t_start = time.perf_counter()
+    d = np.asarray(cost, dtype=float)
+    if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
+        raise ParameterError(f"`cost` must be a non-empty (n_video, n_ref) matrix, got shape {d.shape}.")
+    if np.isnan(d).any():
+        raise ParameterError("`cost` contains NaN; use +inf for impossible correspondences.")
+    n_video, n_ref = d.shape
+    repeats = (n_video > n_ref) if allow_repeats is None else bool(allow_repeats)
+    w = window_size(n_ref, n_video, k)
+    if n_video == 1:
+        t = int(np.flatnonzero(d[0] == d[0].min())[-1]) if (open_begin or open_end) else 0
+        return TemporalResult("degenerate", "one video frame: matched on its own", np.array([t]), d[0, [t]],
+                              float(d[0, t]), float(d[0, t]), w, {"dp": time.perf_counter() - t_start})
+    reach = (n_video - 1) * (w + 1)
+    if not (open_begin or open_end) and not repeats and n_ref - 1 < n_video - 1:
+        raise ParameterError(f"the video has {n_video} frames but the reference only {n_ref}: no strictly "
+                             "increasing correspondence exists; pass `allow_repeats=True`.")
+    if not (open_begin or open_end) and reach < n_ref - 1:
+        w_min = math.ceil((n_ref - 1) / (n_video - 1)) - 1
+        k_min = w_min * (n_video - 1) / (n_ref - 1)
+        raise ParameterError(
+            f"`k` = {k} gives a window w = {w}: {n_video} video frames can advance at most {reach} reference "
+            f"frames, fewer than the {n_ref - 1} needed; raise `k` to at least {k_min:.3g} (k >= 1 always works).")
+    size = w + (2 if repeats else 1)
+    lo, hi = _band(n_video, n_ref, w, repeats, open_begin, open_end)
+    acc = np.full((n_video, n_ref), np.inf)
+    acc[0] = d[0] if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
+    shift = 0 if repeats else 1  # predecessors end at t (repeats) or t - 1
+    for tv in range(1, n_video):
+        a, b = lo[tv], hi[tv] + 1
+        # Predecessors of t in [a, b) lie in [a - shift - size + 1, b - shift): take that slice of the
+        # previous row (infinity outside it) and a trailing-window minimum.
+        src0 = a - shift - size + 1
+        prev = acc[tv - 1, max(src0, 0):b - shift]
+        if src0 < 0:
+            prev = np.concatenate([np.full(-src0, np.inf), prev])
+        # origin (size - 1) // 2 makes scipy's window trailing: [x - size + 1, x], for odd and even sizes.
+        m = minimum_filter1d(prev, size, mode="constant", cval=np.inf, origin=(size - 1) // 2)
+        acc[tv, a:b] = d[tv, a:b] + m[size - 1:]
+    t_dp = time.perf_counter()
+    last = acc[-1] if open_end else np.where(np.arange(n_ref) == n_ref - 1, acc[-1, -1], np.inf)
+    if not np.isfinite(last.min()):
+        return TemporalResult("no_path", "every admissible path has infinite cost", np.full(n_video, -1),
+                              np.full(n_video, np.inf), np.inf, np.inf, w,
+                              {"dp": t_dp - t_start, "backtrack": 0.0})
+    path = np.empty(n_video, dtype=int)
+    path[-1] = int(np.flatnonzero(last == last.min())[-1])
+    for tv in range(n_video - 1, 0, -1):
+        t = path[tv]
+        hi = t if repeats else t - 1
+        lo = max(t - 1 - w, 0)
+        window_vals = acc[tv - 1, lo:hi + 1]
+        path[tv - 1] = lo + int(np.flatnonzero(window_vals == window_vals.min())[-1])
+    frame_cost = d[np.arange(n_video), path]
+    total = float(frame_cost.sum())
+    timings = {"dp": t_dp - t_start, "backtrack": time.perf_counter() - t_dp}
+    return TemporalResult("ok", f"{n_video} video frames matched to {n_ref} reference frames (w = {w})", path,
+                          frame_cost, total, total / n_video, w, timings)

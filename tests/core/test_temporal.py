@@ -1,0 +1,98 @@
+import itertools
+
+import numpy as np
+import pytest
+
+from sportreg.core.errors import ParameterError
+from sportreg.core.temporal import correspondence_dp, window_size
+
+
+def brute_force(cost, k, open_begin=False, open_end=False, repeats=False):
+    """Every admissible path, by enumeration; ties as documented (largest from the last frame backwards)."""
+    n_video, n_ref = cost.shape
+    w = window_size(n_ref, n_video, k)
+    steps = range(0 if repeats else 1, w + 2)
+    best = None
+    starts = range(n_ref) if open_begin else [0]
+    for start in starts:
+        for deltas in itertools.product(steps, repeat=n_video - 1):
+            path = np.concatenate([[start], start + np.cumsum(deltas)]).astype(int)
+            if path[-1] >= n_ref or (not open_end and path[-1] != n_ref - 1):
+                continue
+            total = cost[np.arange(n_video), path].sum()
+            key = (-total, tuple(path[::-1]))
+            if best is None or key > best[0]:
+                best = (key, path)
+    return best[1], -best[0][0]
+
+
+@pytest.mark.parametrize("n_video,n_ref,k", [(3, 5, 1.0), (4, 7, 1.0), (4, 9, 1.5), (5, 8, 2.0), (3, 9, 1.0),
+                                             (2, 6, 1.0), (5, 5, 1.0)])
+def test_dp_equals_exhaustive_enumeration(n_video, n_ref, k):
+    rng = np.random.default_rng(n_video * 100 + n_ref)
+    for trial in range(15):
+        cost = rng.random((n_video, n_ref))
+        if trial % 3 == 0:
+            cost = np.round(cost * 3)  # integer costs: many ties
+        for ob, oe in ((False, False), (True, False), (False, True), (True, True)):
+            res = correspondence_dp(cost, k, open_begin=ob, open_end=oe)
+            path, total = brute_force(cost, k, ob, oe)
+            assert res.total_cost == pytest.approx(total)
+            np.testing.assert_array_equal(res.correspondence, path)
+
+
+def test_dp_with_repeats_equals_enumeration():
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        cost = rng.random((6, 4))
+        res = correspondence_dp(cost, 1.0)  # L' > L: repeats switch on
+        path, total = brute_force(cost, 1.0, repeats=True)
+        assert res.total_cost == pytest.approx(total)
+        np.testing.assert_array_equal(res.correspondence, path)
+        assert np.all(np.diff(res.correspondence) >= 0)
+
+
+def test_hand_computed_4x3():
+    # 3 video frames (L' = 2) against 4 reference frames (L = 3), k = 1: w = ceil(3 / 2) = 2.
+    cost = np.array([[1.0, 5.0, 5.0, 5.0],
+                     [9.0, 2.0, 1.0, 7.0],
+                     [5.0, 5.0, 5.0, 3.0]])
+    # Closed ends: C(0) = 0, C(2) = 3; C(1) can be 1 or 2 (both reach 3 in one step, 0 -> 2 is i = 1 <= w).
+    # Accumulated: D(0,0) = 1; D(1,1) = 3, D(1,2) = 2, D(1,3) = 8; D(2,3) = 3 + min(D(1,0..2)) = 3 + 2 = 5.
+    res = correspondence_dp(cost, k=1.0)
+    np.testing.assert_array_equal(res.correspondence, [0, 2, 3])
+    assert res.total_cost == 5.0 and res.mean_cost == pytest.approx(5.0 / 3)
+    np.testing.assert_array_equal(res.frame_cost, [1, 1, 3])
+    assert res.window == 2 and res.status == "ok"
+
+
+def test_monotone_and_endpoints_on_a_diagonal_cost():
+    n_video, n_ref = 30, 200
+    truth = np.round(np.linspace(0, n_ref - 1, n_video) ** 1.0).astype(int)
+    cost = np.abs(np.arange(n_ref)[None] - truth[:, None]).astype(float)
+    res = correspondence_dp(cost, k=2.0)
+    np.testing.assert_array_equal(res.correspondence, truth)
+    assert res.total_cost == 0.0
+
+
+def test_bad_inputs():
+    with pytest.raises(ParameterError, match="non-empty"):
+        correspondence_dp(np.zeros((0, 5)))
+    with pytest.raises(ParameterError, match="NaN"):
+        correspondence_dp(np.array([[0.0, np.nan], [1.0, 0.0]]))
+    with pytest.raises(ParameterError, match="no strictly increasing"):
+        correspondence_dp(np.zeros((6, 4)), allow_repeats=False)
+    with pytest.raises(ParameterError, match=r"`k` = 0.2 gives a window w = 2.*raise `k` to at least 0.9 "):
+        correspondence_dp(np.zeros((4, 31)), k=0.2)
+    with pytest.raises(ParameterError, match="`k` must be positive"):
+        correspondence_dp(np.zeros((4, 31)), k=0)
+
+
+def test_one_video_frame_and_infinite_costs_are_defined():
+    res = correspondence_dp(np.array([[3.0, 1.0, 2.0]]), open_end=True)
+    assert res.status == "degenerate" and res.correspondence.tolist() == [1]
+    res = correspondence_dp(np.array([[3.0, 1.0, 2.0]]))
+    assert res.status == "degenerate" and res.correspondence.tolist() == [0]
+    inf = np.full((3, 5), np.inf)
+    res = correspondence_dp(inf)
+    assert res.status == "no_path" and not np.isnan(res.total_cost)
