@@ -293,3 +293,25 @@ def rotate_skeleton(skeleton, postures, rotation, translation_m=(0.0, 0.0, 0.0))
 
 # Blender world (Z up, facing -Y) -> BVH convention (Y up, facing +Z); Blender's BVH importer undoes it.
 BLENDER_TO_BVH = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def yaw_matrix(yaw_rad):
+    """Rotation about the world vertical (+Z) by ``yaw_rad``."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def transform_postures(skeleton, postures, rotation, translation_m, pivot_m=(0.0, 0.0, 0.0)):
+    """T(B): the whole body turned by ``rotation`` (3x3) about ``pivot_m`` and shifted by ``translation_m``.
+
+    The skeleton is unchanged: the root's local rotation and position carry the transform.
+    """
+    rot = np.asarray(rotation, dtype=float)
+    pivot = np.asarray(pivot_m, dtype=float)
+    rest0 = quat_to_matrix(skeleton.rest_rotations_wxyz[0])
+    local0 = quat_to_matrix(postures.local_rotations_wxyz[:, 0])
+    new0 = rest0.T @ rot @ rest0 @ local0
+    rots = np.array(postures.local_rotations_wxyz)
+    rots[:, 0] = matrix_to_quat(new0)
+    root = (postures.root_translation_m - pivot) @ rot.T + pivot + np.asarray(translation_m, dtype=float)
+    return PostureSequence(root, rots, postures.fps, postures.start_frame)

@@ -47,7 +47,7 @@ def window_size(n_ref_frames, n_video_frames, k):
     return int(math.ceil(k * big_l / small_l)) if small_l > 0 else big_l
 
 
-def _band(n_video, n_ref, w, repeats, open_begin, open_end):
+def reachable_band(n_video, n_ref, w, repeats, open_begin, open_end):
     """Per video frame, the range [lo, hi] of reference frames some admissible path can visit.
 
     Everything outside it is pruned: it cannot lie on a path that starts and ends as required.
@@ -89,7 +89,7 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
             f"`k` = {k} gives a window w = {w}: {n_video} video frames can advance at most {reach} reference "
             f"frames, fewer than the {n_ref - 1} needed; raise `k` to at least {k_min:.3g} (k >= 1 always works).")
     size = w + (2 if repeats else 1)
-    lo, hi = _band(n_video, n_ref, w, repeats, open_begin, open_end)
+    lo, hi = reachable_band(n_video, n_ref, w, repeats, open_begin, open_end)
     acc = np.full((n_video, n_ref), np.inf)
     acc[0] = d[0] if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
     shift = 0 if repeats else 1  # predecessors end at t (repeats) or t - 1

@@ -99,3 +99,16 @@ def test_match_joint_names_lists_every_missing_joint():
     assert match_joint_names(sk, ["end"], aliases={"end": ("tip",)}) == {"end": 2}
     with pytest.raises(SkeletonMismatchError, match="lacks 2 joint.*LeftArm, RightArm"):
         match_joint_names(sk, ["root", "LeftArm", "RightArm"])
+
+
+def test_transform_postures_moves_the_whole_body_rigidly():
+    from sportreg.core.skeleton import transform_postures, yaw_matrix
+    sk = random_skeleton(9, seed=31)
+    q = Rotation.random(6 * 9, random_state=32).as_quat(scalar_first=True).reshape(6, 9, 4)
+    ps = PostureSequence(np.random.default_rng(33).normal(size=(6, 3)), q)
+    rot, shift, pivot = yaw_matrix(0.7), np.array([0.3, -1.0, 0.2]), np.array([1.0, 2.0, 0.0])
+    moved = forward_kinematics(sk, transform_postures(sk, ps, rot, shift, pivot))
+    orig = forward_kinematics(sk, ps)
+    np.testing.assert_allclose(moved.joint_xyz_m, (orig.joint_xyz_m - pivot) @ rot.T + pivot + shift, atol=1e-9)
+    np.testing.assert_allclose(moved.rotation_matrices, rot @ orig.rotation_matrices, atol=1e-9)
+    np.testing.assert_allclose(yaw_matrix(np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-12)

@@ -1,0 +1,241 @@
+"""Stage 2 as a whole: costs d(t', t) over sampled rigid transforms, then the DP of ``temporal``.
+
+d(t', t) = min over T of d_S(P(T(B_t)), S'_t') (paper eq. 5), with T sampled as
+
+* a yaw (rotation about the world vertical through the reference's mean root) from
+  ``yaw_offsets_deg`` around ``initial_yaw_deg``;
+* a translation: an initial estimate puts the reference's feet on the observed feet
+  (the lowest observed silhouette pixels back-projected onto the floor plane), then
+  per pair (t', t) an image-plane shift that brings the rendered silhouette's
+  centroid onto the observed one (rounded to whole pixels).
+
+Each reference posture is rendered once per yaw; the render is compared with every
+video frame that can reach it in the DP band (``temporal.reachable_band``: frames
+outside it are pruned, they can lie on no admissible path) in one vectorised pass
+of gathers. The comparison is d_S of the render shifted by the centroid offset
+(pixels shifted out of the image are dropped; edges are the render's own edges,
+shifted) against the observed silhouette, with the observed frame's scale and tau.
+
+Paper symbols: L + 1 -> ``n_ref_frames``, L' + 1 -> ``n_video_frames``, C -> ``correspondence``,
+T_t' -> ``yaw_deg`` + ``translation_m`` per video frame. Pixel arrays are (row, col).
+"""
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ParameterError
+from .raster import rasterize_mask
+from .silhouette import SilhouetteDistanceParams, body_scale_px, edge_distance_px, region_edges
+from .skeleton import PostureSequence, forward_kinematics, transform_postures, yaw_matrix
+from .temporal import correspondence_dp, reachable_band, window_size
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class AlignmentParams:
+    k: float = 2.0  # DP window factor: w = ceil(k L / L')
+    initial_yaw_deg: float = 0.0  # performer's facing relative to the reference, degrees about +Z
+    yaw_offsets_deg: tuple = (-30.0, -15.0, 0.0, 15.0, 30.0)
+    open_begin: bool = False
+    open_end: bool = False
+    distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
+
+    def __post_init__(self):
+        if not self.k > 0:
+            raise ParameterError(f"`k` must be positive, got {self.k}.")
+        if len(self.yaw_offsets_deg) == 0:
+            raise ParameterError("`yaw_offsets_deg` is empty: at least one yaw hypothesis is needed.")
+
+
+@dataclass
+class AlignmentResult:
+    status: str
+    message: str
+    correspondence: np.ndarray  # (n_video,) reference frame per video frame
+    yaw_deg: np.ndarray  # (n_video,) yaw of T_t' about the world vertical through `pivot_m`
+    translation_m: np.ndarray  # (n_video, 3) translation of T_t'
+    pivot_m: np.ndarray  # (3,)
+    frame_cost: np.ndarray  # (n_video,)
+    mean_cost: float  # E_C
+    cost: np.ndarray  # (n_video, n_ref) d(t', t), inf where pruned
+    timings_s: dict = field(default_factory=dict)
+
+    def transformed_postures(self, skeleton, ref_postures):
+        """T_t'(B_C(t')) for every video frame, as one PostureSequence."""
+        frames = ref_postures.select(self.correspondence)
+        out_root = np.empty_like(frames.root_translation_m)
+        out_rot = np.empty_like(frames.local_rotations_wxyz)
+        for yaw in np.unique(self.yaw_deg):
+            sel = np.nonzero(self.yaw_deg == yaw)[0]
+            moved = transform_postures(skeleton, frames.select(sel), yaw_matrix(np.radians(yaw)),
+                                       np.zeros(3), self.pivot_m)
+            out_root[sel] = moved.root_translation_m + self.translation_m[sel]
+            out_rot[sel] = moved.local_rotations_wxyz
+        return PostureSequence(out_root, out_rot, ref_postures.fps, 0)
+
+
+class _Observed:
+    """Per video frame: silhouette stack, scale, tau, truncated edge distances, edge pixel lists, centroid."""
+
+    def __init__(self, masks, params):
+        self.masks = masks
+        n, h, w = masks.shape
+        self.area = masks.reshape(n, -1).sum(axis=1)
+        self.scale = np.array([body_scale_px(m) for m in masks])
+        self.tau = params.truncation_rel * self.scale
+        self.dt = np.empty((n, h, w), dtype=np.float32)
+        edge_lists = []
+        for i, m in enumerate(masks):
+            e = region_edges(m)
+            self.dt[i] = np.minimum(edge_distance_px(e, params.distance_mask), self.tau[i])
+            edge_lists.append(np.argwhere(e))
+        n_e = max(1, max(len(e) for e in edge_lists))
+        self.edge_rc = np.zeros((n, n_e, 2), dtype=np.int64)
+        self.edge_valid = np.zeros((n, n_e), dtype=bool)
+        for i, e in enumerate(edge_lists):
+            self.edge_rc[i, :len(e)] = e
+            self.edge_valid[i, :len(e)] = True
+        self.n_edges = self.edge_valid.sum(axis=1)
+        rows, cols = np.mgrid[0:h, 0:w]
+        safe = np.maximum(self.area, 1)
+        self.centroid_rc = np.stack([(masks * rows).reshape(n, -1).sum(1) / safe,
+                                     (masks * cols).reshape(n, -1).sum(1) / safe], axis=1)
+
+
+def _pair_costs(render, obs, frames, params):
+    """d_S of one render (shifted onto each observed centroid) against the observed frames ``frames``.
+
+    Returns (costs (n,), shifts (n, 2) in (row, col) px).
+    """
+    h, w = render.shape
+    rc = np.argwhere(render)
+    if len(rc) == 0:
+        # An empty render: d_S(empty, S') is defined by the module's rules (see silhouette_distance).
+        empty_obs = obs.area[frames] == 0
+        cost = np.where(empty_obs, 0.0, params.overlap_weight + params.edge_weight * params.truncation_rel)
+        return cost, np.zeros((len(frames), 2), dtype=int)
+    e_rc = np.argwhere(region_edges(render))
+    dt_render = edge_distance_px(region_edges(render), params.distance_mask)
+    c_render = rc.mean(axis=0)
+    shift = np.round(obs.centroid_rc[frames] - c_render).astype(int)
+    shift[obs.area[frames] == 0] = 0
+    fi = frames[:, None]
+    # Render pixels moved by the shift; those leaving the image are dropped.
+    r = rc[None, :, 0] + shift[:, None, 0]
+    c = rc[None, :, 1] + shift[:, None, 1]
+    inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+    n_render = inside.sum(axis=1)
+    inter = (obs.masks[fi, np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)] & inside).sum(axis=1)
+    union = n_render + obs.area[frames] - inter
+    er = e_rc[None, :, 0] + shift[:, None, 0]
+    ec = e_rc[None, :, 1] + shift[:, None, 1]
+    e_in = (er >= 0) & (er < h) & (ec >= 0) & (ec < w)
+    fwd_vals = obs.dt[fi, np.clip(er, 0, h - 1), np.clip(ec, 0, w - 1)]
+    fwd_n = e_in.sum(axis=1)
+    fwd_sum = np.where(e_in, fwd_vals, 0.0).sum(axis=1)
+    # Observed edges moved back into the render's frame.
+    qr = obs.edge_rc[frames, :, 0] - shift[:, None, 0]
+    qc = obs.edge_rc[frames, :, 1] - shift[:, None, 1]
+    q_in = (qr >= 0) & (qr < h) & (qc >= 0) & (qc < w)
+    tau = obs.tau[frames][:, None]
+    bwd_vals = np.where(q_in, np.minimum(dt_render[np.clip(qr, 0, h - 1), np.clip(qc, 0, w - 1)], tau), tau)
+    bwd_sum = np.where(obs.edge_valid[frames], bwd_vals, 0.0).sum(axis=1)
+    bwd_n = obs.n_edges[frames]
+    iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+    fwd = np.where(fwd_n > 0, fwd_sum / np.maximum(fwd_n, 1), obs.tau[frames])
+    bwd = np.where(bwd_n > 0, bwd_sum / np.maximum(bwd_n, 1), obs.tau[frames])
+    edge = np.where((fwd_n == 0) & (bwd_n == 0), 0.0, (fwd + bwd) / (2.0 * obs.scale[frames]))
+    return params.overlap_weight * (1.0 - iou) + params.edge_weight * edge, shift
+
+
+def _feet_ground_point(masks, camera, floor_z_m):
+    """Median floor point under the observed silhouettes' lowest pixels, or None if all are empty."""
+    points = []
+    for m in masks:
+        rows = np.nonzero(m.any(axis=1))[0]
+        if len(rows) == 0:
+            continue
+        bottom = rows[-1]
+        cols = np.nonzero(m[bottom])[0]
+        origin, d = camera.rays(np.array([[cols.mean() + 0.5, bottom + 1.0]]))
+        if abs(d[0, 2]) < 1e-9:
+            continue
+        lam = (floor_z_m - origin[2]) / d[0, 2]
+        if lam > 0:
+            points.append(origin + lam * d[0])
+    return np.median(points, axis=0) if points else None
+
+
+def align_time(skeleton, body, ref_postures, observed_masks, camera, params=AlignmentParams(), progress=None):
+    """Stage 2: approximate C and T_t' (see the module docstring)."""
+    t0 = time.perf_counter()
+    masks = np.asarray(observed_masks, dtype=bool)
+    if masks.ndim != 3 or masks.shape[1:] != (camera.height_px, camera.width_px):
+        raise ParameterError(f"`observed_masks` must be (n_video, {camera.height_px}, {camera.width_px}), "
+                             f"got {masks.shape}.")
+    n_video, n_ref = len(masks), ref_postures.n_frames
+    if n_video == 0:
+        raise ParameterError("`observed_masks` holds no video frame.")
+    obs = _Observed(masks, params.distance)
+    fk = forward_kinematics(skeleton, ref_postures)
+    floor_z = float(np.min(fk.joint_xyz_m[..., 2]))
+    pivot = np.array([*fk.joint_xyz_m[:, 0, :2].mean(axis=0), floor_z])
+    feet_obs = _feet_ground_point(masks, camera, floor_z)
+    lowest = fk.joint_xyz_m[np.arange(n_ref), np.argmin(fk.joint_xyz_m[..., 2], axis=1)]
+    feet_ref = np.array([*np.median(lowest[:, :2], axis=0), floor_z])
+    base_shift = np.zeros(3) if feet_obs is None else np.array([*(feet_obs - feet_ref)[:2], 0.0])
+    w = window_size(n_ref, n_video, params.k)
+    repeats = n_video > n_ref
+    lo, hi = reachable_band(n_video, n_ref, w, repeats, params.open_begin, params.open_end)
+    cost = np.full((n_video, n_ref), np.inf)
+    best_yaw = np.zeros((n_video, n_ref))
+    best_shift = np.zeros((n_video, n_ref, 2), dtype=np.int32)
+    timings = {"setup": time.perf_counter() - t0, "renders": 0.0, "costs": 0.0}
+    yaws = [params.initial_yaw_deg + o for o in params.yaw_offsets_deg]
+    for yi, yaw in enumerate(yaws):
+        moved = transform_postures(skeleton, ref_postures, yaw_matrix(np.radians(yaw)), base_shift, pivot)
+        verts = body.posed_vertices(forward_kinematics(skeleton, moved))
+        for t in range(n_ref):
+            frames = np.nonzero((lo <= t) & (hi >= t))[0]
+            if len(frames) == 0:
+                continue
+            a = time.perf_counter()
+            render = rasterize_mask(verts[t], body.triangles, camera)
+            b = time.perf_counter()
+            c, shift = _pair_costs(render, obs, frames, params.distance)
+            better = c < cost[frames, t]
+            cost[frames[better], t] = c[better]
+            best_yaw[frames[better], t] = yaw
+            best_shift[frames[better], t] = shift[better]
+            timings["renders"] += b - a
+            timings["costs"] += time.perf_counter() - b
+        if progress:
+            progress("stage 2 costs", yi + 1, len(yaws))
+    dp = correspondence_dp(cost, params.k, params.open_begin, params.open_end)
+    timings["dp"] = dp.timings_s.get("dp", 0.0) + dp.timings_s.get("backtrack", 0.0)
+    tv = np.arange(n_video)
+    corr = dp.correspondence
+    yaw_out = best_yaw[tv, corr] if dp.status != "no_path" else np.zeros(n_video)
+    shift_px = best_shift[tv, corr] if dp.status != "no_path" else np.zeros((n_video, 2))
+    translation = np.tile(base_shift, (n_video, 1)) + _shift_to_world(shift_px, fk, corr, yaw_out, base_shift,
+                                                                       pivot, camera)
+    timings["total"] = time.perf_counter() - t0
+    return AlignmentResult(dp.status, dp.message, corr, yaw_out, translation, pivot, dp.frame_cost, dp.mean_cost,
+                           cost, timings)
+
+
+def _shift_to_world(shift_rc_px, fk, corr, yaw_deg, base_shift, pivot, camera):
+    """World translations (parallel to the image plane, at the root's depth) that move a render by the shifts."""
+    out = np.zeros((len(corr), 3))
+    for i, (t, yaw) in enumerate(zip(corr, yaw_deg)):
+        root = (fk.joint_xyz_m[t, 0] - pivot) @ yaw_matrix(np.radians(yaw)).T + pivot + base_shift
+        depth = camera.world_to_camera(root)[2]
+        if depth <= 0:
+            continue
+        d_cam = np.array([shift_rc_px[i, 1] * depth / camera.fx_px, shift_rc_px[i, 0] * depth / camera.fy_px, 0.0])
+        out[i] = camera.rotation.T @ d_cam
+    return out

@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from sportreg.core.alignment import AlignmentParams, _Observed, _pair_costs, align_time
+from sportreg.core.body_model import mannequin
+from sportreg.core.camera import look_at_camera
+from sportreg.core.raster import rasterize_mask
+from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.silhouette import SilhouetteDistanceParams, silhouette_distance
+from sportreg.core.skeleton import forward_kinematics, transform_postures, yaw_matrix
+
+
+def shifted(mask, dr, dc):
+    out = np.zeros_like(mask)
+    h, w = mask.shape
+    out[max(dr, 0):h + min(dr, 0), max(dc, 0):w + min(dc, 0)] = mask[max(-dr, 0):h - max(dr, 0),
+                                                                     max(-dc, 0):w - max(dc, 0)]
+    return out
+
+
+def test_pair_costs_equal_silhouette_distance_of_the_shifted_render():
+    params = SilhouetteDistanceParams()
+    render = np.zeros((60, 80), bool)
+    render[10:40, 20:30] = True
+    render[15:20, 30:45] = True
+    obs = np.zeros((4, 60, 80), bool)
+    obs[0, 12:44, 35:46] = True
+    obs[1, 5:30, 10:25] = True
+    obs[2, 20:50, 40:52] = True
+    obs[2, 25:29, 52:60] = True
+    # frame 3 stays empty
+    o = _Observed(obs, params)
+    costs, shifts = _pair_costs(render, o, np.arange(4), params)
+    for i in range(3):
+        expected = silhouette_distance(shifted(render, *shifts[i]), obs[i], params)
+        assert costs[i] == pytest.approx(expected, abs=1e-6)  # float32 distance maps
+    np.testing.assert_array_equal(shifts[3], [0, 0])
+    assert costs[3] == pytest.approx(silhouette_distance(render, obs[3], params))
+
+
+@pytest.fixture(scope="module")
+def swing_case():
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    ref = procedural_swing(sk, 90)
+    n_video = 30
+    u = np.linspace(0, 1, n_video)
+    truth = np.round((u + 0.15 * np.sin(np.pi * u)) / 1.0 * 89).astype(int)  # monotone, non-linear warp
+    truth[-1] = 89
+    yaw_true, shift_true = 10.0, np.array([0.3, 0.5, 0.0])
+    fk_ref = forward_kinematics(sk, ref)
+    pivot = np.array([*fk_ref.joint_xyz_m[:, 0, :2].mean(axis=0), fk_ref.joint_xyz_m[..., 2].min()])
+    perf = transform_postures(sk, ref.select(truth), yaw_matrix(np.radians(yaw_true)), shift_true, pivot)
+    cam = look_at_camera([1.5, -5.0, 1.3], [0.3, 0.5, 0.9], fov_x_deg=40, width_px=160, height_px=120)
+    verts = body.posed_vertices(forward_kinematics(sk, perf))
+    masks = np.stack([rasterize_mask(v, body.triangles, cam) for v in verts])
+    return sk, body, ref, masks, cam, truth, yaw_true, shift_true
+
+
+def test_alignment_recovers_a_known_warp_and_transform(swing_case):
+    sk, body, ref, masks, cam, truth, yaw_true, shift_true = swing_case
+    res = align_time(sk, body, ref, masks, cam, AlignmentParams(k=2.0, yaw_offsets_deg=(-10, 0, 10, 20)))
+    assert res.status == "ok"
+    err = np.abs(res.correspondence - truth)
+    assert err.mean() <= 1.0 and err.max() <= 4, err
+    assert np.all(np.diff(res.correspondence) > 0)
+    assert np.median(res.yaw_deg) == pytest.approx(yaw_true, abs=10.0)
+    np.testing.assert_allclose(np.median(res.translation_m, axis=0)[:2], shift_true[:2], atol=0.15)
+    assert np.isfinite(res.mean_cost) and res.mean_cost < 0.2
+    assert set(res.timings_s) >= {"renders", "costs", "dp"}
+    # The transformed reference postures re-render close to the observed silhouettes.
+    moved = res.transformed_postures(sk, ref)
+    verts = body.posed_vertices(forward_kinematics(sk, moved))
+    d = [silhouette_distance(rasterize_mask(v, body.triangles, cam), m) for v, m in zip(verts, masks)]
+    assert np.median(d) < 0.3
+
+
+def test_alignment_with_an_empty_video_frame(swing_case):
+    sk, body, ref, masks, cam, truth, *_ = swing_case
+    masks = masks.copy()
+    masks[12] = False
+    res = align_time(sk, body, ref, masks, cam, AlignmentParams(yaw_offsets_deg=(0, 10)))
+    assert res.status == "ok" and np.all(np.isfinite(res.frame_cost))
+    assert np.abs(res.correspondence - truth).mean() <= 1.5
