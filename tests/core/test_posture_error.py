@@ -1,0 +1,57 @@
+import numpy as np
+import pytest
+
+from sportreg.core.joint_limits import cmu_default_limits
+from sportreg.core.posture_error import posture_error_deg
+from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.skeleton import PostureSequence, transform_postures, yaw_matrix
+
+
+@pytest.fixture
+def swing():
+    sk = cmu_like_skeleton()
+    return sk, procedural_swing(sk, 20)
+
+
+def test_identical_postures_have_no_error(swing):
+    sk, ps = swing
+    err = posture_error_deg(sk, ps, ps)
+    np.testing.assert_allclose(err.mean_deg, 0.0, atol=1e-6)
+    np.testing.assert_allclose(err.facing_diff_deg, 0.0, atol=1e-6)
+
+
+def test_placement_and_facing_do_not_count_but_are_reported(swing):
+    sk, ps = swing
+    moved = transform_postures(sk, ps, yaw_matrix(np.radians(35.0)), [1.0, -2.0, 0.0], [0.0, 0.0, 0.0])
+    err = posture_error_deg(sk, ps, moved)
+    np.testing.assert_allclose(err.mean_deg, 0.0, atol=1e-5)
+    np.testing.assert_allclose(np.nanmax(err.rotation_deg), 0.0, atol=1e-5)
+    np.testing.assert_allclose(err.facing_diff_deg, 35.0, atol=1e-6)
+
+
+def test_one_bent_elbow_is_one_bone_off_by_its_angle(swing):
+    sk, ps = swing
+    limits = cmu_default_limits(sk)
+    comps = limits.components_deg(ps.local_rotations_wxyz)
+    j = sk.index("LeftForeArm")
+    comps[:, j, 2] += 25.0  # swing about b by 25 deg: the forearm direction turns 25 deg
+    bent = PostureSequence(ps.root_translation_m, limits.from_components_deg(comps), ps.fps, ps.start_frame)
+    err = posture_error_deg(sk, ps, bent)
+    np.testing.assert_allclose(err.per_bone_deg[:, j], 25.0, atol=1e-5)
+    # Its children move with it (same direction change), everything else is unchanged.
+    moved = {sk.joint_names[k] for k in np.nonzero(np.nanmax(err.per_bone_deg, axis=0) > 1e-3)[0]}
+    assert moved == {"LeftForeArm", "LeftHand", "LeftFingerBase", "LeftHandIndex1", "LThumb"}
+    n_scored = err.scored.sum()
+    assert err.mean_deg[0] == pytest.approx(np.nansum(err.per_bone_deg[0]) / n_scored)
+
+
+def test_twist_counts_only_in_the_rotation_figure(swing):
+    sk, ps = swing
+    limits = cmu_default_limits(sk)
+    comps = limits.components_deg(ps.local_rotations_wxyz)
+    j = sk.index("LeftUpLeg")
+    comps[:, j, 1] += 20.0  # twist about the thigh's own axis
+    twisted = PostureSequence(ps.root_translation_m, limits.from_components_deg(comps), ps.fps, ps.start_frame)
+    err = posture_error_deg(sk, ps, twisted)
+    np.testing.assert_allclose(err.per_bone_deg[:, j], 0.0, atol=1e-5)
+    np.testing.assert_allclose(err.rotation_deg[:, j], 20.0, atol=1e-5)
