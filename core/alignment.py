@@ -40,6 +40,8 @@ class AlignmentParams:
     k: float = 2.0  # DP window factor: w = ceil(k L / L')
     initial_yaw_deg: float = 0.0  # performer's facing relative to the reference, degrees about +Z
     yaw_offsets_deg: tuple = (-30.0, -15.0, 0.0, 15.0, 30.0)
+    shift_search_px: int = 1  # also try centroid shifts this many pixels off in each direction
+    step_penalty: float = 0.02  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
     open_begin: bool = False
     open_end: bool = False
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
@@ -106,8 +108,9 @@ class _Observed:
                                      (masks * cols).reshape(n, -1).sum(1) / safe], axis=1)
 
 
-def _pair_costs(render, obs, frames, params):
-    """d_S of one render (shifted onto each observed centroid) against the observed frames ``frames``.
+def _pair_costs(render, obs, frames, params, search_px=0):
+    """d_S of one render (shifted onto each observed centroid, then by up to ``search_px`` more in each
+    direction, keeping the best) against the observed frames ``frames``.
 
     Returns (costs (n,), shifts (n, 2) in (row, col) px).
     """
@@ -121,8 +124,23 @@ def _pair_costs(render, obs, frames, params):
     e_rc = np.argwhere(region_edges(render))
     dt_render = edge_distance_px(region_edges(render), params.distance_mask)
     c_render = rc.mean(axis=0)
-    shift = np.round(obs.centroid_rc[frames] - c_render).astype(int)
-    shift[obs.area[frames] == 0] = 0
+    centred = np.round(obs.centroid_rc[frames] - c_render).astype(int)
+    centred[obs.area[frames] == 0] = 0
+    best = np.full(len(frames), np.inf)
+    best_shift = centred.copy()
+    steps = range(-search_px, search_px + 1)
+    for dr in steps:
+        for dc in steps:
+            shift = centred + [dr, dc]
+            c = _shifted_costs(rc, e_rc, dt_render, shift, obs, frames, params, h, w)
+            better = c < best
+            best[better] = c[better]
+            best_shift[better] = shift[better]
+    return best, best_shift
+
+
+def _shifted_costs(rc, e_rc, dt_render, shift, obs, frames, params, h, w):
+    """d_S of the render moved by ``shift`` (n, 2) against each observed frame (see the module docstring)."""
     fi = frames[:, None]
     # Render pixels moved by the shift; those leaving the image are dropped.
     r = rc[None, :, 0] + shift[:, None, 0]
@@ -149,11 +167,15 @@ def _pair_costs(render, obs, frames, params):
     fwd = np.where(fwd_n > 0, fwd_sum / np.maximum(fwd_n, 1), obs.tau[frames])
     bwd = np.where(bwd_n > 0, bwd_sum / np.maximum(bwd_n, 1), obs.tau[frames])
     edge = np.where((fwd_n == 0) & (bwd_n == 0), 0.0, (fwd + bwd) / (2.0 * obs.scale[frames]))
-    return params.overlap_weight * (1.0 - iou) + params.edge_weight * edge, shift
+    return params.overlap_weight * (1.0 - iou) + params.edge_weight * edge
 
 
 def _feet_ground_point(masks, camera, floor_z_m):
-    """Median floor point under the observed silhouettes' lowest pixels, or None if all are empty."""
+    """Median floor point under the silhouettes' lowest pixels, or None if all are empty.
+
+    Applied alike to the video and to renders of the reference, so its biases (the lowest
+    pixel is the bottom of the nearest foot, not a joint) cancel in their difference.
+    """
     points = []
     for m in masks:
         rows = np.nonzero(m.any(axis=1))[0]
@@ -185,9 +207,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     floor_z = float(np.min(fk.joint_xyz_m[..., 2]))
     pivot = np.array([*fk.joint_xyz_m[:, 0, :2].mean(axis=0), floor_z])
     feet_obs = _feet_ground_point(masks, camera, floor_z)
-    lowest = fk.joint_xyz_m[np.arange(n_ref), np.argmin(fk.joint_xyz_m[..., 2], axis=1)]
-    feet_ref = np.array([*np.median(lowest[:, :2], axis=0), floor_z])
-    base_shift = np.zeros(3) if feet_obs is None else np.array([*(feet_obs - feet_ref)[:2], 0.0])
+    probe_frames = np.unique(np.linspace(0, n_ref - 1, min(n_ref, 12)).round().astype(int))
     w = window_size(n_ref, n_video, params.k)
     repeats = n_video > n_ref
     lo, hi = reachable_band(n_video, n_ref, w, repeats, params.open_begin, params.open_end)
@@ -196,9 +216,17 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     best_shift = np.zeros((n_video, n_ref, 2), dtype=np.int32)
     timings = {"setup": time.perf_counter() - t0, "renders": 0.0, "costs": 0.0}
     yaws = [params.initial_yaw_deg + o for o in params.yaw_offsets_deg]
+    base_shifts = {}
     for yi, yaw in enumerate(yaws):
-        moved = transform_postures(skeleton, ref_postures, yaw_matrix(np.radians(yaw)), base_shift, pivot)
-        verts = body.posed_vertices(forward_kinematics(skeleton, moved))
+        turned = transform_postures(skeleton, ref_postures, yaw_matrix(np.radians(yaw)), np.zeros(3), pivot)
+        verts = body.posed_vertices(forward_kinematics(skeleton, turned))
+        # Initial translation for this yaw: put the rendered reference's feet on the observed feet.
+        feet_ref = _feet_ground_point([rasterize_mask(verts[t], body.triangles, camera) for t in probe_frames],
+                                      camera, floor_z)
+        shift = (np.zeros(3) if feet_obs is None or feet_ref is None
+                 else np.array([*(feet_obs - feet_ref)[:2], 0.0]))
+        base_shifts[yaw] = shift
+        verts = verts + shift
         for t in range(n_ref):
             frames = np.nonzero((lo <= t) & (hi >= t))[0]
             if len(frames) == 0:
@@ -206,7 +234,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
             a = time.perf_counter()
             render = rasterize_mask(verts[t], body.triangles, camera)
             b = time.perf_counter()
-            c, shift = _pair_costs(render, obs, frames, params.distance)
+            c, shift = _pair_costs(render, obs, frames, params.distance, params.shift_search_px)
             better = c < cost[frames, t]
             cost[frames[better], t] = c[better]
             best_yaw[frames[better], t] = yaw
@@ -215,14 +243,14 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
             timings["costs"] += time.perf_counter() - b
         if progress:
             progress("stage 2 costs", yi + 1, len(yaws))
-    dp = correspondence_dp(cost, params.k, params.open_begin, params.open_end)
+    dp = correspondence_dp(cost, params.k, params.open_begin, params.open_end, step_penalty=params.step_penalty)
     timings["dp"] = dp.timings_s.get("dp", 0.0) + dp.timings_s.get("backtrack", 0.0)
     tv = np.arange(n_video)
     corr = dp.correspondence
     yaw_out = best_yaw[tv, corr] if dp.status != "no_path" else np.zeros(n_video)
     shift_px = best_shift[tv, corr] if dp.status != "no_path" else np.zeros((n_video, 2))
-    translation = np.tile(base_shift, (n_video, 1)) + _shift_to_world(shift_px, fk, corr, yaw_out, base_shift,
-                                                                       pivot, camera)
+    base = np.array([base_shifts[y] for y in yaw_out]) if dp.status != "no_path" else np.zeros((n_video, 3))
+    translation = base + _shift_to_world(shift_px, fk, corr, yaw_out, base, pivot, camera)
     timings["total"] = time.perf_counter() - t0
     return AlignmentResult(dp.status, dp.message, corr, yaw_out, translation, pivot, dp.frame_cost, dp.mean_cost,
                            cost, timings)
@@ -232,7 +260,7 @@ def _shift_to_world(shift_rc_px, fk, corr, yaw_deg, base_shift, pivot, camera):
     """World translations (parallel to the image plane, at the root's depth) that move a render by the shifts."""
     out = np.zeros((len(corr), 3))
     for i, (t, yaw) in enumerate(zip(corr, yaw_deg)):
-        root = (fk.joint_xyz_m[t, 0] - pivot) @ yaw_matrix(np.radians(yaw)).T + pivot + base_shift
+        root = (fk.joint_xyz_m[t, 0] - pivot) @ yaw_matrix(np.radians(yaw)).T + pivot + base_shift[i]
         depth = camera.world_to_camera(root)[2]
         if depth <= 0:
             continue

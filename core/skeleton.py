@@ -315,3 +315,22 @@ def transform_postures(skeleton, postures, rotation, translation_m, pivot_m=(0.0
     rots[:, 0] = matrix_to_quat(new0)
     root = (postures.root_translation_m - pivot) @ rot.T + pivot + np.asarray(translation_m, dtype=float)
     return PostureSequence(root, rots, postures.fps, postures.start_frame)
+
+
+def resample_postures(postures, n_frames):
+    """The same motion sampled at ``n_frames`` evenly spaced times (slerp for rotations, linear for the root)."""
+    from scipy.spatial.transform import Rotation, Slerp
+    if n_frames < 1:
+        raise ParameterError(f"`n_frames` must be at least 1, got {n_frames}.")
+    src = np.arange(postures.n_frames, dtype=float)
+    dst = np.linspace(0.0, postures.n_frames - 1, n_frames)
+    root = np.stack([np.interp(dst, src, postures.root_translation_m[:, c]) for c in range(3)], axis=1)
+    rots = np.empty((n_frames, postures.n_joints, 4))
+    for j in range(postures.n_joints):
+        if postures.n_frames == 1:
+            rots[:, j] = postures.local_rotations_wxyz[0, j]
+            continue
+        slerp = Slerp(src, Rotation.from_quat(postures.local_rotations_wxyz[:, j], scalar_first=True))
+        rots[:, j] = slerp(dst).as_quat(scalar_first=True)
+    fps = postures.fps * (n_frames - 1) / max(postures.n_frames - 1, 1) if n_frames > 1 else postures.fps
+    return PostureSequence(root, rots, fps, postures.start_frame)

@@ -12,6 +12,12 @@ frame. When the video has more frames than the reference (L' > L) no strictly
 increasing path exists; then ``allow_repeats`` (on by default in that case only)
 also admits i = -1 (C(t') = C(t' - 1)).
 
+``step_penalty`` (0 by default: eq. 6 exactly) adds lambda * |s - r| / r to each step of
+s reference frames, with r = L / L' the mean step. Where the reference holds still
+(a golfer at address) every path through it costs the same and C is unobservable;
+a small penalty makes the path advance evenly there and changes nothing where the
+silhouettes tell frames apart.
+
 Ties: among equal predecessors the later reference frame (smallest i) wins, and
 with an open end the later final frame wins; so of all least-cost paths the one
 returned is the largest when compared from its last frame backwards.
@@ -63,7 +69,7 @@ def reachable_band(n_video, n_ref, w, repeats, open_begin, open_end):
     return np.maximum(lo, 0), hi
 
 
-def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repeats=None):
+def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0):
     """Least-cost monotone path through ``cost`` (n_video, n_ref); see the module docstring."""
     t_start = time.perf_counter()
     d = np.asarray(cost, dtype=float)
@@ -88,11 +94,17 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
         raise ParameterError(
             f"`k` = {k} gives a window w = {w}: {n_video} video frames can advance at most {reach} reference "
             f"frames, fewer than the {n_ref - 1} needed; raise `k` to at least {k_min:.3g} (k >= 1 always works).")
+    if step_penalty < 0:
+        raise ParameterError(f"`step_penalty` must be >= 0, got {step_penalty}.")
     size = w + (2 if repeats else 1)
+    shift = 0 if repeats else 1  # predecessors end at t (repeats) or t - 1
+    # Penalty of the predecessor at offset o = t - t_prev (o = shift .. shift + size - 1).
+    mean_step = (n_ref - 1) / max(n_video - 1, 1)
+    offsets = np.arange(shift, shift + size)
+    penalty = step_penalty * np.abs(offsets - mean_step) / max(mean_step, 1e-9)
     lo, hi = reachable_band(n_video, n_ref, w, repeats, open_begin, open_end)
     acc = np.full((n_video, n_ref), np.inf)
     acc[0] = d[0] if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
-    shift = 0 if repeats else 1  # predecessors end at t (repeats) or t - 1
     for tv in range(1, n_video):
         a, b = lo[tv], hi[tv] + 1
         # Predecessors of t in [a, b) lie in [a - shift - size + 1, b - shift): take that slice of the
@@ -101,9 +113,16 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
         prev = acc[tv - 1, max(src0, 0):b - shift]
         if src0 < 0:
             prev = np.concatenate([np.full(-src0, np.inf), prev])
-        # origin (size - 1) // 2 makes scipy's window trailing: [x - size + 1, x], for odd and even sizes.
-        m = minimum_filter1d(prev, size, mode="constant", cval=np.inf, origin=(size - 1) // 2)
-        acc[tv, a:b] = d[tv, a:b] + m[size - 1:]
+        if step_penalty == 0:
+            # origin (size - 1) // 2 makes scipy's window trailing: [x - size + 1, x], odd and even sizes.
+            m = minimum_filter1d(prev, size, mode="constant", cval=np.inf, origin=(size - 1) // 2)[size - 1:]
+        else:
+            n_out = b - a
+            m = np.full(n_out, np.inf)
+            for o_index in range(size):  # predecessor t - shift - o_index sits at prev[t - a + lag]
+                lag = size - 1 - o_index
+                np.minimum(m, prev[lag:lag + n_out] + penalty[o_index], out=m)
+        acc[tv, a:b] = d[tv, a:b] + m
     t_dp = time.perf_counter()
     last = acc[-1] if open_end else np.where(np.arange(n_ref) == n_ref - 1, acc[-1, -1], np.inf)
     if not np.isfinite(last.min()):
@@ -114,9 +133,9 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
     path[-1] = int(np.flatnonzero(last == last.min())[-1])
     for tv in range(n_video - 1, 0, -1):
         t = path[tv]
-        hi = t if repeats else t - 1
-        lo = max(t - 1 - w, 0)
-        window_vals = acc[tv - 1, lo:hi + 1]
+        hi = t - shift
+        lo = max(t - shift - size + 1, 0)
+        window_vals = acc[tv - 1, lo:hi + 1] + penalty[t - np.arange(lo, hi + 1) - shift]
         path[tv - 1] = lo + int(np.flatnonzero(window_vals == window_vals.min())[-1])
     frame_cost = d[np.arange(n_video), path]
     total = float(frame_cost.sum())

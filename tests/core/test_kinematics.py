@@ -112,3 +112,16 @@ def test_transform_postures_moves_the_whole_body_rigidly():
     np.testing.assert_allclose(moved.joint_xyz_m, (orig.joint_xyz_m - pivot) @ rot.T + pivot + shift, atol=1e-9)
     np.testing.assert_allclose(moved.rotation_matrices, rot @ orig.rotation_matrices, atol=1e-9)
     np.testing.assert_allclose(yaw_matrix(np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+
+
+def test_resample_postures_keeps_samples_and_interpolates():
+    from sportreg.core.skeleton import resample_postures
+    sk = random_skeleton(5, seed=41)
+    q = Rotation.random(4 * 5, random_state=42).as_quat(scalar_first=True).reshape(4, 5, 4)
+    ps = PostureSequence(np.arange(12.0).reshape(4, 3), q, fps=30.0)
+    up = resample_postures(ps, 7)  # every other sample is an original frame
+    np.testing.assert_allclose(rot.quat_angle_rad(up.local_rotations_wxyz[::2], q), 0.0, atol=1e-7)
+    np.testing.assert_allclose(up.root_translation_m[1], (ps.root_translation_m[0] + ps.root_translation_m[1]) / 2)
+    assert up.fps == pytest.approx(60.0)
+    mid = rot.quat_angle_rad(up.local_rotations_wxyz[1], q[0])
+    np.testing.assert_allclose(mid, rot.quat_angle_rad(q[0], q[1]) / 2, atol=1e-7)

@@ -7,10 +7,11 @@ from sportreg.core.errors import ParameterError
 from sportreg.core.temporal import correspondence_dp, window_size
 
 
-def brute_force(cost, k, open_begin=False, open_end=False, repeats=False):
+def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_penalty=0.0):
     """Every admissible path, by enumeration; ties as documented (largest from the last frame backwards)."""
     n_video, n_ref = cost.shape
     w = window_size(n_ref, n_video, k)
+    mean_step = (n_ref - 1) / (n_video - 1)
     steps = range(0 if repeats else 1, w + 2)
     best = None
     starts = range(n_ref) if open_begin else [0]
@@ -20,6 +21,7 @@ def brute_force(cost, k, open_begin=False, open_end=False, repeats=False):
             if path[-1] >= n_ref or (not open_end and path[-1] != n_ref - 1):
                 continue
             total = cost[np.arange(n_video), path].sum()
+            total += step_penalty * np.abs(np.diff(path) - mean_step).sum() / mean_step
             key = (-total, tuple(path[::-1]))
             if best is None or key > best[0]:
                 best = (key, path)
@@ -39,6 +41,21 @@ def test_dp_equals_exhaustive_enumeration(n_video, n_ref, k):
             path, total = brute_force(cost, k, ob, oe)
             assert res.total_cost == pytest.approx(total)
             np.testing.assert_array_equal(res.correspondence, path)
+
+
+def test_dp_with_step_penalty_equals_enumeration():
+    rng = np.random.default_rng(5)
+    for n_video, n_ref, k in ((4, 9, 1.0), (5, 8, 2.0), (3, 7, 1.5)):
+        for trial in range(10):
+            cost = rng.random((n_video, n_ref)) * (0.1 if trial % 2 else 1.0)
+            for ob, oe in ((False, False), (True, True)):
+                res = correspondence_dp(cost, k, ob, oe, step_penalty=0.05)
+                path, total = brute_force(cost, k, ob, oe, step_penalty=0.05)
+                np.testing.assert_array_equal(res.correspondence, path)
+                assert res.total_cost == pytest.approx(cost[np.arange(n_video), path].sum())
+    # On a flat cost (a reference that holds still) the penalty makes the path even.
+    res = correspondence_dp(np.zeros((5, 13)), 2.0, step_penalty=0.01)
+    np.testing.assert_array_equal(res.correspondence, [0, 3, 6, 9, 12])
 
 
 def test_dp_with_repeats_equals_enumeration():
