@@ -81,31 +81,65 @@ class AlignmentResult:
 
 
 class _Observed:
-    """Per video frame: silhouette stack, scale, tau, truncated edge distances, edge pixel lists, centroid."""
+    """Per video frame: scale, tau, and padded flat arrays for gathers (silhouette, truncated edge distances,
+    edge pixel indices, centroid).
+
+    Arrays are padded by ``pad`` pixels on every side so shifted renders can be gathered without
+    bounds checks; shifts are clipped to +-``pad`` (farther off, d_S saturates anyway).
+    """
 
     def __init__(self, masks, params):
-        self.masks = masks
         n, h, w = masks.shape
+        self.shape = (h, w)
+        self.pad = pad = max(h, w) // 4
+        self.hp, self.wp = h + 2 * pad, w + 2 * pad
         self.area = masks.reshape(n, -1).sum(axis=1)
         self.scale = np.array([body_scale_px(m) for m in masks])
         self.tau = params.truncation_rel * self.scale
-        self.dt = np.empty((n, h, w), dtype=np.float32)
+        masks_pad = np.zeros((n, self.hp, self.wp + 1), dtype=np.int16)
+        masks_pad[:, pad:pad + h, pad + 1:pad + 1 + w] = masks
+        # Row prefix sums: a run of render pixels [c0, c1) on a row overlaps cum[c1] - cum[c0] observed pixels.
+        self.cum_flat = np.cumsum(masks_pad, axis=2, dtype=np.int16).ravel()
+        self.cum_frame = self.hp * (self.wp + 1)
+        dt_pad = np.empty((n, self.hp, self.wp), dtype=np.float32)
         edge_lists = []
         for i, m in enumerate(masks):
             e = region_edges(m)
-            self.dt[i] = np.minimum(edge_distance_px(e, params.distance_mask), self.tau[i])
-            edge_lists.append(np.argwhere(e))
+            dt_pad[i] = self.tau[i]
+            dt_pad[i, pad:pad + h, pad:pad + w] = np.minimum(edge_distance_px(e, params.distance_mask), self.tau[i])
+            edge_lists.append(self.linear(np.argwhere(e)))
+        self.dt_flat = dt_pad.ravel()
+        inside = np.zeros((self.hp, self.wp), dtype=np.uint8)
+        inside[pad:pad + h, pad:pad + w] = 1
+        self.inside_flat = inside.ravel()
         n_e = max(1, max(len(e) for e in edge_lists))
-        self.edge_rc = np.zeros((n, n_e, 2), dtype=np.int64)
+        self.edge_lin = np.zeros((n, n_e), dtype=np.int64)
         self.edge_valid = np.zeros((n, n_e), dtype=bool)
         for i, e in enumerate(edge_lists):
-            self.edge_rc[i, :len(e)] = e
+            self.edge_lin[i, :len(e)] = e
             self.edge_valid[i, :len(e)] = True
         self.n_edges = self.edge_valid.sum(axis=1)
         rows, cols = np.mgrid[0:h, 0:w]
         safe = np.maximum(self.area, 1)
         self.centroid_rc = np.stack([(masks * rows).reshape(n, -1).sum(1) / safe,
                                      (masks * cols).reshape(n, -1).sum(1) / safe], axis=1)
+
+    def runs(self, mask):
+        """Row runs of a mask as flat indices (start, end) into one padded prefix-sum frame."""
+        d = np.diff(np.pad(mask, ((0, 0), (1, 1))).astype(np.int8), axis=1)
+        starts, ends = np.argwhere(d == 1), np.argwhere(d == -1)
+        row = (starts[:, 0] + self.pad) * (self.wp + 1) + self.pad
+        return (row + starts[:, 1]).astype(np.int32), (row + ends[:, 1]).astype(np.int32)
+
+    def linear(self, rc):
+        """(row, col) image pixels -> flat indices into one padded frame."""
+        return (rc[:, 0] + self.pad) * self.wp + rc[:, 1] + self.pad
+
+    def padded_render_distances(self, edges, distance_mask):
+        dt = np.full((self.hp, self.wp), np.inf, dtype=np.float32)
+        h, w = self.shape
+        dt[self.pad:self.pad + h, self.pad:self.pad + w] = edge_distance_px(edges, distance_mask)
+        return dt.ravel()
 
 
 def _pair_costs(render, obs, frames, params, search_px=0):
@@ -114,60 +148,58 @@ def _pair_costs(render, obs, frames, params, search_px=0):
 
     Returns (costs (n,), shifts (n, 2) in (row, col) px).
     """
-    h, w = render.shape
     rc = np.argwhere(render)
     if len(rc) == 0:
         # An empty render: d_S(empty, S') is defined by the module's rules (see silhouette_distance).
         empty_obs = obs.area[frames] == 0
         cost = np.where(empty_obs, 0.0, params.overlap_weight + params.edge_weight * params.truncation_rel)
         return cost, np.zeros((len(frames), 2), dtype=int)
-    e_rc = np.argwhere(region_edges(render))
-    dt_render = edge_distance_px(region_edges(render), params.distance_mask)
-    c_render = rc.mean(axis=0)
-    centred = np.round(obs.centroid_rc[frames] - c_render).astype(int)
+    edges = region_edges(render)
+    m_lin = obs.linear(rc)
+    e_lin = obs.linear(np.argwhere(edges))
+    dt_render = obs.padded_render_distances(edges, params.distance_mask)
+    centred = np.round(obs.centroid_rc[frames] - rc.mean(axis=0)).astype(np.int64)
     centred[obs.area[frames] == 0] = 0
-    best = np.full(len(frames), np.inf)
-    best_shift = centred.copy()
-    steps = range(-search_px, search_px + 1)
-    for dr in steps:
-        for dc in steps:
-            shift = centred + [dr, dc]
-            c = _shifted_costs(rc, e_rc, dt_render, shift, obs, frames, params, h, w)
-            better = c < best
-            best[better] = c[better]
-            best_shift[better] = shift[better]
-    return best, best_shift
-
-
-def _shifted_costs(rc, e_rc, dt_render, shift, obs, frames, params, h, w):
-    """d_S of the render moved by ``shift`` (n, 2) against each observed frame (see the module docstring)."""
-    fi = frames[:, None]
-    # Render pixels moved by the shift; those leaving the image are dropped.
-    r = rc[None, :, 0] + shift[:, None, 0]
-    c = rc[None, :, 1] + shift[:, None, 1]
-    inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-    n_render = inside.sum(axis=1)
-    inter = (obs.masks[fi, np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)] & inside).sum(axis=1)
+    steps = np.arange(-search_px, search_px + 1)
+    offsets = np.stack(np.meshgrid(steps, steps, indexing="ij"), axis=-1).reshape(-1, 2)
+    offsets = offsets[np.argsort(np.abs(offsets).sum(axis=1), kind="stable")]  # ties keep the centred shift
+    shifts = np.clip(centred[None] + offsets[:, None], -obs.pad, obs.pad)  # (S, n, 2)
+    shift_lin = (shifts[..., 0] * obs.wp + shifts[..., 1]).astype(np.int32)  # (S, n)
+    frame_base = (frames.astype(np.int32) * (obs.hp * obs.wp))[None, :, None]
+    obs_base = shift_lin[..., None] + frame_base  # (S, n, 1)
+    run_start, run_end = obs.runs(render)
+    cum_base = (shifts[..., 0] * (obs.wp + 1) + shifts[..., 1]).astype(np.int32)[..., None] + \
+        (frames.astype(np.int32) * obs.cum_frame)[None, :, None]
+    inter = (obs.cum_flat.take(cum_base + run_end).sum(axis=-1, dtype=np.int64)
+             - obs.cum_flat.take(cum_base + run_start).sum(axis=-1, dtype=np.int64))
+    fwd_vals = obs.dt_flat.take(obs_base + e_lin.astype(np.int32))
+    h, w = obs.shape
+    lo, hi = rc.min(axis=0), rc.max(axis=0)
+    clipped = ((lo[0] + shifts[..., 0] < 0) | (hi[0] + shifts[..., 0] >= h)
+               | (lo[1] + shifts[..., 1] < 0) | (hi[1] + shifts[..., 1] >= w))
+    if clipped.any():  # some shifted renders leave the image: count only their pixels inside it
+        n_render = obs.inside_flat.take(shift_lin[..., None] + m_lin).sum(axis=-1, dtype=np.int64)
+        e_in = obs.inside_flat.take(shift_lin[..., None] + e_lin)
+        fwd_n = e_in.sum(axis=-1, dtype=np.int64)
+        fwd_sum = (fwd_vals * e_in).sum(axis=-1, dtype=np.float64)
+    else:
+        n_render = np.full(shift_lin.shape, len(m_lin))
+        fwd_n = np.full(shift_lin.shape, len(e_lin))
+        fwd_sum = fwd_vals.sum(axis=-1, dtype=np.float64)
     union = n_render + obs.area[frames] - inter
-    er = e_rc[None, :, 0] + shift[:, None, 0]
-    ec = e_rc[None, :, 1] + shift[:, None, 1]
-    e_in = (er >= 0) & (er < h) & (ec >= 0) & (ec < w)
-    fwd_vals = obs.dt[fi, np.clip(er, 0, h - 1), np.clip(ec, 0, w - 1)]
-    fwd_n = e_in.sum(axis=1)
-    fwd_sum = np.where(e_in, fwd_vals, 0.0).sum(axis=1)
-    # Observed edges moved back into the render's frame.
-    qr = obs.edge_rc[frames, :, 0] - shift[:, None, 0]
-    qc = obs.edge_rc[frames, :, 1] - shift[:, None, 1]
-    q_in = (qr >= 0) & (qr < h) & (qc >= 0) & (qc < w)
-    tau = obs.tau[frames][:, None]
-    bwd_vals = np.where(q_in, np.minimum(dt_render[np.clip(qr, 0, h - 1), np.clip(qc, 0, w - 1)], tau), tau)
-    bwd_sum = np.where(obs.edge_valid[frames], bwd_vals, 0.0).sum(axis=1)
-    bwd_n = obs.n_edges[frames]
+    # Observed edges moved back into the render's frame (outside it: tau).
+    tau = obs.tau[frames]
+    back = dt_render.take(obs.edge_lin[frames][None] - shift_lin[..., None])
+    bwd_sum = (np.minimum(back, tau[None, :, None]) * obs.edge_valid[frames][None]).sum(axis=-1, dtype=np.float64)
+    bwd_n = obs.n_edges[frames][None]
     iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
-    fwd = np.where(fwd_n > 0, fwd_sum / np.maximum(fwd_n, 1), obs.tau[frames])
-    bwd = np.where(bwd_n > 0, bwd_sum / np.maximum(bwd_n, 1), obs.tau[frames])
+    fwd = np.where(fwd_n > 0, fwd_sum / np.maximum(fwd_n, 1), tau)
+    bwd = np.where(bwd_n > 0, bwd_sum / np.maximum(bwd_n, 1), tau)
     edge = np.where((fwd_n == 0) & (bwd_n == 0), 0.0, (fwd + bwd) / (2.0 * obs.scale[frames]))
-    return params.overlap_weight * (1.0 - iou) + params.edge_weight * edge
+    cost = params.overlap_weight * (1.0 - iou) + params.edge_weight * edge  # (S, n)
+    best = np.argmin(cost, axis=0)
+    n_idx = np.arange(len(frames))
+    return cost[best, n_idx], shifts[best, n_idx]
 
 
 def _feet_ground_point(masks, camera, floor_z_m):
@@ -211,6 +243,9 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     w = window_size(n_ref, n_video, params.k)
     repeats = n_video > n_ref
     lo, hi = reachable_band(n_video, n_ref, w, repeats, params.open_begin, params.open_end)
+    # lo and hi never decrease with t', so the video frames that can reach t form one range.
+    first_frame = np.searchsorted(hi, np.arange(n_ref), side="left")
+    last_frame = np.searchsorted(lo, np.arange(n_ref), side="right")
     cost = np.full((n_video, n_ref), np.inf)
     best_yaw = np.zeros((n_video, n_ref))
     best_shift = np.zeros((n_video, n_ref, 2), dtype=np.int32)
@@ -228,7 +263,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
         base_shifts[yaw] = shift
         verts = verts + shift
         for t in range(n_ref):
-            frames = np.nonzero((lo <= t) & (hi >= t))[0]
+            frames = np.arange(first_frame[t], last_frame[t])
             if len(frames) == 0:
                 continue
             a = time.perf_counter()

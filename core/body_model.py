@@ -82,9 +82,22 @@ class BodyModel:
         x = world_pose.joint_xyz_m
         if frame is not None:
             r, x = r[frame][None], x[frame][None]
-        joint = self.part_joint_indices[self.vertex_part]
-        out = (r[:, joint] @ self.vertices_local_m[:, :, None])[..., 0] + x[:, joint]
+        out = np.empty((len(r), len(self.vertices_local_m), 3))
+        # Per part, one (Vp, 3) x (F, 3, 3) product: gathering a rotation per vertex costs more.
+        for part, joint in enumerate(self.part_joint_indices):
+            sel = self._part_slices[part]
+            out[:, sel] = self.vertices_local_m[sel] @ r[:, joint].transpose(0, 2, 1) + x[:, joint, None]
         return out[0] if frame is not None else out
+
+    @property
+    def _part_slices(self):
+        cached = self.__dict__.get("_slices")
+        if cached is None:
+            cached = [np.nonzero(self.vertex_part == p)[0] for p in range(self.n_parts)]
+            cached = [slice(ix[0], ix[-1] + 1) if len(ix) and ix[-1] - ix[0] + 1 == len(ix) else ix
+                      for ix in cached]
+            object.__setattr__(self, "_slices", cached)
+        return cached
 
 
 def _capsule(length_m, radius_head_m, radius_tail_m, n_segments, n_rings):

@@ -36,6 +36,14 @@ def test_pair_costs_equal_silhouette_distance_of_the_shifted_render():
         assert costs[i] == pytest.approx(expected, abs=1e-6)  # float32 distance maps
     np.testing.assert_array_equal(shifts[3], [0, 0])
     assert costs[3] == pytest.approx(silhouette_distance(render, obs[3], params))
+    # With a search of +-1 px the best of the 9 shifts is kept.
+    searched, s_shifts = _pair_costs(render, o, np.arange(3), params, search_px=1)
+    for i in range(3):
+        candidates = [silhouette_distance(shifted(render, shifts[i][0] + dr, shifts[i][1] + dc), obs[i], params)
+                      for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+        assert searched[i] == pytest.approx(min(candidates), abs=1e-6)
+        assert searched[i] == pytest.approx(
+            silhouette_distance(shifted(render, *s_shifts[i]), obs[i], params), abs=1e-6)
 
 
 @pytest.fixture(scope="module")
