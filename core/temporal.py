@@ -135,8 +135,10 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
         t = path[tv]
         hi = t - shift
         lo = max(t - shift - size + 1, 0)
-        window_vals = acc[tv - 1, lo:hi + 1] + penalty[t - np.arange(lo, hi + 1) - shift]
-        path[tv - 1] = lo + int(np.flatnonzero(window_vals == window_vals.min())[-1])
+        window_vals = acc[tv - 1, lo:hi + 1]
+        if step_penalty:
+            window_vals = window_vals + penalty[t - np.arange(lo, hi + 1) - shift]
+        path[tv - 1] = hi - int(np.argmin(window_vals[::-1]))  # the last minimum: the later frame
     frame_cost = d[np.arange(n_video), path]
     total = float(frame_cost.sum())
     timings = {"dp": t_dp - t_start, "backtrack": time.perf_counter() - t_dp}
