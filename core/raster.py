@@ -44,31 +44,40 @@ def _covered(uv, depth, tris, width, height, need_depth):
     # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
     d = depth[tris]
     ok = (area < 0) & (d[:, 0] > NEAR_M) & (d[:, 1] > NEAR_M) & (d[:, 2] > NEAR_M) & np.isfinite(area)
-    # Written with pairwise minimum/maximum: reductions over a length-3 axis are slow in numpy.
-    j0 = np.maximum(np.ceil(np.minimum(np.minimum(y0, y1), y2) - 0.5), 0)
-    j1 = np.minimum(np.floor(np.maximum(np.maximum(y0, y1), y2) - 0.5), height - 1)
-    ok &= (j1 >= j0) & (np.maximum(np.maximum(x0, x1), x2) > 0.5) & (np.minimum(np.minimum(x0, x1), x2)
-                                                                      < width - 0.5)
     sel = np.nonzero(ok)[0]
-    n_rows = (j1[sel] - j0[sel] + 1).astype(np.int64)
+    # Sort each kept triangle's vertices by row: top (a), middle (b), bottom (c). Pairwise
+    # minimum/maximum instead of reductions over a length-3 axis, which are slow in numpy.
+    xs = np.stack([x0[sel], x1[sel], x2[sel]], axis=1)
+    ys = np.stack([y0[sel], y1[sel], y2[sel]], axis=1)
+    order = np.argsort(ys, axis=1, kind="stable")
+    xs = np.take_along_axis(xs, order, axis=1)
+    ys = np.take_along_axis(ys, order, axis=1)
+    xa, xb, xc = xs[:, 0], xs[:, 1], xs[:, 2]
+    ya, yb, yc = ys[:, 0], ys[:, 1], ys[:, 2]
+    j0 = np.maximum(np.ceil(ya - 0.5), 0)
+    j1 = np.minimum(np.floor(yc - 0.5), height - 1)
+    keep = (j1 >= j0) & (np.maximum(np.maximum(xa, xb), xc) > 0.5) & (np.minimum(np.minimum(xa, xb), xc)
+                                                                       < width - 0.5)
+    sel, xa, xb, xc, ya, yb, yc, j0, j1 = (v[keep] for v in (sel, xa, xb, xc, ya, yb, yc, j0, j1))
+    n_rows = (j1 - j0 + 1).astype(np.int64)
     empty = (np.empty(0, np.int64), np.empty(0, np.int64)) + ((np.empty(0),) if need_depth else ())
     if n_rows.sum() == 0:
         return empty
-    tri = np.repeat(sel, n_rows)
-    row = (j0[tri] + np.arange(len(tri)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)).astype(np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_ac = (xc - xa) / (yc - ya)  # a row exists, so yc > ya
+        s_ab = np.where(yb > ya, (xb - xa) / (yb - ya), 0.0)
+        s_bc = np.where(yc > yb, (xc - xb) / (yc - yb), 0.0)
+    k = np.repeat(np.arange(len(sel)), n_rows)
+    tri = sel[k]
+    row = (j0[k] + np.arange(len(k)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)).astype(np.int64)
     y = row + 0.5
-    lo = np.full(len(tri), np.inf)
-    hi = np.full(len(tri), -np.inf)
-    xs, ys = (x0, x1, x2), (y0, y1, y2)
-    for k in range(3):  # edge k runs from vertex k to vertex k + 1
-        ax, ay = xs[k][tri], ys[k][tri]
-        bx, by = xs[(k + 1) % 3][tri], ys[(k + 1) % 3][tri]
-        crosses = (np.minimum(ay, by) <= y) & (np.maximum(ay, by) >= y)
-        dy = by - ay
-        flat = dy == 0  # a horizontal edge on this row contributes both its ends
-        x = ax + (y - ay) * (bx - ax) / np.where(flat, 1.0, dy)
-        lo = np.where(crosses, np.minimum(lo, np.where(flat, np.minimum(ax, bx), x)), lo)
-        hi = np.where(crosses, np.maximum(hi, np.where(flat, np.maximum(ax, bx), x)), hi)
+    x_long = xa[k] + (y - ya[k]) * s_ac[k]
+    upper = y < yb[k]
+    # Upper half: edge a-b; lower half: edge b-c (or, when b-c is flat on this row, its end b).
+    x_short = np.where(upper, xa[k] + (y - ya[k]) * s_ab[k],
+                       np.where(yc[k] > yb[k], xb[k] + (y - yb[k]) * s_bc[k], xb[k]))
+    lo = np.minimum(x_long, x_short)
+    hi = np.maximum(x_long, x_short)
     i0 = np.maximum(np.ceil(lo - 0.5), 0)
     i1 = np.minimum(np.floor(hi - 0.5), width - 1)
     n_px = np.where(i1 >= i0, i1 - i0 + 1, 0).astype(np.int64)

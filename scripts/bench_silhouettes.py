@@ -31,7 +31,7 @@ MPFB2_DIR = SHARED_DATA / "mpfb2"
 SIZES_PX = ((160, 120), (320, 240))
 TARGET_NUMPY_SOLVER_MS = 1.5  # per binary silhouette of the solver body at 160x120
 TARGET_HOT_PATH_US = 100.0  # per sample at 160x120, N = 100
-HOT_PART = "LeftForeArm"
+HOT_PARTS = ("LeftForeArm", "RightUpLeg", "Spine", "Head")  # a limb, a big limb, the trunk, the head
 DEFAULT_SOLVER_TRIANGLES = 4000  # unless core.mpfb2_body names its own solver size
 
 
@@ -109,18 +109,18 @@ def part_samples(skeleton, body, pose, frame, part_name, n, rng):
     return perturb @ r_joint, np.repeat(pose.joint_xyz_m[frame, j][None], n, axis=0)
 
 
-def bench_hot_path(skeleton, body, pose, n_samples, repeats, rng):
+def bench_hot_path(skeleton, body, pose, n_samples, repeats, rng, part_name):
     from sportreg.core.raster import NumpyRenderer, rasterize_mask, rasterize_part_samples
     from sportreg.core.silhouette import PartSampleScorer, silhouette_distance
     frame = pose.joint_xyz_m.shape[0] // 2
-    part = body.part_index(HOT_PART)
+    part = body.part_index(part_name)
     local, tris = body.part_vertices(part)
-    rot, trans = part_samples(skeleton, body, pose, frame, HOT_PART, n_samples, rng)
+    rot, trans = part_samples(skeleton, body, pose, frame, part_name, n_samples, rng)
     verts = body.posed_vertices(pose, frame)
     rest_tris = body.triangles[body.triangle_part != part]
     in_part = body.vertex_part == part
     numpy_r = NumpyRenderer(body)
-    out = {"n_samples": n_samples, "part": HOT_PART, "part_triangles": int(len(tris))}
+    out = {"n_samples": n_samples, "part": part_name, "part_triangles": int(len(tris))}
     for w, h in SIZES_PX:
         cam = framing_camera(verts, (w, h))
         base = rasterize_mask(verts, rest_tris, cam)
@@ -166,14 +166,15 @@ def report(figures):
     for body, fig in figures["silhouettes"].items():
         for size in sizes:
             print_figures(f"{body} ({fig['triangles']} triangles) {size}", fig[size])
-    hot = figures["hot_path"]
-    for size in sizes:
-        print_figures(f"hot path {size}, N = {hot['n_samples']} samples of {hot['part']} ({hot['body']})", hot[size])
+    for hot in figures["hot_path"]["parts"].values():
+        for size in sizes:
+            print_figures(f"hot path {size}, N = {hot['n_samples']} samples of {hot['part']} "
+                          f"({hot['part_triangles']} triangles, {figures['hot_path']['body']})", hot[size])
     o = figures["overall"]
     print(f"target numpy silhouette of the solver body ({o['solver_body']}) at 160x120 <= {TARGET_NUMPY_SOLVER_MS} ms: "
           f"{o['numpy_solver_ms_per_silhouette_160x120']:.2f} ms -> "
           f"{'met' if o['numpy_solver_target_met'] else 'NOT met'}")
-    print(f"target hot path at 160x120 <= {TARGET_HOT_PATH_US:.0f} us/sample: raster "
+    print(f"target hot path at 160x120 <= {TARGET_HOT_PATH_US:.0f} us/sample (slowest of {len(HOT_PARTS)} parts): raster "
           f"{o['hot_path_raster_us_per_sample_160x120']:.1f} us -> "
           f"{'met' if o['hot_path_raster_target_met'] else 'NOT met'}; scorer "
           f"{o['hot_path_scorer_us_per_sample_160x120']:.1f} us -> "
@@ -205,11 +206,13 @@ def main(argv=None):
         figures["silhouettes"][name] = bench_renders(body, [body.posed_vertices(pose, f) for f in frames],
                                                      args.repeats)
     solver = "mpfb2_solver" if "mpfb2_solver" in bodies else "mannequin"
-    figures["hot_path"] = bench_hot_path(ref.skeleton, bodies[solver], pose, args.samples, args.repeats,
-                                         np.random.default_rng(0))
-    figures["hot_path"]["body"] = solver
+    parts = {name: bench_hot_path(ref.skeleton, bodies[solver], pose, args.samples, args.repeats,
+                                  np.random.default_rng(0), name) for name in HOT_PARTS}
+    figures["hot_path"] = {"body": solver, "parts": parts}
     numpy_ms = figures["silhouettes"][solver]["160x120"]["numpy_ms_per_silhouette"]
-    hot = figures["hot_path"]["160x120"]
+    # Judge the target on the slowest part.
+    hot = {key: max(p["160x120"][key] for p in parts.values()) for key in parts[HOT_PARTS[0]]["160x120"]}
+    hot["raster_speedup_vs_full_renders"] = min(p["160x120"]["raster_speedup_vs_full_renders"] for p in parts.values())
     figures["overall"] = {
         "solver_body": solver,
         "numpy_solver_ms_per_silhouette_160x120": numpy_ms,
