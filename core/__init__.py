@@ -1,3 +1,4 @@
 """sportreg core: the science, with numpy, scipy and OpenCV only (never bpy or mathutils)."""
 
-from . import body_model, bvh_check, camera, errors, joint_limits, overlay, rotations, sample_motion, skeleton  # noqa: F401
+from . import (alignment, body_model, bvh_check, camera, errors, joint_limits, overlay, performer_case,  # noqa: F401
+               posture_error, raster, rotations, sample_motion, silhouette, skeleton, temporal, video_io)

@@ -11,11 +11,13 @@ Conventions
 * Distortion: OpenCV's (k1, k2, p1, p2[, k3]) model on normalised coordinates.
 """
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import InputFileError, ParameterError
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,22 @@ class PinholeCamera:
         dist = tuple(np.asarray(dist_coeffs, dtype=float).reshape(-1)[:5])
         return cls(k[0, 0], k[1, 1], k[0, 2] + 0.5, k[1, 2] + 0.5, rot, np.reshape(tvec_m, 3), width_px, height_px,
                    dist)
+
+    def to_dict(self):
+        """JSON-ready description (the conventions of this module)."""
+        return {"fx_px": self.fx_px, "fy_px": self.fy_px, "cx_px": self.cx_px, "cy_px": self.cy_px,
+                "rotation": self.rotation.tolist(), "translation_m": self.translation_m.tolist(),
+                "width_px": self.width_px, "height_px": self.height_px, "distortion": list(self.distortion)}
+
+    @classmethod
+    def from_dict(cls, d, source="camera"):
+        try:
+            return cls(float(d["fx_px"]), float(d["fy_px"]), float(d["cx_px"]), float(d["cy_px"]),
+                       np.array(d["rotation"], dtype=float), np.array(d["translation_m"], dtype=float),
+                       int(d["width_px"]), int(d["height_px"]), tuple(d.get("distortion", ())))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ParameterError(f"{source}: not a camera description ({exc!r}); expected keys fx_px, fy_px, "
+                                 "cx_px, cy_px, rotation, translation_m, width_px, height_px.") from None
 
     @property
     def K(self):
@@ -143,3 +161,22 @@ def look_at_camera(eye_m, target_m, up=(0.0, 0.0, 1.0), fov_x_deg=50.0, width_px
     rot = np.stack([x, y, z])
     f_px = 0.5 * width_px / np.tan(np.radians(fov_x_deg) / 2)
     return PinholeCamera(f_px, f_px, width_px / 2, height_px / 2, rot, -rot @ eye, width_px, height_px)
+
+
+def load_camera_json(path):
+    """A camera from a JSON file: a camera description, or an object with one under "camera" (case.json)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "camera file not found.")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputFileError(path, f"not readable JSON ({exc}).") from None
+    if isinstance(data, dict) and "camera" in data:
+        data = data["camera"]
+    if not isinstance(data, dict):
+        raise InputFileError(path, "holds no camera description.")
+    try:
+        return PinholeCamera.from_dict(data, source=str(path))
+    except ParameterError as exc:
+        raise InputFileError(path, str(exc).split(": ", 1)[-1]) from None

@@ -96,10 +96,7 @@ class PerformerCase:
         meta = {"params": asdict(self.params), "video_fps": self.video_fps, "n_video_frames": len(self.correspondence),
                 "n_ref_frames": self.reference.n_frames, "reference_fps": self.reference.fps,
                 "deviation_joints": list(self.deviation_joints),
-                "camera": {"fx_px": self.camera.fx_px, "fy_px": self.camera.fy_px, "cx_px": self.camera.cx_px,
-                           "cy_px": self.camera.cy_px, "rotation": self.camera.rotation.tolist(),
-                           "translation_m": self.camera.translation_m.tolist(),
-                           "width_px": self.camera.width_px, "height_px": self.camera.height_px},
+                "camera": self.camera.to_dict(),
                 "true_mean_error_deg": float(np.mean(err.mean_deg)),
                 "true_max_error_deg": float(np.nanmax(err.per_bone_deg))}
         (folder / "case.json").write_text(json.dumps(meta, indent=2))

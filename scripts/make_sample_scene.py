@@ -1,7 +1,10 @@
-"""Regenerates the embedded sample scene (``sample_scenes/``) on purpose.
+"""Regenerates the embedded sample scene (``sample_scenes/``) on purpose. Deterministic.
 
-``sample_swing.bvh``: the procedural CMU-named skeleton and golf-like swing of
-``core.sample_motion``, written by Blender's own BVH exporter. Deterministic.
+* ``sample_swing.bvh``: the procedural CMU-named skeleton and golf-like swing of
+  ``core.sample_motion`` (120 frames at 30 fps), written by Blender's own BVH exporter.
+* ``performer/``: a performer case made from that BVH as the batch reads it (40 video
+  frames, a time warp, joint deviations up to 30 deg, a rigid offset, a camera 20 deg off the
+  performer's front): ``video.mp4`` (Workbench), ``truth.npz`` and ``case.json``.
 """
 
 import argparse
@@ -13,18 +16,25 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sportreg_paths import REPO, load_sportreg  # noqa: E402
 
+SAMPLE_CASE = dict(n_video_frames=40, warp_strength=0.6, n_deviating_joints=4, max_deviation_deg=30.0, yaw_deg=15.0,
+                   translation_m=(0.3, 0.2, 0.0), camera_azimuth_deg=20.0, width_px=320, height_px=240, seed=0)
+
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default=str(REPO / "sample_scenes"), help="output folder")
-    p.add_argument("--frames", type=int, default=60, help="number of frames")
+    p.add_argument("--frames", type=int, default=120, help="number of reference frames")
+    p.add_argument("--no-video", action="store_true", help="only the reference BVH")
     args = p.parse_args(argv)
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
+    from sportreg.core.body_model import mannequin
+    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
     from sportreg.core.skeleton import BLENDER_TO_BVH, rotate_skeleton
-    from sportreg.sportreg_addon.adapter import armature_from_skeleton, write_postures
+    from sportreg.sportreg_addon.adapter import armature_from_skeleton, load_reference, write_postures
+    from sportreg.sportreg_addon.cases import write_performer_case
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     # The armature is built lying in BVH axes so that the exported file is a standard Y-up BVH.
@@ -42,6 +52,15 @@ def main(argv=None):
     bpy.ops.export_anim.bvh(filepath=str(path), frame_start=1, frame_end=postures.n_frames, global_scale=1.0,
                             rotate_mode="NATIVE", root_transform_only=True)
     print(f"wrote {path}")
+    if args.no_video:
+        return
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ref = load_reference(path)
+    body = mannequin(ref.skeleton)
+    case = make_performer_case(ref.skeleton, ref.postures, PerformerCaseParams(**SAMPLE_CASE), body=body)
+    meta = write_performer_case(case, body, out / "performer", seed=0)
+    print(f"wrote {out / 'performer'}: true mean error {meta['true_mean_error_deg']:.1f} deg, "
+          f"video silhouette IoU min {meta['video']['silhouette_iou_min']:.4f}")
 
 
 if __name__ == "__main__":

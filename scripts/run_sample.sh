@@ -2,4 +2,6 @@
 # README command 1: set up if needed, then run the main job on the embedded sample scene.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 OUT="${1:-$REPO/output/sample}"
-exec "$PY" "$REPO/scripts/sportreg_batch.py" --reference "$REPO/sample_scenes/sample_swing.bvh" --out "$OUT"
+CASE="$REPO/sample_scenes/performer"
+exec "$PY" "$REPO/scripts/sportreg_batch.py" --reference "$REPO/sample_scenes/sample_swing.bvh" --out "$OUT" \
+    --masks "$CASE/truth.npz" --camera "$CASE/case.json" --video "$CASE/video.mp4" --truth "$CASE"

@@ -11,6 +11,7 @@ import pytest
 from sportreg_paths import REPO
 
 SAMPLE = REPO / "sample_scenes" / "sample_swing.bvh"
+CASE = REPO / "sample_scenes" / "performer"
 
 
 def run(args, tmp_path):
@@ -19,22 +20,46 @@ def run(args, tmp_path):
 
 
 def test_main_job_on_the_sample(tmp_path):
+    """The README's command 1: the sample reference and its performer case through stage 2."""
     out = tmp_path / "out"
-    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out)], tmp_path)
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
+               "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"),
+               "--video", str(CASE / "video.mp4"), "--truth", str(CASE)], tmp_path)
     assert res.returncode == 0, res.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "ok"
-    assert summary["figures"]["n_frames"] == 60 and summary["figures"]["n_joints"] == 31
-    assert summary["figures"]["joint_frames_within_limits_fraction"] == 1.0
-    assert summary["figures"]["joints_visible_fraction"] == 1.0
+    ref = summary["figures"]["reference"]
+    assert ref["n_frames"] == 120 and ref["n_joints"] == 31
+    assert ref["joint_frames_within_limits_fraction"] == 1.0 and ref["joints_visible_fraction"] == 1.0
     arrays = np.load(out / "reference.npz")
-    assert arrays["frame_joint_xyz_m"].shape == (60, 31, 3)
-    assert arrays["frame_joint_colrow_px"].shape == (60, 31, 2)
+    assert arrays["frame_joint_xyz_m"].shape == (120, 31, 3)
     # Standing figure: feet near the floor, head ~1.6-1.8 m up at address.
     z = arrays["frame_joint_xyz_m"][0, :, 2]
     assert z.min() == pytest.approx(0.0, abs=0.12) and 1.4 < z.max() < 1.8
-    assert (out / "reference.blend").stat().st_size > 0
-    assert (out / "reference_skeleton.png").stat().st_size > 0
+    stage2 = summary["figures"]["stage2"]
+    assert stage2["status"] == "ok" and stage2["n_video_frames"] == 40
+    assert abs(stage2["median_yaw_deg"] - 15.0) <= 15.0  # the case turned the performer by 15 deg
+    assert stage2["mean_abs_correspondence_error_frames"] < 6.0
+    aligned = np.load(out / "alignment.npz")
+    assert np.all(np.diff(aligned["correspondence"]) > 0)
+    for name in ("results.blend", "reference_skeleton.png", "alignment_overlay.png"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_reference_only_job(tmp_path):
+    out = tmp_path / "out"
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
+               "--no-blend"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok" and "stage2" not in summary["figures"]
+
+
+def test_masks_without_a_camera_are_refused(tmp_path):
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(tmp_path),
+               "--masks", str(CASE / "truth.npz"), "--no-blend"], tmp_path)
+    assert res.returncode == 2 and "`camera_path` is needed" in res.stderr
+    assert (tmp_path / "reference.npz").is_file()  # the stages before the failure keep their outputs
 
 
 def test_bad_reference_exits_non_zero_and_keeps_a_summary(tmp_path):
@@ -56,7 +81,7 @@ def test_bad_parameter_exits_non_zero(tmp_path):
 
 
 def test_sample_scene_regenerates_identically(tmp_path):
-    res = run([str(REPO / "scripts" / "make_sample_scene.py"), "--out", str(tmp_path)], tmp_path)
+    res = run([str(REPO / "scripts" / "make_sample_scene.py"), "--out", str(tmp_path), "--no-video"], tmp_path)
     assert res.returncode == 0, res.stderr
     new, old = (tmp_path / "sample_swing.bvh").read_text().split(), SAMPLE.read_text().split()
     assert len(new) == len(old)
