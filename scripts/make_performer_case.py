@@ -32,6 +32,7 @@ def parse_args(argv):
     p.add_argument("--elevation-deg", type=float, default=5.0)
     p.add_argument("--distance-m", type=float, default=5.0)
     p.add_argument("--size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"))
+    p.add_argument("--background", default=None, help="background plate image (resized to the video size)")
     return p.parse_args(argv)
 
 
@@ -63,7 +64,7 @@ def main(argv=None):
             camera_elevation_deg=args.elevation_deg, camera_distance_m=args.distance_m, width_px=args.size[0],
             height_px=args.size[1], seed=args.seed)
         case = make_performer_case(ref.skeleton, reference, params, body=body)
-        meta = write_performer_case(case, body, args.out, seed=args.seed)
+        meta = write_performer_case(case, body, args.out, seed=args.seed, background=args.background)
     except SportregError as exc:
         print(f"sportreg: error: {exc}", file=sys.stderr)
         return 2

@@ -12,7 +12,7 @@ from .video import VideoParams, render_performer_video
 log = logging.getLogger(__name__)
 
 
-def write_performer_case(case, body, folder, video_params=None, progress=None, seed=0):
+def write_performer_case(case, body, folder, video_params=None, progress=None, seed=0, background=None):
     """Save ``case`` in ``folder``: truth.npz, case.json and video.mp4 (Workbench, ``case.video_fps``).
 
     The video's own silhouettes must reproduce the case's (numpy) true silhouettes: the minimum
@@ -22,7 +22,7 @@ def write_performer_case(case, body, folder, video_params=None, progress=None, s
     case.save(folder)
     params = video_params or VideoParams(fps=case.video_fps)
     video = render_performer_video(case.skeleton, body, case.performer, case.camera, folder / "video.mp4", params,
-                                   progress, rng=seed)
+                                   progress, background=background, rng=seed)
     if video.status != "ok":
         raise SportregError(f"{folder / 'video.mp4'}: {video.message}")
     inter = (video.silhouettes & case.silhouettes).reshape(len(video.silhouettes), -1).sum(axis=1)
