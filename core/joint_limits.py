@@ -66,6 +66,15 @@ class JointLimits:
         excess = np.maximum(self.lower_deg - c, 0) + np.maximum(c - self.upper_deg, 0)
         return excess.max(axis=-1)
 
+    def joint_violation_deg(self, local_rotations_wxyz, joint):
+        """(...,) excess over the limits of one joint, for (..., 4) local rotations of that joint."""
+        q = np.asarray(local_rotations_wxyz, dtype=float)
+        frame = self.frames_local[joint]
+        swing, twist_rad = swing_twist(q, np.broadcast_to(frame[1], q.shape[:-1] + (3,)))
+        c = np.degrees(np.stack([swing @ frame[0], twist_rad, swing @ frame[2]], axis=-1))
+        excess = np.maximum(self.lower_deg[joint] - c, 0) + np.maximum(c - self.upper_deg[joint], 0)
+        return excess.max(axis=-1)
+
     def within(self, local_rotations_wxyz, tolerance_deg=1e-6):
         return self.violation_deg(local_rotations_wxyz) <= tolerance_deg
 

@@ -131,17 +131,30 @@ class PartSampleScorer:
         if obs.shape != (camera.height_px, camera.width_px):
             raise ParameterError(f"`observed` is {obs.shape}, the camera image is "
                                  f"{(camera.height_px, camera.width_px)} (rows, cols).")
-        self.obs, self.base, self.camera, self.params = obs, base, camera, params
+        self.obs, self.camera, self.params = obs, camera, params
         self.scale = body_scale_px(obs)
         self.tau = params.truncation_rel * self.scale
         self.margin_px = int(np.ceil(self.tau / _CHAMFER_MIN_RATIO)) + 1
         self.e_obs = region_edges(obs)
         self.dt_obs = np.minimum(edge_distance_px(self.e_obs, params.distance_mask), self.tau)
+        self._set_base(base)
+
+    def rebased(self, base_mask):
+        """The same observation with another base (reuses the observed edges and distances)."""
+        other = object.__new__(PartSampleScorer)
+        other.__dict__.update(self.__dict__)
+        other._set_base(np.asarray(base_mask, dtype=bool))
+        return other
+
+    def _set_base(self, base):
+        if base.shape != self.obs.shape:
+            raise ParameterError(f"`base_mask` is {base.shape}, the observation {self.obs.shape}.")
+        self.base = base
         self.base_padded = np.pad(base, 1)  # outside the image is outside the region
         self.e_base = region_edges(base)
-        self.dt_base = np.minimum(edge_distance_px(self.e_base, params.distance_mask), self.tau)
-        self.inter_base = np.count_nonzero(base & obs)
-        self.union_base = np.count_nonzero(base | obs)
+        self.dt_base = np.minimum(edge_distance_px(self.e_base, self.params.distance_mask), self.tau)
+        self.inter_base = np.count_nonzero(base & self.obs)
+        self.union_base = np.count_nonzero(base | self.obs)
         self.fwd_sum_base = self.dt_obs[self.e_base].sum(dtype=np.float64)
         self.fwd_n_base = np.count_nonzero(self.e_base)
         self.bwd_sum_base = self.dt_base[self.e_obs].sum(dtype=np.float64)

@@ -3,7 +3,8 @@
 From a real motion, ``n_postures`` postures at regular intervals are the ground truth; each is
 rendered with the articulated body model through one camera. The initial posture handed to
 stage 3 is the truth with every joint angle (each swing-twist component of
-``joint_limits``, all joints but the root) changed by a uniform random value in
+``joint_limits``, all joints but the root, and only components the motion itself moves:
+CMU files have joints that never move) changed by a uniform random value in
 [-``perturbation_deg``, +``perturbation_deg``], then projected onto the joint limits.
 
 Two properties of each image are counted, as the paper reports its set had them:
@@ -54,12 +55,25 @@ class ProtocolSet:
     min_bone_to_ray_deg: np.ndarray  # (n,)
 
 
-def perturb_postures(skeleton, postures, perturbation_deg, rng):
-    """Every joint angle but the root's moved by U[-p, p] degrees, then projected onto the limits."""
+def moving_components(skeleton, motion, min_range_deg=1.0):
+    """(J, 3) bool: the joint-angle components that vary by more than ``min_range_deg`` over ``motion``.
+
+    CMU skeletons have joints the capture never moves (the hip and clavicle offsets LHipJoint,
+    RHipJoint, LeftShoulder, RightShoulder, the index fingers): a performer cannot move them either.
+    """
+    comps = cmu_default_limits(skeleton).components_deg(motion.local_rotations_wxyz)
+    return np.ptp(comps, axis=0) > min_range_deg
+
+
+def perturb_postures(skeleton, postures, perturbation_deg, rng, movable=None):
+    """Every joint angle but the root's (or only the ``movable`` (J, 3) components) moved by
+    U[-p, p] degrees, then projected onto the limits."""
     limits = cmu_default_limits(skeleton)
     comps = limits.components_deg(postures.local_rotations_wxyz)
     noise = rng.uniform(-perturbation_deg, perturbation_deg, size=comps.shape)
     noise[:, 0] = 0.0
+    if movable is not None:
+        noise = noise * np.asarray(movable, dtype=bool)[None]
     local = limits.project(limits.from_components_deg(comps + noise))
     local[:, 0] = postures.local_rotations_wxyz[:, 0]
     return PostureSequence(postures.root_translation_m, local, postures.fps, postures.start_frame)
@@ -69,7 +83,7 @@ def make_protocol_set(skeleton, reference, body, camera, params=ProtocolParams()
     rng = np.random.default_rng(params.seed)
     frames = np.unique(np.linspace(0, reference.n_frames - 1, params.n_postures).round().astype(int))
     truth = reference.select(frames)
-    initial = perturb_postures(skeleton, truth, params.perturbation_deg, rng)
+    initial = perturb_postures(skeleton, truth, params.perturbation_deg, rng, moving_components(skeleton, reference))
     fk = forward_kinematics(skeleton, truth)
     verts = body.posed_vertices(fk)
     n = len(frames)

@@ -1,0 +1,265 @@
+"""Stage 3: nonparametric belief propagation over body parts (paper section 6, eq. 7-8).
+
+The graph is a tree of BP nodes: a chosen subset of skeleton joints (``CMU_BP_JOINTS``);
+every other joint moves rigidly with its nearest BP ancestor, keeping its local rotation of
+the initial posture, and its body parts become part of that node's mesh. A node's pose b_i
+is a world rotation R_i and the world position x_i of its joint, held as P weighted particles.
+
+* phi(b_i, S') = exp(-d_S(S, S') / ``similarity_scale``): node i rendered at b_i together with
+  every other node at its current estimate (the weighted mean of its particles), against the
+  observed body region S' (``silhouette.PartSampleScorer``, vectorised over particles). The
+  scale sharpens the paper's exp(-d_S): d_S differences between particles are ~0.01-0.1.
+* psi(b_p, b_c) = J(b_p, b_c) exp(-|x_c - (x_p + R_p o_c)|^2 / sigma^2), o_c the child's joint
+  offset in the parent node's frame, J = 1 when the child's local rotation is within the joint
+  limits and ``limit_penalty`` (a) otherwise.
+* Messages m_ji(b_i) = sum_l w_{j\\i}^l psi(b_j^l, b_i), with w_{j\\i} j's belief weights
+  divided by the message it got from i (Monte Carlo evaluation of eq. 8, as in PAMPAS).
+* Beliefs p(b_i | S') ~ phi(b_i) prod_j m_ji(b_i) (eq. 7) on resampled particles. Proposal:
+  orientations resampled from the belief and turned by Gaussian noise; positions from the
+  parent's prediction x_p + R_p o_c of a parent particle drawn by its weights (the root:
+  its own belief plus noise).
+* Annealing: rotation noise, position noise, sigma and a decrease geometrically from their
+  start to their end value over the iterations.
+Initialisation from the reference posture at C(t') with T_t' (``initial``), so errors do not
+accumulate over time. Deterministic for a seed.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ParameterError
+from .joint_limits import cmu_default_limits
+from .raster import rasterize_mask
+from .rotations import matrix_to_quat, quat_normalize, quat_to_matrix, rotvec_to_quat
+from .silhouette import PartSampleScorer, SilhouetteDistanceParams
+from .skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
+
+CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Neck", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg",
+                 "RightFoot", "LeftArm", "LeftForeArm", "LeftHand", "RightArm", "RightForeArm", "RightHand")
+
+
+@dataclass(frozen=True)
+class BPParams:
+    n_particles: int = 40
+    n_iterations: int = 10
+    rotation_noise_deg: tuple = (20.0, 2.0)  # (first, last iteration), std of the proposal turn
+    root_position_noise_m: tuple = (0.03, 0.005)
+    sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
+    limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
+    similarity_scale: float = 0.02
+    joints: tuple = CMU_BP_JOINTS
+    distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.n_particles < 2 or self.n_iterations < 1:
+            raise ParameterError("`n_particles` must be >= 2 and `n_iterations` >= 1.")
+        if not self.similarity_scale > 0:
+            raise ParameterError(f"`similarity_scale` must be positive, got {self.similarity_scale}.")
+
+    def schedule(self, name, it):
+        start, end = getattr(self, name)
+        u = it / max(self.n_iterations - 1, 1)
+        return float(start * (end / start) ** u) if start > 0 and end > 0 else float(start + (end - start) * u)
+
+
+@dataclass
+class BPResult:
+    status: str
+    message: str
+    nodes: tuple  # skeleton joint index per BP node
+    parents: np.ndarray  # BP-node index of each node's parent, -1 for the root
+    rotations: list  # per node (P, 3, 3) particle world rotations
+    positions: list  # per node (P, 3) particle joint positions, m
+    weights: list  # per node (P,)
+    estimate: PostureSequence  # one frame: every node at its weighted mean
+    spread_deg: np.ndarray  # per node: weighted angular spread of its particles (how ambiguous it is)
+    history: list = field(default_factory=list)  # per iteration: d_S of the estimate
+
+
+class BodyTree:
+    """BP nodes of a skeleton, their meshes and constant offsets, from an initial posture."""
+
+    def __init__(self, skeleton, body, initial, joints=CMU_BP_JOINTS):
+        names = [j for j in joints if j in skeleton.joint_names]
+        if not names or skeleton.joint_names[0] not in names:
+            raise ParameterError(f"`joints` must include the root '{skeleton.joint_names[0]}'.")
+        self.skeleton, self.body, self.initial = skeleton, body, initial
+        self.nodes = tuple(skeleton.index(n) for n in names)
+        node_of = {j: k for k, j in enumerate(self.nodes)}
+        owner = np.empty(skeleton.n_joints, dtype=int)  # BP node that carries each joint
+        for j in range(skeleton.n_joints):
+            owner[j] = node_of[j] if j in node_of else owner[skeleton.parent_indices[j]]
+        self.owner = owner
+        self.parents = np.array([-1 if k == 0 else owner[skeleton.parent_indices[j]] for k, j in enumerate(self.nodes)])
+        fk = forward_kinematics(skeleton, initial)
+        self.r0 = fk.rotation_matrices[0, list(self.nodes)]
+        self.x0 = fk.joint_xyz_m[0, list(self.nodes)]
+        # Child joint offsets in the parent node's frame, and the constant rotation between them.
+        local0 = quat_to_matrix(initial.local_rotations_wxyz[0])
+        self.offset = np.zeros((len(self.nodes), 3))
+        self.fixed = np.tile(np.eye(3), (len(self.nodes), 1, 1))
+        for k, p in enumerate(self.parents):
+            if p >= 0:
+                self.offset[k] = self.r0[p].T @ (self.x0[k] - self.x0[p])
+                self.fixed[k] = self.r0[p].T @ self.r0[k] @ local0[self.nodes[k]].T
+        verts0 = body.posed_vertices(fk, 0)
+        self.meshes = []
+        for k in range(len(self.nodes)):
+            parts = [p for p in range(body.n_parts) if owner[body.part_joint_indices[p]] == k]
+            vs, ts, n = [], [], 0
+            for p in parts:
+                local, tris = body.part_vertices(p)
+                world = verts0[body.vertex_part == p]
+                vs.append((world - self.x0[k]) @ self.r0[k])
+                ts.append(tris + n)
+                n += len(local)
+            self.meshes.append((np.vstack(vs) if vs else np.zeros((0, 3)),
+                                np.vstack(ts) if ts else np.zeros((0, 3), dtype=int)))
+        self.children = [np.nonzero(self.parents == k)[0] for k in range(len(self.nodes))]
+
+    def world_vertices(self, k, rotation, position):
+        return self.meshes[k][0] @ rotation.T + position
+
+    def posture(self, rotations, positions):
+        """A one-frame PostureSequence with the nodes at (rotations (K,3,3), root position) and every other
+        joint at its initial local rotation."""
+        sk = self.skeleton
+        fk0 = forward_kinematics(sk, self.initial)
+        world = np.array(fk0.rotation_matrices[0])
+        local0 = quat_to_matrix(self.initial.local_rotations_wxyz[0])
+        rest = quat_to_matrix(sk.rest_rotations_wxyz)
+        node_of = {j: k for k, j in enumerate(self.nodes)}
+        for j in range(sk.n_joints):
+            if j in node_of:
+                world[j] = rotations[node_of[j]]
+            else:
+                p = sk.parent_indices[j]
+                world[j] = world[p] @ rest[j] @ local0[j]
+        local = local_rotations_from_world(sk, world[None])
+        return PostureSequence(positions[0][None], local, self.initial.fps, 0)
+
+
+def _mean_rotation(rotations, weights):
+    q = matrix_to_quat(rotations)
+    q = q * np.sign(q @ q[np.argmax(weights)])[:, None]
+    return quat_to_matrix(quat_normalize((weights[:, None] * q).sum(axis=0)))
+
+
+def _spread_deg(rotations, weights, mean):
+    rel = np.einsum("ji,pjk->pik", mean, rotations)
+    angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    return float(np.degrees(np.sqrt((weights * angle ** 2).sum())))
+
+
+def _random_turns(rng, n, sigma_rad):
+    return quat_to_matrix(rotvec_to_quat(rng.normal(scale=sigma_rad, size=(n, 3))))
+
+
+def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=None):
+    """Belief propagation for one video frame; see the module docstring."""
+    tree = BodyTree(skeleton, body, initial, params.joints)
+    limits = limits or cmu_default_limits(skeleton)
+    rng = np.random.default_rng(params.seed)
+    n_nodes, n_p = len(tree.nodes), params.n_particles
+    rot = [np.repeat(tree.r0[k][None], n_p, axis=0) for k in range(n_nodes)]
+    pos = [np.repeat(tree.x0[k][None], n_p, axis=0) for k in range(n_nodes)]
+    w = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
+    est_r, est_x = np.array(tree.r0), np.array(tree.x0)
+    msg = {}  # (src, dst) -> message values at dst's particles
+    scorer = PartSampleScorer(observed, np.zeros_like(observed, dtype=bool), camera, params.distance)
+    order = list(range(n_nodes))  # parents first
+    history = []
+    for it in range(params.n_iterations):
+        turn = np.radians(params.schedule("rotation_noise_deg", it))
+        sigma = params.schedule("sigma_m", it)
+        a = params.schedule("limit_penalty", it)
+        for k in order:
+            # Proposal.
+            pick = rng.choice(n_p, size=n_p, p=w[k])
+            new_r = _random_turns(rng, n_p, turn) @ rot[k][pick]
+            p = tree.parents[k]
+            if p < 0:
+                new_x = pos[k][pick] + rng.normal(scale=params.schedule("root_position_noise_m", it), size=(n_p, 3))
+            else:
+                # Half where the parent's estimate puts the joint, half from the node's own belief, both
+                # with noise of the connection tolerance: the first follows the parent, the second lets
+                # the node pull the parent towards where its own silhouette fits.
+                half = n_p // 2
+                from_parent = est_x[p] + est_r[p] @ tree.offset[k]
+                new_x = np.concatenate([np.repeat(from_parent[None], half, axis=0), pos[k][pick[half:]]])
+                new_x = new_x + rng.normal(scale=0.5 * sigma, size=(n_p, 3))
+            rot[k], pos[k] = new_r, new_x
+            # phi: this node's particles over the other nodes at their estimates.
+            verts, tris = tree.meshes[k]
+            if len(tris):
+                others = [tree.world_vertices(j, est_r[j], est_x[j]) for j in range(n_nodes) if j != k]
+                base_v, base_t, off = [], [], 0
+                for j, v in zip([j for j in range(n_nodes) if j != k], others):
+                    base_v.append(v)
+                    base_t.append(tree.meshes[j][1] + off)
+                    off += len(v)
+                base = rasterize_mask(np.vstack(base_v), np.vstack(base_t), camera)
+                d = scorer.rebased(base).distances(verts, tris, new_r, new_x)
+                log_phi = -(d - d.min()) / params.similarity_scale
+            else:
+                log_phi = np.zeros(n_p)
+            # Messages from the neighbours, evaluated at the new particles (psi as (P_k, P_j)).
+            neighbours = ([p] if p >= 0 else []) + list(tree.children[k])
+            psis = {}
+            log_m = np.zeros(n_p)
+            for j in neighbours:
+                if j == p:
+                    psis[j] = _psi(tree, limits, j, rot[j], pos[j], est_r[j], k, new_r, new_x, None, sigma, a).T
+                else:
+                    psis[j] = _psi(tree, limits, k, new_r, new_x, None, j, rot[j], pos[j], est_r[j], sigma, a)
+                wj = w[j] / np.maximum(msg.get((k, j), np.ones(n_p)), 1e-300)
+                msg[(j, k)] = psis[j] @ (wj / wj.sum())
+                log_m += np.log(np.maximum(msg[(j, k)], 1e-300))
+            logw = log_phi + log_m
+            wk = np.exp(logw - logw.max())
+            w[k] = wk / wk.sum()
+            # Messages from k back to its neighbours at their particles, for their exclusion weights.
+            for j in neighbours:
+                wk_excl = w[k] / np.maximum(msg[(j, k)], 1e-300)
+                msg[(k, j)] = (wk_excl / wk_excl.sum()) @ psis[j]
+            est_r[k] = _mean_rotation(rot[k], w[k])
+            est_x[k] = (w[k][:, None] * pos[k]).sum(axis=0)
+        history.append(float(_estimate_distance(tree, est_r, est_x, observed, camera, params)))
+    spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
+    estimate = tree.posture(est_r, est_x)
+    return BPResult("ok", f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes", tree.nodes,
+                    tree.parents, rot, pos, w, estimate, spread, history), tree
+
+
+def _psi(tree, limits, p, r_p, x_p, est_p, c, r_c, x_c, est_c, sigma, a):
+    """psi between parent-node particles (P_p) and child-node particles (P_c): (P_p, P_c).
+
+    The joint-limit factor J is evaluated against the other side's current estimate (``est_p``
+    or ``est_c``, whichever is given) rather than for all P_p x P_c pairs: the limit check
+    costs far more than the connection term and changes little between particles of one cloud.
+    """
+    pred = x_p + r_p @ tree.offset[c]  # (P_p, 3) predicted child joint
+    d2 = ((pred[:, None, :] - x_c[None, :, :]) ** 2).sum(axis=-1)
+    fixed_t = tree.fixed[c].T
+    if est_p is not None:  # limits of each child particle under the parent's estimate
+        rel = fixed_t @ est_p.T @ r_c
+        ok = limits.joint_violation_deg(matrix_to_quat(rel), tree.nodes[c]) <= 1e-6
+        factor = np.where(ok, 1.0, a)[None, :]
+    else:  # limits of the child's estimate under each parent particle
+        rel = fixed_t @ r_p.transpose(0, 2, 1) @ est_c
+        ok = limits.joint_violation_deg(matrix_to_quat(rel), tree.nodes[c]) <= 1e-6
+        factor = np.where(ok, 1.0, a)[:, None]
+    return np.exp(-d2 / sigma ** 2) * factor
+
+
+def _estimate_distance(tree, est_r, est_x, observed, camera, params):
+    from .silhouette import silhouette_distance
+    vs, ts, off = [], [], 0
+    for k in range(len(tree.nodes)):
+        v = tree.world_vertices(k, est_r[k], est_x[k])
+        vs.append(v)
+        ts.append(tree.meshes[k][1] + off)
+        off += len(v)
+    return silhouette_distance(rasterize_mask(np.vstack(vs), np.vstack(ts), camera), observed, params.distance)

@@ -1,0 +1,164 @@
+"""Stage 3 candidates: connected postures from the BP particles, and their depth flips (paper section 6).
+
+For each BP node (parents first) with one segment (one BP child, or a leaf bone), the joint is
+placed where its assembled parent puts it (parts stay connected), and the segment's far end is
+put on the viewing ray through the projection of the end that the node's BP estimate predicts,
+at the segment's length from the joint: one of the ray's two intersections with that sphere.
+
+* First candidate: every segment takes the intersection whose depth order (far end nearer or
+  farther than the joint) is the one it has in the initial (reference) posture.
+* Flips: the other intersection for n segments, n = 1, 2, ..., descendants re-solved on their own
+  rays, so every candidate has exactly the same joint projections and bone lengths. Segments are
+  tried in order of the BP particles' weight on the flipped depth order. Candidates outside the
+  joint limits are rejected. When a ray misses the sphere the segment is set perpendicular to it
+  at its closest approach (then both orders coincide and the segment cannot flip).
+Nodes with several BP children (pelvis, chest) keep their BP orientation.
+"""
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .raster import rasterize_mask
+from .silhouette import silhouette_distance
+
+
+@dataclass
+class CandidateSet:
+    postures: list  # PostureSequence (one frame) per candidate; the first is the unflipped one
+    flipped: list  # per candidate: tuple of flipped BP-node indices
+    distances: np.ndarray  # d_S of each candidate against the observation
+    segment_nodes: tuple  # the BP nodes that can flip
+    flip_probability: np.ndarray  # per segment node: BP particle weight on the flipped depth order
+
+
+def _min_rotation(u, v):
+    """Rotation matrix turning unit u onto unit v (the shortest way)."""
+    c = np.cross(u, v)
+    s, d = np.linalg.norm(c), float(u @ v)
+    if s < 1e-12:
+        if d > 0:
+            return np.eye(3)
+        axis = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    k = c / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - d) * kx @ kx
+
+
+def segment_ends(tree):
+    """Per BP node: its segment's far end in the node frame (its single BP child's joint, or its bone
+    tail for a leaf), or None for nodes with several BP children."""
+    ends = []
+    for k, joint in enumerate(tree.nodes):
+        kids = tree.children[k]
+        if len(kids) == 1:
+            ends.append(tree.offset[kids[0]])
+        elif len(kids) == 0:
+            ends.append(tree.skeleton.rest_tail_offsets_m[joint])
+        else:
+            ends.append(None)
+    return ends
+
+
+def _depth(camera, x):
+    return (camera.rotation @ x + camera.translation_m)[2]
+
+
+def assemble(tree, est_r, est_x, camera, signs):
+    """Node world rotations, joint positions, and which segments had two intersections, for one sign
+    choice per segment node (+1: the far intersection, -1: the near one; 0: the initial posture's order)."""
+    ends = segment_ends(tree)
+    n = len(tree.nodes)
+    flippable = np.zeros(n, dtype=bool)
+    rot = np.array(est_r)
+    joint = np.array(est_x)
+    origin = camera.center_world_m
+    # Root: the BP estimate's image position at the initial posture's depth.
+    ray = joint[0] - origin
+    joint[0] = origin + ray / max(_depth(camera, joint[0]) - _depth(camera, origin), 1e-9) * \
+        (_depth(camera, tree.x0[0]) - _depth(camera, origin))
+    for k in range(n):
+        p = tree.parents[k]
+        if p >= 0:
+            joint[k] = joint[p] + rot[p] @ tree.offset[k]
+        if ends[k] is None:
+            continue
+        length = np.linalg.norm(ends[k])
+        target = est_x[k] + est_r[k] @ ends[k]
+        d = target - origin
+        d /= np.linalg.norm(d)
+        oc = origin - joint[k]
+        b = d @ oc
+        disc = b * b - (oc @ oc - length ** 2)
+        if disc <= 1e-12:
+            t = -b
+        else:
+            flippable[k] = True
+            near, far = -b - np.sqrt(disc), -b + np.sqrt(disc)
+            sign = signs[k]
+            if sign == 0:  # depth order of the initial posture
+                end0 = tree.x0[k] + tree.r0[k] @ ends[k]
+                sign = 1 if _depth(camera, end0) > _depth(camera, tree.x0[k]) else -1
+            t = far if sign > 0 else near
+        q = origin + t * d
+        direction = q - joint[k]
+        direction /= np.linalg.norm(direction)
+        current = rot[k] @ ends[k]
+        rot[k] = _min_rotation(current / np.linalg.norm(current), direction) @ rot[k]
+    return rot, joint, flippable
+
+
+def _initial_signs(tree, camera, ends):
+    signs = np.zeros(len(tree.nodes), dtype=int)
+    for k, e in enumerate(ends):
+        if e is not None:
+            end0 = tree.x0[k] + tree.r0[k] @ e
+            signs[k] = 1 if _depth(camera, end0) > _depth(camera, tree.x0[k]) else -1
+    return signs
+
+
+def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_flips=2, distance_params=None):
+    """The first candidate and up to ``n_candidates`` - 1 flipped ones (see the module docstring)."""
+    from .bp import _mean_rotation
+    ends = segment_ends(tree)
+    est_r = np.array([_mean_rotation(r, w) for r, w in zip(bp.rotations, bp.weights)])
+    est_x = np.array([(w[:, None] * x).sum(axis=0) for x, w in zip(bp.positions, bp.weights)])
+    base_signs = _initial_signs(tree, camera, ends)
+    segs = tuple(k for k, e in enumerate(ends) if e is not None)
+    prob = []
+    for k in segs:
+        far = np.einsum("pij,j->pi", bp.rotations[k], ends[k]) + bp.positions[k]
+        sign = np.sign([_depth(camera, f) - _depth(camera, x) for f, x in zip(far, bp.positions[k])])
+        prob.append(float(bp.weights[k][sign != base_signs[k]].sum()))
+    prob = np.array(prob)
+    order = [segs[i] for i in np.argsort(-prob, kind="stable")]
+    combos = [()]
+    for n_flip in range(1, max_flips + 1):
+        combos += sorted(itertools.combinations(order, n_flip),
+                         key=lambda c: -np.prod([prob[segs.index(k)] + 1e-3 for k in c]))
+    postures, flipped = [], []
+    first_violation = None
+    for combo in combos:
+        if len(postures) >= n_candidates:
+            break
+        signs = base_signs.copy()
+        signs[list(combo)] *= -1
+        rot, joint, flippable = assemble(tree, est_r, est_x, camera, signs)
+        if combo and not flippable[list(combo)].all():
+            continue  # a ray that misses its sphere leaves one solution: the flip would be a duplicate
+        posture = tree.posture(rot, joint)
+        violation = limits.violation_deg(posture.local_rotations_wxyz)[0]
+        if first_violation is None:
+            first_violation = violation
+        elif np.any(violation > first_violation + 1e-3):
+            continue  # the flip breaks a joint limit the first candidate keeps
+        postures.append(posture)
+        flipped.append(combo)
+    from .skeleton import forward_kinematics
+    kwargs = {} if distance_params is None else {"params": distance_params}
+    dists = np.array([silhouette_distance(rasterize_mask(tree.body.posed_vertices(forward_kinematics(
+        tree.skeleton, p), 0), tree.body.triangles, camera), observed, **kwargs) for p in postures])
+    return CandidateSet(postures, flipped, dists, segs, prob)

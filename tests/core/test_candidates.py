@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from sportreg.core.body_model import mannequin
+from sportreg.core.bp import BodyTree, BPParams, run_bp
+from sportreg.core.camera import look_at_camera
+from sportreg.core.candidates import make_candidates, segment_ends
+from sportreg.core.joint_limits import cmu_default_limits
+from sportreg.core.raster import rasterize_mask
+from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.skeleton import forward_kinematics
+from sportreg.core.synthetic_protocol import perturb_postures
+
+
+@pytest.fixture(scope="module")
+def frame():
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    ref = procedural_swing(sk, 40)
+    truth = ref.select([25])
+    cam = look_at_camera([2.0, -4.0, 1.2], [0, 0, 0.9], fov_x_deg=40, width_px=160, height_px=120)
+    obs = rasterize_mask(body.posed_vertices(forward_kinematics(sk, truth), 0), body.triangles, cam)
+    init = perturb_postures(sk, truth, 10.0, np.random.default_rng(3))
+    params = BPParams(n_particles=16, n_iterations=3, seed=7)
+    res, tree = run_bp(sk, body, init, obs, cam, params)
+    return sk, body, cam, obs, init, params, res, tree
+
+
+def node_points(tree, posture):
+    fk = forward_kinematics(tree.skeleton, posture)
+    joints = fk.joint_xyz_m[0, list(tree.nodes)]
+    ends = segment_ends(tree)
+    leaf_tails = [fk.tail_xyz_m[0, j] for k, j in enumerate(tree.nodes) if len(tree.children[k]) == 0]
+    return np.vstack([joints, leaf_tails]), ends
+
+
+def test_flips_keep_projections_and_bone_lengths(frame):
+    sk, body, cam, obs, init, params, res, tree = frame
+    cs = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=12)
+    assert len(cs.postures) >= 3 and cs.flipped[0] == ()
+    first, _ = node_points(tree, cs.postures[0])
+    uv0, _ = cam.project(first)
+    for posture, combo in zip(cs.postures[1:], cs.flipped[1:]):
+        pts, _ = node_points(tree, posture)
+        uv, _ = cam.project(pts)
+        np.testing.assert_allclose(uv, uv0, atol=0.01)
+        fk = forward_kinematics(sk, posture).joint_xyz_m[0]
+        lengths = np.linalg.norm(fk[1:] - fk[sk.parent_indices[1:]], axis=-1)
+        np.testing.assert_allclose(lengths, np.linalg.norm(sk.rest_offsets_m[1:], axis=1), atol=1e-6)
+        assert not np.allclose(pts, first, atol=1e-4)  # a flip really moves something in depth
+
+
+def test_candidates_respect_limits_and_are_deterministic(frame):
+    sk, body, cam, obs, init, params, res, tree = frame
+    limits = cmu_default_limits(sk)
+    cs = make_candidates(tree, res, obs, cam, limits, n_candidates=12)
+    first_violation = limits.violation_deg(cs.postures[0].local_rotations_wxyz)[0]
+    for p in cs.postures[1:]:
+        assert np.all(limits.violation_deg(p.local_rotations_wxyz)[0] <= first_violation + 1e-3)
+    again, _ = run_bp(sk, body, init, obs, cam, params)
+    for a, b in zip(again.weights, res.weights):
+        np.testing.assert_array_equal(a, b)
+    cs2 = make_candidates(tree, again, obs, cam, limits, n_candidates=12)
+    assert cs2.flipped == cs.flipped
+    np.testing.assert_allclose(cs2.distances, cs.distances)
+    assert np.all(np.isfinite(cs.distances)) and len(res.history) == params.n_iterations
