@@ -6,9 +6,11 @@ the initial posture, and its body parts become part of that node's mesh. A node'
 is a world rotation R_i and the world position x_i of its joint, held as P weighted particles.
 
 * phi(b_i, S') = exp(-d_S(S, S') / ``similarity_scale``): node i rendered at b_i together with
-  every other node at its current estimate (the weighted mean of its particles), against the
-  observed body region S' (``silhouette.PartSampleScorer``, vectorised over particles). The
-  scale sharpens the paper's exp(-d_S): d_S differences between particles are ~0.01-0.1.
+  every other node at its current estimate (its highest-weight particle), against the
+  observed body region S' (``silhouette.PartSampleScorer``, vectorised over particles). Node i
+  carries its subtree: its descendants keep their estimated poses relative to it (scored alone,
+  a limb whose children stay put hardly changes d_S, so it never moves). The scale sharpens the
+  paper's exp(-d_S): d_S differences between particles are ~0.01-0.1.
 * psi(b_p, b_c) = J(b_p, b_c) exp(-|x_c - (x_p + R_p o_c)|^2 / sigma^2), o_c the child's joint
   offset in the parent node's frame, J = 1 when the child's local rotation is within the joint
   limits and ``limit_penalty`` (a) otherwise.
@@ -18,6 +20,11 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   orientations resampled from the belief and turned by Gaussian noise; positions from the
   parent's prediction x_p + R_p o_c of a parent particle drawn by its weights (the root:
   its own belief plus noise).
+* A weak Gaussian prior (``prior_deg``) on each node's turn, relative to its parent, away from
+  the initial posture: our addition; without it unobserved parts (feet seen end-on, twists,
+  depth) drift with the proposal noise.
+* The current estimate stays among the particles of the next proposal (so d_S of the estimate
+  cannot be lost by resampling noise).
 * Annealing: rotation noise, position noise, sigma and a decrease geometrically from their
   start to their end value over the iterations.
 Initialisation from the reference posture at C(t') with T_t' (``initial``), so errors do not
@@ -35,8 +42,9 @@ from .rotations import matrix_to_quat, quat_normalize, quat_to_matrix, rotvec_to
 from .silhouette import PartSampleScorer, SilhouetteDistanceParams
 from .skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
 
-CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Neck", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg",
-                 "RightFoot", "LeftArm", "LeftForeArm", "LeftHand", "RightArm", "RightForeArm", "RightHand")
+CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot",
+                 "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase", "LeftArm", "LeftForeArm",
+                 "LeftHand", "RightArm", "RightForeArm", "RightHand")
 
 
 @dataclass(frozen=True)
@@ -47,7 +55,8 @@ class BPParams:
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
     limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
-    similarity_scale: float = 0.02
+    similarity_scale: float = 0.005
+    prior_deg: float = 25.0  # Gaussian prior on each node's turn from its initial pose relative to its parent
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
     seed: int = 0
@@ -73,7 +82,7 @@ class BPResult:
     rotations: list  # per node (P, 3, 3) particle world rotations
     positions: list  # per node (P, 3) particle joint positions, m
     weights: list  # per node (P,)
-    estimate: PostureSequence  # one frame: every node at its weighted mean
+    estimate: PostureSequence  # one frame: every node at its highest-weight particle
     spread_deg: np.ndarray  # per node: weighted angular spread of its particles (how ambiguous it is)
     history: list = field(default_factory=list)  # per iteration: d_S of the estimate
 
@@ -118,6 +127,14 @@ class BodyTree:
             self.meshes.append((np.vstack(vs) if vs else np.zeros((0, 3)),
                                 np.vstack(ts) if ts else np.zeros((0, 3), dtype=int)))
         self.children = [np.nonzero(self.parents == k)[0] for k in range(len(self.nodes))]
+        self.descendants = []
+        for k in range(len(self.nodes)):
+            out, stack = [], list(self.children[k])
+            while stack:
+                d = stack.pop()
+                out.append(int(d))
+                stack.extend(self.children[d])
+            self.descendants.append(out)
 
     def world_vertices(self, k, rotation, position):
         return self.meshes[k][0] @ rotation.T + position
@@ -190,18 +207,30 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                 from_parent = est_x[p] + est_r[p] @ tree.offset[k]
                 new_x = np.concatenate([np.repeat(from_parent[None], half, axis=0), pos[k][pick[half:]]])
                 new_x = new_x + rng.normal(scale=0.5 * sigma, size=(n_p, 3))
+            # Keep the current estimate among the particles, so that an iteration cannot lose it.
+            new_r[0], new_x[0] = est_r[k], est_x[k]
             rot[k], pos[k] = new_r, new_x
-            # phi: this node's particles over the other nodes at their estimates.
-            verts, tris = tree.meshes[k]
-            if len(tris):
-                others = [tree.world_vertices(j, est_r[j], est_x[j]) for j in range(n_nodes) if j != k]
+            # phi: the node's particles carry its subtree rigidly (descendants at their estimates relative
+            # to the node's), over the rest of the body at its estimates. A limb scored without its
+            # children barely changes the silhouette error, so it would not move.
+            subtree = [k] + tree.descendants[k]
+            sub_v, sub_t, off = [], [], 0
+            for j in subtree:
+                v = (tree.world_vertices(j, est_r[j], est_x[j]) - est_x[k]) @ est_r[k]
+                sub_v.append(v)
+                sub_t.append(tree.meshes[j][1] + off)
+                off += len(v)
+            rest = [j for j in range(n_nodes) if j not in subtree]
+            if off and len(np.vstack(sub_t)):
                 base_v, base_t, off = [], [], 0
-                for j, v in zip([j for j in range(n_nodes) if j != k], others):
+                for j in rest:
+                    v = tree.world_vertices(j, est_r[j], est_x[j])
                     base_v.append(v)
                     base_t.append(tree.meshes[j][1] + off)
                     off += len(v)
-                base = rasterize_mask(np.vstack(base_v), np.vstack(base_t), camera)
-                d = scorer.rebased(base).distances(verts, tris, new_r, new_x)
+                base = (rasterize_mask(np.vstack(base_v), np.vstack(base_t), camera) if base_v
+                        else np.zeros_like(observed, dtype=bool))
+                d = scorer.rebased(base).distances(np.vstack(sub_v), np.vstack(sub_t), new_r, new_x)
                 log_phi = -(d - d.min()) / params.similarity_scale
             else:
                 log_phi = np.zeros(n_p)
@@ -217,15 +246,33 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                 wj = w[j] / np.maximum(msg.get((k, j), np.ones(n_p)), 1e-300)
                 msg[(j, k)] = psis[j] @ (wj / wj.sum())
                 log_m += np.log(np.maximum(msg[(j, k)], 1e-300))
-            logw = log_phi + log_m
+            # A weak prior towards the initial (reference) joint angles: parts the silhouette does not
+            # constrain (small feet, twists, depth) otherwise drift with the proposal noise.
+            parent_r = est_r[p] if p >= 0 else np.eye(3)
+            parent_r0 = tree.r0[p] if p >= 0 else np.eye(3)
+            rel = np.einsum("ji,pjk->pik", parent_r, new_r)
+            rel0 = parent_r0.T @ tree.r0[k]
+            turn_rad = np.arccos(np.clip((np.einsum("ij,pij->p", rel0, rel) - 1) / 2, -1, 1))
+            log_prior = -0.5 * (turn_rad / np.radians(params.prior_deg)) ** 2
+            logw = log_phi + log_m + log_prior
             wk = np.exp(logw - logw.max())
             w[k] = wk / wk.sum()
             # Messages from k back to its neighbours at their particles, for their exclusion weights.
             for j in neighbours:
                 wk_excl = w[k] / np.maximum(msg[(j, k)], 1e-300)
                 msg[(k, j)] = (wk_excl / wk_excl.sum()) @ psis[j]
-            est_r[k] = _mean_rotation(rot[k], w[k])
-            est_x[k] = (w[k][:, None] * pos[k]).sum(axis=0)
+            # The other nodes see this node at its best particle: a weighted mean of a cloud spread in
+            # depth (the silhouette does not tell depth) would render foreshortened.
+            best = int(np.argmax(w[k]))
+            # Carry the subtree along with the node's move: otherwise the children's particles, still
+            # around the old joint, pull the node back through the connection term and nothing moves.
+            delta = rot[k][best] @ est_r[k].T
+            for d in tree.descendants[k]:
+                pos[d] = pos[k][best] + (pos[d] - est_x[k]) @ delta.T
+                rot[d] = delta @ rot[d]
+                est_x[d] = pos[k][best] + delta @ (est_x[d] - est_x[k])
+                est_r[d] = delta @ est_r[d]
+            est_r[k], est_x[k] = rot[k][best], pos[k][best]
         history.append(float(_estimate_distance(tree, est_r, est_x, observed, camera, params)))
     spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
     estimate = tree.posture(est_r, est_x)

@@ -67,7 +67,7 @@ def _depth(camera, x):
     return (camera.rotation @ x + camera.translation_m)[2]
 
 
-def assemble(tree, est_r, est_x, camera, signs):
+def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
     """Node world rotations, joint positions, and which segments had two intersections, for one sign
     choice per segment node (+1: the far intersection, -1: the near one; 0: the initial posture's order)."""
     ends = segment_ends(tree)
@@ -87,9 +87,11 @@ def assemble(tree, est_r, est_x, camera, signs):
         if ends[k] is None:
             continue
         length = np.linalg.norm(ends[k])
-        target = est_x[k] + est_r[k] @ ends[k]
-        d = target - origin
-        d /= np.linalg.norm(d)
+        if target_uv is not None:
+            _, d = camera.rays(target_uv[k])
+        else:
+            d = est_x[k] + est_r[k] @ ends[k] - origin
+        d = d / np.linalg.norm(d)
         oc = origin - joint[k]
         b = d @ oc
         disc = b * b - (oc @ oc - length ** 2)
@@ -122,10 +124,18 @@ def _initial_signs(tree, camera, ends):
 
 def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_flips=2, distance_params=None):
     """The first candidate and up to ``n_candidates`` - 1 flipped ones (see the module docstring)."""
-    from .bp import _mean_rotation
     ends = segment_ends(tree)
-    est_r = np.array([_mean_rotation(r, w) for r, w in zip(bp.rotations, bp.weights)])
-    est_x = np.array([(w[:, None] * x).sum(axis=0) for x, w in zip(bp.positions, bp.weights)])
+    best = [int(np.argmax(w)) for w in bp.weights]
+    est_r = np.array([r[b] for r, b in zip(bp.rotations, best)])
+    est_x = np.array([x[b] for x, b in zip(bp.positions, best)])
+    # Each segment's far end goes where the particles project it on average (paper: "its projection
+    # matches the mean of its pose samples").
+    target_uv = np.zeros((len(tree.nodes), 2))
+    for k, e in enumerate(ends):
+        if e is not None:
+            far = np.einsum("pij,j->pi", bp.rotations[k], e) + bp.positions[k]
+            uv, _ = camera.project(far)
+            target_uv[k] = (bp.weights[k][:, None] * uv).sum(axis=0)
     base_signs = _initial_signs(tree, camera, ends)
     segs = tuple(k for k, e in enumerate(ends) if e is not None)
     prob = []
@@ -146,7 +156,7 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
             break
         signs = base_signs.copy()
         signs[list(combo)] *= -1
-        rot, joint, flippable = assemble(tree, est_r, est_x, camera, signs)
+        rot, joint, flippable = assemble(tree, est_r, est_x, camera, signs, target_uv)
         if combo and not flippable[list(combo)].all():
             continue  # a ray that misses its sphere leaves one solution: the flip would be a duplicate
         posture = tree.posture(rot, joint)

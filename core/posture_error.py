@@ -14,8 +14,10 @@ Definition, per frame pair (B, B'):
 * ``rotation_deg``: the full orientation difference of each bone's frame
   (geodesic angle, including twist about the bone), a secondary figure.
 
-Scored bones: those at least ``min_bone_length_m`` long (CMU files have ~6 mm
-bones whose direction means nothing); others are NaN in the per-bone arrays.
+Scored bones: those at least ``min_bone_length_m`` (5 cm) long and not fingers (names holding
+one of ``excluded_fragments``). CMU files have ~6 mm bones whose direction means nothing, and
+finger bones (3-5.5 cm) that the data's providers call noisy and that a video at
+sports-analysis resolution does not resolve; unscored bones are NaN in the per-bone arrays.
 Paper symbol: d_B -> ``posture_error_deg``.
 """
 
@@ -54,7 +56,7 @@ def _unyaw(vectors, yaw):
 
 
 def posture_error_deg(skeleton, reference, performer, left_joint="LeftUpLeg", right_joint="RightUpLeg",
-                      min_bone_length_m=0.02):
+                      min_bone_length_m=0.05, excluded_fragments=("Finger", "Thumb", "Index")):
     """d_B and its per-bone parts for frame-aligned reference and performer postures (same skeleton)."""
     if reference.n_frames != performer.n_frames:
         raise ParameterError(f"`reference` has {reference.n_frames} frames but `performer` {performer.n_frames}: "
@@ -66,7 +68,8 @@ def posture_error_deg(skeleton, reference, performer, left_joint="LeftUpLeg", ri
     yaw_perf = heading_yaw_rad(fk_perf, li, ri)
     d_ref = _unyaw(fk_ref.bone_directions, yaw_ref)
     d_perf = _unyaw(fk_perf.bone_directions, yaw_perf)
-    scored = skeleton.bone_lengths_m() >= min_bone_length_m
+    scored = (skeleton.bone_lengths_m() >= min_bone_length_m) & np.array(
+        [not any(f in name for f in excluded_fragments) for name in skeleton.joint_names])
     per_bone = np.degrees(vector_angle_rad(d_ref, d_perf))
     per_bone[:, ~scored] = np.nan
     r_ref = _unyaw_matrices(fk_ref.rotation_matrices, yaw_ref)
