@@ -150,15 +150,19 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
         combos += sorted(itertools.combinations(order, n_flip),
                          key=lambda c: -np.prod([prob[segs.index(k)] + 1e-3 for k in c]))
     postures, flipped = [], []
-    first_violation = None
+    first_violation = first_hit = None
     for combo in combos:
         if len(postures) >= n_candidates:
             break
         signs = base_signs.copy()
         signs[list(combo)] *= -1
         rot, joint, flippable = assemble(tree, est_r, est_x, camera, signs, target_uv)
-        if combo and not flippable[list(combo)].all():
+        if first_hit is None:
+            first_hit = flippable
+        elif not flippable[list(combo)].all():
             continue  # a ray that misses its sphere leaves one solution: the flip would be a duplicate
+        elif np.any(first_hit & ~flippable):
+            continue  # moved in depth, a descendant can no longer reach its ray: projections would differ
         posture = tree.posture(rot, joint)
         violation = limits.violation_deg(posture.local_rotations_wxyz)[0]
         if first_violation is None:
