@@ -39,7 +39,7 @@ def test_one_bent_elbow_is_one_bone_off_by_its_angle(swing):
     err = posture_error_deg(sk, ps, bent)
     np.testing.assert_allclose(err.per_bone_deg[:, j], 25.0, atol=1e-5)
     # Its children move with it (same direction change), everything else is unchanged.
-    moved = {sk.joint_names[k] for k in np.nonzero(np.nanmax(err.per_bone_deg, axis=0) > 1e-3)[0]}
+    moved = {sk.joint_names[k] for k in np.nonzero(np.nan_to_num(err.per_bone_deg).max(axis=0) > 1e-3)[0]}
     subtree = {"LeftForeArm", "LeftHand", "LeftFingerBase", "LeftHandIndex1", "LThumb"}
     assert moved == {n for n in subtree if err.scored[sk.index(n)]} and "LeftForeArm" in moved
     n_scored = err.scored.sum()
