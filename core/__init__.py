@@ -1,4 +1,5 @@
 """sportreg core: the science, with numpy, scipy and OpenCV only (never bpy or mathutils)."""
 
-from . import (alignment, body_model, bvh_check, camera, errors, joint_limits, overlay, performer_case,  # noqa: F401
-               posture_error, raster, rotations, sample_motion, silhouette, skeleton, temporal, video_io)
+from . import (alignment, body_decimation, body_model, bp, bvh_check, camera, candidates, errors,  # noqa: F401
+               joint_limits, mpfb2_body, overlay, performer_case, posture_error, raster, refinement, rotations,
+               sample_motion, silhouette, skeleton, synthetic_protocol, temporal, video_io)

@@ -54,7 +54,6 @@ def inspect_bvh(path):
     n_channels = 0
     depth = 0
     motion_line = None
-    pending = None  # (name, parent position) of a joint whose OFFSET is awaited
     current = np.zeros(3)
     for ln, raw in enumerate(lines[1:], start=2):
         tok = raw.split()
@@ -69,9 +68,8 @@ def inspect_bvh(path):
             if key == "JOINT" and not stack:
                 raise InputFileError(path, f"line {ln}: JOINT '{tok[1]}' outside the ROOT's braces.")
             names.append(tok[1])
-            pending = "joint"
         elif key == "End":
-            pending = "end"
+            pass  # an End Site: its OFFSET below counts for the height only
         elif key == "{":
             parent = stack[-1] if stack else np.zeros(3)
             stack.append(parent.copy())
@@ -92,7 +90,6 @@ def inspect_bvh(path):
             stack[-1] = base + off
             current = stack[-1]
             positions.append(current)
-            pending = None
         elif key == "CHANNELS":
             try:
                 count = int(tok[1])

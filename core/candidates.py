@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .raster import rasterize_mask
+from .rotations import min_rotation_matrix
 from .silhouette import silhouette_distance
 
 
@@ -31,21 +32,6 @@ class CandidateSet:
     distances: np.ndarray  # d_S of each candidate against the observation
     segment_nodes: tuple  # the BP nodes that can flip
     flip_probability: np.ndarray  # per segment node: BP particle weight on the flipped depth order
-
-
-def _min_rotation(u, v):
-    """Rotation matrix turning unit u onto unit v (the shortest way)."""
-    c = np.cross(u, v)
-    s, d = np.linalg.norm(c), float(u @ v)
-    if s < 1e-12:
-        if d > 0:
-            return np.eye(3)
-        axis = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = c / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - d) * kx @ kx
 
 
 def segment_ends(tree):
@@ -109,7 +95,7 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
         direction = q - joint[k]
         direction /= np.linalg.norm(direction)
         current = rot[k] @ ends[k]
-        rot[k] = _min_rotation(current / np.linalg.norm(current), direction) @ rot[k]
+        rot[k] = min_rotation_matrix(current / np.linalg.norm(current), direction) @ rot[k]
     return rot, joint, flippable
 
 

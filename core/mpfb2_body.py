@@ -39,12 +39,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .body_decimation import decimate_body
 from .body_model import BodyModel
 from .errors import InputFileError, ParameterError
 from .joint_limits import body_axes, mirror_name
+from .rotations import min_rotation_matrix
 from .skeleton import CMU_NAME_ALIASES, forward_kinematics, match_joint_names
 
 logger = logging.getLogger(__name__)
@@ -219,18 +219,6 @@ def _weights(data, names, used, path):
     return w / total
 
 
-def _min_rotation(d, e):
-    """Rotation matrix of the smallest angle taking unit vector d onto unit vector e."""
-    axis = np.cross(d, e)
-    sin, cos = np.linalg.norm(axis), float(d @ e)
-    if sin < 1e-9:
-        if cos > 0:
-            return np.eye(3)
-        perp = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
-    return Rotation.from_rotvec(axis / sin * np.arctan2(sin, cos)).as_matrix()
-
-
 class _RestFit:
     """The maps from MPFB's rest (already turned to the CMU body's facing) onto the CMU rest pose."""
 
@@ -278,7 +266,7 @@ class _RestFit:
             along = self.scale * float(np.clip(ratio, 1 / MAX_STRETCH, MAX_STRETCH))
             if along != self.scale * ratio:
                 logger.warning("'%s': bone length ratio %.2f clipped to %.2f", m_start, ratio, along / self.scale)
-        linear = _min_rotation(d, e) @ (self.scale * np.eye(3) + (along - self.scale) * np.outer(d, d))
+        linear = min_rotation_matrix(d, e) @ (self.scale * np.eye(3) + (along - self.scale) * np.outer(d, d))
         return linear, a, p
 
     def apply(self, v):

@@ -200,3 +200,18 @@ def from_swing_twist(swing_rotvec, twist_rad, twist_axis):
     twist_rad = np.asarray(twist_rad, dtype=float)
     twist_q = axis_angle_to_quat(np.broadcast_to(axis, twist_rad.shape + (3,)), twist_rad)
     return quat_multiply(rotvec_to_quat(swing_rotvec), twist_q)
+
+
+def min_rotation_matrix(u, v):
+    """Rotation matrix of the smallest angle turning unit vector u onto unit vector v (180 deg: about
+    an axis perpendicular to u)."""
+    u = np.asarray(u, dtype=float)
+    v = np.asarray(v, dtype=float)
+    axis = np.cross(u, v)
+    sin, cos = np.linalg.norm(axis), float(u @ v)
+    if sin < 1e-12:
+        if cos > 0:
+            return np.eye(3)
+        perp = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return quat_to_matrix(rotvec_to_quat(np.pi * perp / np.linalg.norm(perp)))
+    return quat_to_matrix(rotvec_to_quat(axis / sin * np.arctan2(sin, cos)))

@@ -41,13 +41,11 @@ def main(argv=None):
     load_sportreg()
     import bpy
     from sportreg.core.bp import BPParams, run_bp
-    from sportreg.core.camera import look_at_camera
     from sportreg.core.candidates import make_candidates
     from sportreg.core.joint_limits import cmu_default_limits
     from sportreg.core.mpfb2_body import mpfb2_body
     from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.skeleton import forward_kinematics
-    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set
+    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
     from sportreg.sportreg_addon.adapter import load_reference
     figures = {}
     for name, path in MOTIONS.items():
@@ -55,11 +53,7 @@ def main(argv=None):
         ref = load_reference(path)
         body = mpfb2_body(ref.skeleton, SHARED_DATA / "mpfb2", decimate_to_triangles=3500)
         limits = cmu_default_limits(ref.skeleton)
-        x = forward_kinematics(ref.skeleton, ref.postures).joint_xyz_m
-        centre = np.array([*x[..., :2].reshape(-1, 2).mean(axis=0), 0.5 * (x[..., 2].min() + x[..., 2].max())])
-        az = np.radians(30.0) - np.pi / 2
-        camera = look_at_camera(centre + 3.7 * np.array([np.cos(az), np.sin(az), 0.1]), centre, fov_x_deg=40.0,
-                                width_px=160, height_px=120)
+        camera = protocol_camera(ref.skeleton, ref.postures, 160, 120)
         ps = make_protocol_set(ref.skeleton, ref.postures, body, camera,
                                ProtocolParams(n_postures=args.postures, seed=args.seed))
         best, first, init_err, flipped, seconds = [], [], [], [], []

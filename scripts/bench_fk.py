@@ -8,22 +8,13 @@ loop baseline (the same maths frame by frame) measured in the same run.
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_util import median_time_s  # noqa: E402
 from sportreg_paths import load_sportreg  # noqa: E402
-
-
-def median_time_s(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def main(argv=None):

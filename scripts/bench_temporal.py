@@ -12,22 +12,13 @@ import json
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_util import median_time_s  # noqa: E402
 from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
-
-
-def median_time_s(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def load_golf():

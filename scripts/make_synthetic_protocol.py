@@ -36,9 +36,7 @@ def main(argv=None):
     load_sportreg()
     import bpy
     from sportreg.core.body_model import mannequin
-    from sportreg.core.camera import look_at_camera
-    from sportreg.core.skeleton import forward_kinematics
-    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set
+    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
     from sportreg.sportreg_addon.adapter import load_reference
     figures = {}
     for name, path in MOTIONS.items():
@@ -49,12 +47,7 @@ def main(argv=None):
             body = mpfb2_body(ref.skeleton, SHARED_DATA / "mpfb2")
         else:
             body = mannequin(ref.skeleton)
-        x = forward_kinematics(ref.skeleton, ref.postures).joint_xyz_m
-        centre = np.array([*x[..., :2].reshape(-1, 2).mean(axis=0), 0.5 * (x[..., 2].min() + x[..., 2].max())])
-        # A 30 cm bone across the view spans ~36 px at 320x240, as in the paper's set.
-        az = np.radians(args.azimuth_deg) - np.pi / 2
-        eye = centre + 3.7 * np.array([np.cos(az), np.sin(az), 0.1])
-        camera = look_at_camera(eye, centre, fov_x_deg=40.0, width_px=320, height_px=240)
+        camera = protocol_camera(ref.skeleton, ref.postures, azimuth_deg=args.azimuth_deg)
         ps = make_protocol_set(ref.skeleton, ref.postures, body, camera,
                                ProtocolParams(n_postures=args.postures, seed=args.seed))
         folder = Path(args.out) / name

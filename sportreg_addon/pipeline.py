@@ -117,7 +117,7 @@ def run_job(job, progress=None):
 
 
 def _run_stages(run):
-    job, out, result = run.job, run.out, run.result
+    job, result = run.job, run.result
     n_steps = 5 if job.masks_path else 3
     run.report("import reference", 0, n_steps)
     ref = run.timed("import reference", load_reference, job.reference_path, job.bvh_scale_m_per_unit)

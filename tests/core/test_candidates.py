@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from sportreg.core.body_model import mannequin
-from sportreg.core.bp import BodyTree, BPParams, run_bp
+from sportreg.core.bp import BPParams, run_bp
 from sportreg.core.camera import look_at_camera
 from sportreg.core.candidates import make_candidates, segment_ends
 from sportreg.core.joint_limits import cmu_default_limits

@@ -116,7 +116,6 @@ def test_transform_postures_moves_the_whole_body_rigidly():
 
 def test_resample_postures_keeps_samples_and_interpolates():
     from sportreg.core.skeleton import resample_postures
-    sk = random_skeleton(5, seed=41)
     q = Rotation.random(4 * 5, random_state=42).as_quat(scalar_first=True).reshape(4, 5, 4)
     ps = PostureSequence(np.arange(12.0).reshape(4, 3), q, fps=30.0)
     up = resample_postures(ps, 7)  # every other sample is an original frame
