@@ -82,7 +82,7 @@ class BPResult:
     rotations: list  # per node (P, 3, 3) particle world rotations
     positions: list  # per node (P, 3) particle joint positions, m
     weights: list  # per node (P,)
-    estimate: PostureSequence  # one frame: every node at its highest-weight particle
+    estimate: PostureSequence  # one frame: every node at its highest-weight particle, best iteration by d_S
     spread_deg: np.ndarray  # per node: weighted angular spread of its particles (how ambiguous it is)
     history: list = field(default_factory=list)  # per iteration: d_S of the estimate
 
@@ -274,8 +274,11 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                 est_r[d] = delta @ est_r[d]
             est_r[k], est_x[k] = rot[k][best], pos[k][best]
         history.append(float(_estimate_distance(tree, est_r, est_x, observed, camera, params)))
+        if history[-1] <= min(history):
+            best_r, best_x = est_r.copy(), est_x.copy()
     spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
-    estimate = tree.posture(est_r, est_x)
+    # The estimate is the iteration's whose silhouette fitted best (messages can trade fit for consistency).
+    estimate = tree.posture(best_r, best_x)
     return BPResult("ok", f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes", tree.nodes,
                     tree.parents, rot, pos, w, estimate, spread, history), tree
 
