@@ -1,0 +1,89 @@
+"""End-to-end benchmark, stages 2-4, on performer cases with known truth (CMU golf reference).
+
+Per case and overall: (a) mean |C - C_true| in reference frames; (b) recovered vs true performer posture,
+d_B mean and per bone; (c) correlation of the computed posture-error curve eps_t' with the true one;
+(d) share of frames whose chosen candidate is the one nearest the truth; the wall time of each stage.
+Targets: (a) <= 1.0, (b) <= 8 deg, (c) >= 0.9, (d) >= 0.9.
+"""
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
+
+CASES = ({"seed": 1, "yaw_deg": 15.0, "camera_azimuth_deg": 0.0},
+         {"seed": 2, "yaw_deg": 30.0, "camera_azimuth_deg": 40.0},
+         {"seed": 3, "yaw_deg": -20.0, "camera_azimuth_deg": 70.0})
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--video-frames", type=int, default=30)
+    p.add_argument("--cases", type=int, default=3)
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
+    load_sportreg()
+    import bpy
+    from sportreg.core.alignment import AlignmentParams, align_time
+    from sportreg.core.mpfb2_body import mpfb2_body
+    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
+    from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.registration import register
+    from sportreg.sportreg_addon.adapter import load_reference
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ref = load_reference(SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh")
+    sk, reference = ref.skeleton, ref.postures
+    body = mpfb2_body(sk, SHARED_DATA / "mpfb2", decimate_to_triangles=3500)
+    figures = {}
+    for spec in CASES[:args.cases]:
+        params = PerformerCaseParams(n_video_frames=args.video_frames, width_px=160, height_px=120,
+                                     translation_m=(0.2, 0.1, 0.0), **spec)
+        case = make_performer_case(sk, reference, params, body=body)
+        stage2 = align_time(sk, body, reference, case.silhouettes, case.camera,
+                            AlignmentParams(k=1.5, yaw_offsets_deg=(-30, -15, 0, 15, 30, 45)))
+        res = register(sk, body, reference, case.silhouettes, case.camera, stage2)
+        c_err = np.abs(res.correspondence - case.correspondence)
+        vs_truth = posture_error_deg(sk, case.performer, res.performer)
+        true_eps = case.true_error.mean_deg
+        corr = float(np.corrcoef(res.frame_error_deg, true_eps)[0, 1]) if np.std(true_eps) > 0 else float("nan")
+        nearest = [int(np.argmin([posture_error_deg(sk, case.performer.select([i]), c).mean_deg[0]
+                                  for c in cs.postures])) for i, cs in enumerate(res.candidates)]
+        name = f"seed{spec['seed']}_azimuth{int(spec['camera_azimuth_deg'])}"
+        figures[name] = {
+            "mean_abs_error_frames": float(c_err.mean()), "stage2_mean_abs_error_frames":
+                float(np.abs(stage2.correspondence - case.correspondence).mean()),
+            "recovered_posture_error_deg": float(np.mean(vs_truth.mean_deg)),
+            "recovered_per_bone_error_deg": {n: float(np.nanmean(vs_truth.per_bone_deg[:, j]))
+                                             for j, n in enumerate(sk.joint_names) if vs_truth.scored[j]},
+            "error_curve_correlation": corr,
+            "chosen_is_nearest_fraction": float(np.mean(np.array(nearest) == res.chosen)),
+            "stage2_s": stage2.timings_s["total"], "stage3_s": res.timings_s["stage3"],
+            "stage4_s": res.timings_s["stage4"]}
+        f = figures[name]
+        print(f"{name}: (a) |C - C_true| {f['mean_abs_error_frames']:.2f} frames (stage 2: "
+              f"{f['stage2_mean_abs_error_frames']:.2f}); (b) posture vs truth {f['recovered_posture_error_deg']:.1f} deg;"
+              f" (c) eps correlation {f['error_curve_correlation']:.2f}; (d) nearest chosen "
+              f"{100 * f['chosen_is_nearest_fraction']:.0f}%; stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
+              f"{f['stage4_s']:.1f} s")
+    keys = ("mean_abs_error_frames", "recovered_posture_error_deg", "error_curve_correlation",
+            "chosen_is_nearest_fraction")
+    figures["overall"] = {k: float(np.mean([v[k] for v in figures.values()])) for k in keys}
+    o = figures["overall"]
+    print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0); (b) {o['recovered_posture_error_deg']:.1f} "
+          f"deg (target <= 8); (c) {o['error_curve_correlation']:.2f} (target >= 0.9); (d) "
+          f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=2))
+    return figures
+
+
+if __name__ == "__main__":
+    main()
