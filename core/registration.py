@@ -27,6 +27,7 @@ class RegistrationParams:
     smoothness_per_deg: float = 0.05
     k: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
+    open_end: bool = False  # the video may end inside the reference motion (as stage 2)
 
 
 @dataclass
@@ -66,7 +67,8 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
             perf = PostureSequence(np.repeat(cand.root_translation_m, len(ts), axis=0),
                                    np.repeat(cand.local_rotations_wxyz, len(ts), axis=0), reference.fps)
             eps[i, ts, l] = posture_error_deg(skeleton, reference.select(ts), perf).mean_deg
-    dp = refinement_dp(eps, params.smoothness_per_deg, params.k, stage2_correspondence=c2, band_half_width=half)
+    dp = refinement_dp(eps, params.smoothness_per_deg, params.k, open_end=params.open_end, stage2_correspondence=c2,
+                       band_half_width=half)
     t4 = time.perf_counter()
     chosen = dp.candidate
     performer = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m

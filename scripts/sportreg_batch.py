@@ -33,6 +33,9 @@ def parse_args(argv):
     p.add_argument("--camera-distance-m", type=float, default=5.0, help="default camera distance, metres")
     p.add_argument("--image-size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"),
                    help="default camera image size, pixels")
+    p.add_argument("--stages", type=int, choices=(2, 4), default=4,
+                   help="with masks: stop after stage 2 (temporal correspondence) or run stages 3-4 too")
+    p.add_argument("--max-video-frames", type=int, default=None, help="use only the first N video frames")
     p.add_argument("--no-blend", action="store_true", help="do not write results.blend")
     return p.parse_args(argv)
 
@@ -53,6 +56,7 @@ def main(argv=None):
                                   height_px=args.image_size[1])
         job = RegistrationJob(args.reference, args.out, args.masks, args.camera, args.video, args.truth,
                               args.bvh_scale, cam, AlignmentParams(k=args.k, initial_yaw_deg=args.yaw_deg),
+                              last_stage=args.stages, max_video_frames=args.max_video_frames,
                               save_blend=not args.no_blend)
     except SportregError as exc:
         print(f"sportreg: error: {exc}", file=sys.stderr)

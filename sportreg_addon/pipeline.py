@@ -10,7 +10,7 @@ Every stage's results are written as soon as they exist, so a failure keeps them
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import bpy
@@ -24,6 +24,8 @@ from ..core.errors import ParameterError, SportregError
 from ..core.joint_limits import cmu_default_limits
 from ..core.overlay import contact_sheet, draw_skeleton
 from ..core.performer_case import load_truth
+from ..core.posture_error import posture_error_deg
+from ..core.registration import RegistrationParams, register
 from ..core.raster import rasterize_mask
 from ..core.silhouette import region_edges
 from ..core.skeleton import forward_kinematics
@@ -63,6 +65,9 @@ class RegistrationJob:
     bvh_scale_m_per_unit: float | None = None
     camera: DefaultCameraParams = field(default_factory=DefaultCameraParams)
     alignment: AlignmentParams = field(default_factory=AlignmentParams)
+    registration: RegistrationParams = field(default_factory=RegistrationParams)
+    last_stage: int = 4  # 2: stop after the temporal correspondence; 4: candidates and the refinement DP too
+    max_video_frames: int | None = None  # use only the first N frames of the masks (a quick preview)
     save_blend: bool = True
 
 
@@ -118,7 +123,7 @@ def run_job(job, progress=None):
 
 def _run_stages(run):
     job, result = run.job, run.result
-    n_steps = 5 if job.masks_path else 3
+    n_steps = (5 if job.last_stage < 4 else 6) if job.masks_path else 3
     run.report("import reference", 0, n_steps)
     ref = run.timed("import reference", load_reference, job.reference_path, job.bvh_scale_m_per_unit)
     fk = forward_kinematics(ref.skeleton, ref.postures)
@@ -142,7 +147,10 @@ def _run_stages(run):
             raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
                                  "for its body model.")
         run.report("stage 2: temporal correspondence", 2, n_steps)
-        alignment = _stage2(run, ref, camera)
+        alignment, masks = _stage2(run, ref, camera)
+        if job.last_stage >= 4:
+            run.report("stages 3-4: posture candidates and refinement", 3, n_steps)
+            _stages34(run, ref, camera, masks, alignment)
     if job.save_blend:
         run.report("results .blend", n_steps - 1, n_steps)
         run.timed("write .blend", _write_blend, run, ref, camera, alignment)
@@ -176,11 +184,17 @@ def _write_reference(run, ref, fk, camera):
 def _stage2(run, ref, camera):
     job = run.job
     masks = read_masks(job.masks_path)
+    if job.max_video_frames is not None:
+        masks = masks[:job.max_video_frames]
     if masks.shape[1:] != (camera.height_px, camera.width_px):
         raise ParameterError(f"{job.masks_path}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
                              f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
     body = mannequin(ref.skeleton)
-    res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, masks, camera, job.alignment,
+    params = job.alignment
+    if job.max_video_frames is not None and job.max_video_frames < len(read_masks(job.masks_path)):
+        params = replace(params, open_end=True)  # a cut video ends inside the reference motion
+    run.stage2_params = params
+    res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, masks, camera, params,
                     lambda stage, i, n: run.report(f"{stage} {i}/{n}", 2, 5))
     npz = run.out / "alignment.npz"
     np.savez_compressed(npz, correspondence=res.correspondence, yaw_deg=res.yaw_deg,
@@ -191,14 +205,52 @@ def _stage2(run, ref, camera):
            "timings_s": res.timings_s, "median_yaw_deg": float(np.median(res.yaw_deg))}
     if job.truth_dir:
         truth, _ = load_truth(job.truth_dir)
-        c_true = truth["correspondence"]
+        c_true = truth["correspondence"][:len(res.correspondence)]
         if len(c_true) == len(res.correspondence):
             err = np.abs(res.correspondence - c_true)
             fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
                        max_abs_correspondence_error_frames=int(err.max()))
     run.result.figures["stage2"] = fig
     _alignment_overlay(run, ref, body, camera, masks, res)
-    return res
+    return res, masks
+
+
+def _stages34(run, ref, camera, masks, alignment):
+    """Candidates per frame and the refinement DP; writes the per-frame, per-bone posture errors."""
+    job = run.job
+    body = mannequin(ref.skeleton)
+    reg_params = replace(job.registration, k=run.stage2_params.k, open_end=run.stage2_params.open_end)
+    res = run.timed("stages 3-4", register, ref.skeleton, body, ref.postures, masks, camera, alignment, reg_params,
+                    lambda stage, i, n: run.report(f"{stage} frame {i}/{n}", 3, 6))
+    npz = run.out / "registration.npz"
+    np.savez_compressed(npz, correspondence=res.correspondence, chosen_candidate=res.chosen,
+                        frame_error_deg=res.frame_error_deg, per_bone_error_deg=res.per_bone_error_deg,
+                        performer_root_translation_m=res.performer.root_translation_m,
+                        performer_local_rotations_wxyz=res.performer.local_rotations_wxyz,
+                        joint_names=np.array(ref.skeleton.joint_names))
+    run.result.outputs["registration_arrays"] = str(npz)
+    csv = run.out / "posture_error_per_bone.csv"
+    scored = [j for j in range(ref.skeleton.n_joints) if np.isfinite(res.per_bone_error_deg[:, j]).any()]
+    lines = ["video_frame,reference_frame,mean_deg," + ",".join(ref.skeleton.joint_names[j] + "_deg" for j in scored)]
+    for i in range(len(res.frame_error_deg)):
+        lines.append(f"{i},{res.correspondence[i]},{res.frame_error_deg[i]:.2f}," +
+                     ",".join(f"{res.per_bone_error_deg[i, j]:.2f}" for j in scored))
+    csv.write_text("\n".join(lines) + "\n")
+    run.result.outputs["posture_error_csv"] = str(csv)
+    fig = {"status": res.status, "mean_posture_error_deg": float(np.mean(res.frame_error_deg)),
+           "timings_s": res.timings_s,
+           "worst_bones_deg": dict(sorted(((ref.skeleton.joint_names[j], float(np.nanmean(res.per_bone_error_deg[:, j])))
+                                           for j in scored), key=lambda kv: -kv[1])[:5])}
+    if job.truth_dir:
+        truth, _ = load_truth(job.truth_dir)
+        n = len(res.correspondence)
+        c_true = truth["correspondence"][:n]
+        fig["mean_abs_correspondence_error_frames"] = float(np.abs(res.correspondence - c_true).mean())
+        true_perf = type(res.performer)(truth["performer_root_translation_m"][:n],
+                                        truth["performer_local_rotations_wxyz"][:n], ref.postures.fps)
+        fig["posture_vs_truth_deg"] = float(np.mean(posture_error_deg(ref.skeleton, true_perf, res.performer).mean_deg))
+    run.result.figures["stages34"] = fig
+    run.registration = res
 
 
 def _alignment_overlay(run, ref, body, camera, masks, res):
@@ -226,6 +278,11 @@ def _write_blend(run, ref, camera, alignment):
     if "LeftUpLeg" in ref.skeleton.joint_names:
         body_objects(mannequin(ref.skeleton), ref.skeleton, copy, name_prefix="reference_body")
     write_postures(copy, ref.skeleton, ref.postures)
+    performer = getattr(run, "registration", None)
+    if performer is not None:
+        perf_ob = armature_from_skeleton(ref.skeleton, name="sportreg_performer")
+        body_objects(mannequin(ref.skeleton), ref.skeleton, perf_ob, name_prefix="performer_body")
+        write_postures(perf_ob, ref.skeleton, performer.performer, frame_start=1)
     if alignment is not None:
         staged = armature_from_skeleton(ref.skeleton, name="sportreg_stage2")
         write_postures(staged, ref.skeleton, alignment.transformed_postures(ref.skeleton, ref.postures),

@@ -24,7 +24,7 @@ def test_main_job_on_the_sample(tmp_path):
     out = tmp_path / "out"
     res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
                "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"),
-               "--video", str(CASE / "video.mp4"), "--truth", str(CASE)], tmp_path)
+               "--video", str(CASE / "video.mp4"), "--truth", str(CASE), "--stages", "2"], tmp_path)
     assert res.returncode == 0, res.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "ok"
@@ -44,6 +44,22 @@ def test_main_job_on_the_sample(tmp_path):
     assert np.all(np.diff(aligned["correspondence"]) > 0)
     for name in ("results.blend", "reference_skeleton.png", "alignment_overlay.png"):
         assert (out / name).stat().st_size > 0
+
+
+def test_stages_3_and_4_on_the_first_sample_frames(tmp_path):
+    out = tmp_path / "out"
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
+               "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"), "--truth", str(CASE),
+               "--max-video-frames", "4"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    fig = json.loads((out / "summary.json").read_text())["figures"]
+    assert fig["stages34"]["status"] == "ok" and fig["stage2"]["n_video_frames"] == 4
+    assert fig["stages34"]["posture_vs_truth_deg"] < 15.0
+    reg = np.load(out / "registration.npz")
+    assert reg["per_bone_error_deg"].shape == (4, 31) and np.all(np.diff(reg["correspondence"]) > 0)
+    rows = (out / "posture_error_per_bone.csv").read_text().splitlines()
+    assert rows[0].startswith("video_frame,reference_frame,mean_deg,") and len(rows) == 5
+    assert (out / "results.blend").stat().st_size > 0
 
 
 def test_reference_only_job(tmp_path):
