@@ -17,9 +17,10 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
 * Messages m_ji(b_i) = sum_l w_{j\\i}^l psi(b_j^l, b_i), with w_{j\\i} j's belief weights
   divided by the message it got from i (Monte Carlo evaluation of eq. 8, as in PAMPAS).
 * Beliefs p(b_i | S') ~ phi(b_i) prod_j m_ji(b_i) (eq. 7) on resampled particles. Proposal:
-  orientations resampled from the belief and turned by Gaussian noise; positions from the
-  parent's prediction x_p + R_p o_c of a parent particle drawn by its weights (the root:
-  its own belief plus noise).
+  orientations resampled from the belief and turned by Gaussian noise; positions half at the
+  parent estimate's prediction x_p + R_p o_c, half from the node's own belief, plus noise of
+  ``position_noise_fraction`` sigma (0 by default: with noise, parts fitted the silhouette apart
+  from each other and the connected candidates lost that fit). The root: its belief plus noise.
 * A weak Gaussian prior (``prior_deg``) on each node's turn, relative to its parent, away from
   the initial posture: our addition; without it unobserved parts (feet seen end-on, twists,
   depth) drift with the proposal noise.
@@ -56,7 +57,8 @@ class BPParams:
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
     limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
     similarity_scale: float = 0.005
-    prior_deg: float = 25.0  # Gaussian prior on each node's turn from its initial pose relative to its parent
+    prior_deg: float = 25.0
+    position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart  # Gaussian prior on each node's turn from its initial pose relative to its parent
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
     seed: int = 0
@@ -85,6 +87,8 @@ class BPResult:
     estimate: PostureSequence  # one frame: every node at its highest-weight particle, best iteration by d_S
     spread_deg: np.ndarray  # per node: weighted angular spread of its particles (how ambiguous it is)
     history: list = field(default_factory=list)  # per iteration: d_S of the estimate
+    estimate_rotations: np.ndarray = None  # (K, 3, 3) node world rotations of ``estimate``
+    estimate_positions: np.ndarray = None  # (K, 3) node joint positions of ``estimate``, m
 
 
 class BodyTree:
@@ -206,7 +210,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                 half = n_p // 2
                 from_parent = est_x[p] + est_r[p] @ tree.offset[k]
                 new_x = np.concatenate([np.repeat(from_parent[None], half, axis=0), pos[k][pick[half:]]])
-                new_x = new_x + rng.normal(scale=0.5 * sigma, size=(n_p, 3))
+                new_x = new_x + rng.normal(scale=params.position_noise_fraction * sigma, size=(n_p, 3))
             # Keep the current estimate among the particles, so that an iteration cannot lose it.
             new_r[0], new_x[0] = est_r[k], est_x[k]
             rot[k], pos[k] = new_r, new_x
@@ -280,7 +284,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     # The estimate is the iteration's whose silhouette fitted best (messages can trade fit for consistency).
     estimate = tree.posture(best_r, best_x)
     return BPResult("ok", f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes", tree.nodes,
-                    tree.parents, rot, pos, w, estimate, spread, history), tree
+                    tree.parents, rot, pos, w, estimate, spread, history, best_r, best_x), tree
 
 
 def _psi(tree, limits, p, r_p, x_p, est_p, c, r_c, x_c, est_c, sigma, a):

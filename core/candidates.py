@@ -6,7 +6,9 @@ put on the viewing ray through the projection of the end that the node's BP esti
 at the segment's length from the joint: one of the ray's two intersections with that sphere.
 
 * First candidate: every segment takes the intersection whose depth order (far end nearer or
-  farther than the joint) is the one it has in the initial (reference) posture.
+  farther than the joint) is the one it has in the initial (reference) posture. The ray goes
+  through the projection of the segment end of BP's best-fitting estimate (the paper: the mean of
+  the samples' projections, which here lost much of the fit).
 * Flips: the other intersection for n segments, n = 1, 2, ..., descendants re-solved on their own
   rays, so every candidate has exactly the same joint projections and bone lengths. Segments are
   tried in order of the BP particles' weight on the flipped depth order. Candidates outside the
@@ -62,10 +64,7 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
     rot = np.array(est_r)
     joint = np.array(est_x)
     origin = camera.center_world_m
-    # Root: the BP estimate's image position at the initial posture's depth.
-    ray = joint[0] - origin
-    joint[0] = origin + ray / max(_depth(camera, joint[0]) - _depth(camera, origin), 1e-9) * \
-        (_depth(camera, tree.x0[0]) - _depth(camera, origin))
+    # The root stays where BP's estimate puts it (its depth too: moving it would rescale the whole body).
     for k in range(n):
         p = tree.parents[k]
         if p >= 0:
@@ -111,17 +110,13 @@ def _initial_signs(tree, camera, ends):
 def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_flips=2, distance_params=None):
     """The first candidate and up to ``n_candidates`` - 1 flipped ones (see the module docstring)."""
     ends = segment_ends(tree)
-    best = [int(np.argmax(w)) for w in bp.weights]
-    est_r = np.array([r[b] for r, b in zip(bp.rotations, best)])
-    est_x = np.array([x[b] for x, b in zip(bp.positions, best)])
-    # Each segment's far end goes where the particles project it on average (paper: "its projection
-    # matches the mean of its pose samples").
+    est_r, est_x = bp.estimate_rotations, bp.estimate_positions
+    # Each segment's far end goes where BP's best-fitting estimate projects it. The paper uses the mean of
+    # the pose samples' projections; measured here, that mean lost much of the estimate's silhouette fit.
     target_uv = np.zeros((len(tree.nodes), 2))
     for k, e in enumerate(ends):
         if e is not None:
-            far = np.einsum("pij,j->pi", bp.rotations[k], e) + bp.positions[k]
-            uv, _ = camera.project(far)
-            target_uv[k] = (bp.weights[k][:, None] * uv).sum(axis=0)
+            target_uv[k] = camera.project(est_x[k] + est_r[k] @ e)[0]
     base_signs = _initial_signs(tree, camera, ends)
     segs = tuple(k for k, e in enumerate(ends) if e is not None)
     prob = []
