@@ -39,8 +39,8 @@ import numpy as np
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
 from .raster import rasterize_mask
-from .rotations import matrix_to_quat, quat_normalize, quat_to_matrix, rotvec_to_quat
-from .silhouette import PartSampleScorer, SilhouetteDistanceParams
+from .rotations import matrix_to_quat, quat_to_matrix, rotvec_to_quat
+from .silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
 from .skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
 
 CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot",
@@ -107,6 +107,9 @@ class BodyTree:
         self.owner = owner
         self.parents = np.array([-1 if k == 0 else owner[skeleton.parent_indices[j]] for k, j in enumerate(self.nodes)])
         fk = forward_kinematics(skeleton, initial)
+        self._world0 = fk.rotation_matrices[0]
+        self._rest_local0 = quat_to_matrix(skeleton.rest_rotations_wxyz) @ quat_to_matrix(
+            initial.local_rotations_wxyz[0])  # rest @ initial local rotation, per joint
         self.r0 = fk.rotation_matrices[0, list(self.nodes)]
         self.x0 = fk.joint_xyz_m[0, list(self.nodes)]
         # Child joint offsets in the parent node's frame, and the constant rotation between them.
@@ -143,29 +146,35 @@ class BodyTree:
     def world_vertices(self, k, rotation, position):
         return self.meshes[k][0] @ rotation.T + position
 
+    def combined_mesh(self, nodes, rotations, positions, frame=None):
+        """One (vertices, triangles) mesh of ``nodes`` at their poses; vertices in world, or in the frame
+        ``frame`` = (R, x) when given."""
+        vs, ts, off = [], [], 0
+        for j in nodes:
+            v = self.world_vertices(j, rotations[j], positions[j])
+            if frame is not None:
+                v = (v - frame[1]) @ frame[0]
+            vs.append(v)
+            ts.append(self.meshes[j][1] + off)
+            off += len(v)
+        if not vs:
+            return np.zeros((0, 3)), np.zeros((0, 3), dtype=int)
+        return np.vstack(vs), np.vstack(ts)
+
     def posture(self, rotations, positions):
         """A one-frame PostureSequence with the nodes at (rotations (K,3,3), root position) and every other
         joint at its initial local rotation."""
         sk = self.skeleton
-        fk0 = forward_kinematics(sk, self.initial)
-        world = np.array(fk0.rotation_matrices[0])
-        local0 = quat_to_matrix(self.initial.local_rotations_wxyz[0])
-        rest = quat_to_matrix(sk.rest_rotations_wxyz)
+        world = np.array(self._world0)
         node_of = {j: k for k, j in enumerate(self.nodes)}
         for j in range(sk.n_joints):
             if j in node_of:
                 world[j] = rotations[node_of[j]]
             else:
                 p = sk.parent_indices[j]
-                world[j] = world[p] @ rest[j] @ local0[j]
+                world[j] = world[p] @ self._rest_local0[j]
         local = local_rotations_from_world(sk, world[None])
         return PostureSequence(positions[0][None], local, self.initial.fps, 0)
-
-
-def _mean_rotation(rotations, weights):
-    q = matrix_to_quat(rotations)
-    q = q * np.sign(q @ q[np.argmax(weights)])[:, None]
-    return quat_to_matrix(quat_normalize((weights[:, None] * q).sum(axis=0)))
 
 
 def _spread_deg(rotations, weights, mean):
@@ -218,23 +227,11 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             # to the node's), over the rest of the body at its estimates. A limb scored without its
             # children barely changes the silhouette error, so it would not move.
             subtree = [k] + tree.descendants[k]
-            sub_v, sub_t, off = [], [], 0
-            for j in subtree:
-                v = (tree.world_vertices(j, est_r[j], est_x[j]) - est_x[k]) @ est_r[k]
-                sub_v.append(v)
-                sub_t.append(tree.meshes[j][1] + off)
-                off += len(v)
-            rest = [j for j in range(n_nodes) if j not in subtree]
-            if off and len(np.vstack(sub_t)):
-                base_v, base_t, off = [], [], 0
-                for j in rest:
-                    v = tree.world_vertices(j, est_r[j], est_x[j])
-                    base_v.append(v)
-                    base_t.append(tree.meshes[j][1] + off)
-                    off += len(v)
-                base = (rasterize_mask(np.vstack(base_v), np.vstack(base_t), camera) if base_v
-                        else np.zeros_like(observed, dtype=bool))
-                d = scorer.rebased(base).distances(np.vstack(sub_v), np.vstack(sub_t), new_r, new_x)
+            sub_v, sub_t = tree.combined_mesh(subtree, est_r, est_x, frame=(est_r[k], est_x[k]))
+            if len(sub_t):
+                base_v, base_t = tree.combined_mesh([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
+                base = rasterize_mask(base_v, base_t, camera)
+                d = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x)
                 log_phi = -(d - d.min()) / params.similarity_scale
             else:
                 log_phi = np.zeros(n_p)
@@ -309,11 +306,5 @@ def _psi(tree, limits, p, r_p, x_p, est_p, c, r_c, x_c, est_c, sigma, a):
 
 
 def _estimate_distance(tree, est_r, est_x, observed, camera, params):
-    from .silhouette import silhouette_distance
-    vs, ts, off = [], [], 0
-    for k in range(len(tree.nodes)):
-        v = tree.world_vertices(k, est_r[k], est_x[k])
-        vs.append(v)
-        ts.append(tree.meshes[k][1] + off)
-        off += len(v)
-    return silhouette_distance(rasterize_mask(np.vstack(vs), np.vstack(ts), camera), observed, params.distance)
+    verts, tris = tree.combined_mesh(range(len(tree.nodes)), est_r, est_x)
+    return silhouette_distance(rasterize_mask(verts, tris, camera), observed, params.distance)

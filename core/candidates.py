@@ -25,6 +25,7 @@ import numpy as np
 from .raster import rasterize_mask
 from .rotations import min_rotation_matrix
 from .silhouette import silhouette_distance
+from .skeleton import forward_kinematics
 
 
 @dataclass
@@ -152,7 +153,6 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
             continue  # the flip breaks a joint limit the first candidate keeps
         postures.append(posture)
         flipped.append(combo)
-    from .skeleton import forward_kinematics
     kwargs = {} if distance_params is None else {"params": distance_params}
     dists = np.array([silhouette_distance(rasterize_mask(tree.body.posed_vertices(forward_kinematics(
         tree.skeleton, p), 0), tree.body.triangles, camera), observed, **kwargs) for p in postures])

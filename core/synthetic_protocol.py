@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import look_at_camera
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
 from .raster import rasterize_labels, rasterize_mask
@@ -115,7 +116,6 @@ def protocol_camera(skeleton, motion, width_px=320, height_px=240, azimuth_deg=3
     At 3.7 m with a 40 deg field of view, a 30 cm bone across the view spans ~36 px at 320x240, as in
     the paper's set.
     """
-    from .camera import look_at_camera
     x = forward_kinematics(skeleton, motion).joint_xyz_m
     centre = np.array([*x[..., :2].reshape(-1, 2).mean(axis=0), 0.5 * (x[..., 2].min() + x[..., 2].max())])
     az = np.radians(azimuth_deg) - np.pi / 2

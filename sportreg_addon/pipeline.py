@@ -184,14 +184,15 @@ def _write_reference(run, ref, fk, camera):
 def _stage2(run, ref, camera):
     job = run.job
     masks = read_masks(job.masks_path)
-    if job.max_video_frames is not None:
+    cut = job.max_video_frames is not None and job.max_video_frames < len(masks)
+    if cut:
         masks = masks[:job.max_video_frames]
     if masks.shape[1:] != (camera.height_px, camera.width_px):
         raise ParameterError(f"{job.masks_path}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
                              f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
     body = mannequin(ref.skeleton)
     params = job.alignment
-    if job.max_video_frames is not None and job.max_video_frames < len(read_masks(job.masks_path)):
+    if cut:
         params = replace(params, open_end=True)  # a cut video ends inside the reference motion
     run.stage2_params = params
     res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, masks, camera, params,
