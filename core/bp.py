@@ -58,7 +58,11 @@ class BPParams:
     limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
     similarity_scale: float = 0.005
     prior_deg: float = 25.0
-    position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart  # Gaussian prior on each node's turn from its initial pose relative to its parent
+    position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
+    # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
+    # axis across the segment and the ray, the segment itself): in-image swing is what the silhouette
+    # sees, twist it hardly sees (and a twist swings the children's directions).
+    segment_noise_factors: tuple = (1.0, 1.0, 1.0)
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
     seed: int = 0
@@ -134,6 +138,15 @@ class BodyTree:
             self.meshes.append((np.vstack(vs) if vs else np.zeros((0, 3)),
                                 np.vstack(ts) if ts else np.zeros((0, 3), dtype=int)))
         self.children = [np.nonzero(self.parents == k)[0] for k in range(len(self.nodes))]
+        # Unit segment direction in the node frame (its one BP child's joint, or a leaf's bone tail); None
+        # for nodes with several BP children.
+        self.segment_axis = []
+        for k in range(len(self.nodes)):
+            kids = self.children[k]
+            end = (self.offset[kids[0]] if len(kids) == 1 else
+                   skeleton.rest_tail_offsets_m[self.nodes[k]] if len(kids) == 0 else None)
+            ok = end is not None and np.linalg.norm(end) > 1e-9
+            self.segment_axis.append(end / np.linalg.norm(end) if ok else None)
         self.descendants = []
         for k in range(len(self.nodes)):
             out, stack = [], list(self.children[k])
@@ -183,8 +196,26 @@ def _spread_deg(rotations, weights, mean):
     return float(np.degrees(np.sqrt((weights * angle ** 2).sum())))
 
 
-def _random_turns(rng, n, sigma_rad):
-    return quat_to_matrix(rotvec_to_quat(rng.normal(scale=sigma_rad, size=(n, 3))))
+def _random_turns(rng, n, sigma_rad, axes=None, factors=(1.0, 1.0, 1.0)):
+    """n random turns: isotropic, or with std ``sigma_rad * factors`` about the three ``axes`` rows."""
+    coeff = rng.normal(scale=sigma_rad, size=(n, 3))
+    if axes is not None:
+        coeff = (coeff * np.asarray(factors)) @ axes
+    return quat_to_matrix(rotvec_to_quat(coeff))
+
+
+def _segment_axes(tree, k, est_r, est_x, camera_centre):
+    """(3, 3) rows: the viewing ray through node k's joint, across segment and ray, the segment; or None."""
+    if tree.segment_axis[k] is None:
+        return None
+    seg = est_r[k] @ tree.segment_axis[k]
+    ray = est_x[k] - camera_centre
+    ray /= np.linalg.norm(ray)
+    across = np.cross(seg, ray)
+    n = np.linalg.norm(across)
+    if n < 1e-6:  # segment along the ray
+        return None
+    return np.stack([ray, across / n, seg])
 
 
 def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=None):
@@ -208,7 +239,8 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
         for k in order:
             # Proposal.
             pick = rng.choice(n_p, size=n_p, p=w[k])
-            new_r = _random_turns(rng, n_p, turn) @ rot[k][pick]
+            axes = _segment_axes(tree, k, est_r, est_x, camera.center_world_m)
+            new_r = _random_turns(rng, n_p, turn, axes, params.segment_noise_factors) @ rot[k][pick]
             p = tree.parents[k]
             if p < 0:
                 new_x = pos[k][pick] + rng.normal(scale=params.schedule("root_position_noise_m", it), size=(n_p, 3))
@@ -236,17 +268,12 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             else:
                 log_phi = np.zeros(n_p)
             # Messages from the neighbours, evaluated at the new particles (psi as (P_k, P_j)).
-            neighbours = ([p] if p >= 0 else []) + list(tree.children[k])
             psis = {}
-            log_m = np.zeros(n_p)
-            for j in neighbours:
+            for j in ([p] if p >= 0 else []) + list(tree.children[k]):
                 if j == p:
                     psis[j] = _psi(tree, limits, j, rot[j], pos[j], est_r[j], k, new_r, new_x, None, sigma, a).T
                 else:
                     psis[j] = _psi(tree, limits, k, new_r, new_x, None, j, rot[j], pos[j], est_r[j], sigma, a)
-                wj = w[j] / np.maximum(msg.get((k, j), np.ones(n_p)), 1e-300)
-                msg[(j, k)] = psis[j] @ (wj / wj.sum())
-                log_m += np.log(np.maximum(msg[(j, k)], 1e-300))
             # A weak prior towards the initial (reference) joint angles: parts the silhouette does not
             # constrain (small feet, twists, depth) otherwise drift with the proposal noise.
             parent_r = est_r[p] if p >= 0 else np.eye(3)
@@ -255,13 +282,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             rel0 = parent_r0.T @ tree.r0[k]
             turn_rad = np.arccos(np.clip((np.einsum("ij,pij->p", rel0, rel) - 1) / 2, -1, 1))
             log_prior = -0.5 * (turn_rad / np.radians(params.prior_deg)) ** 2
-            logw = log_phi + log_m + log_prior
-            wk = np.exp(logw - logw.max())
-            w[k] = wk / wk.sum()
-            # Messages from k back to its neighbours at their particles, for their exclusion weights.
-            for j in neighbours:
-                wk_excl = w[k] / np.maximum(msg[(j, k)], 1e-300)
-                msg[(k, j)] = (wk_excl / wk_excl.sum()) @ psis[j]
+            w[k] = sum_product_update(k, log_phi + log_prior, psis, w, msg)
             # The other nodes see this node at its best particle: a weighted mean of a cloud spread in
             # depth (the silhouette does not tell depth) would render foreshortened.
             best = int(np.argmax(w[k]))
@@ -282,6 +303,44 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     estimate = tree.posture(best_r, best_x)
     return BPResult("ok", f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes", tree.nodes,
                     tree.parents, rot, pos, w, estimate, spread, history, best_r, best_x), tree
+
+
+def sum_product_update(k, log_local, psis, beliefs, messages):
+    """One sum-product update of node k over its current states (eq. 7-8); returns k's new belief.
+
+    ``log_local`` (n_k,): log phi (and prior) at k's states; ``psis`` {j: (n_k, n_j)} the pairwise
+    potentials to each neighbour j; ``beliefs`` {j: (n_j,)} normalised beliefs; ``messages`` {(j, k):
+    message j -> k at k's states}, updated in place. The message j -> k is psi applied to j's belief
+    without the message k last sent to j (the one j's belief holds), as PAMPAS does with particles.
+    """
+    log_m = np.zeros(len(log_local))
+    for j, psi in psis.items():
+        cavity = beliefs[j] / np.maximum(messages.get((k, j), 1.0), 1e-300)
+        messages[(j, k)] = psi @ (cavity / cavity.sum())
+        log_m += np.log(np.maximum(messages[(j, k)], 1e-300))
+    logw = log_local + log_m
+    wk = np.exp(logw - logw.max())
+    return wk / wk.sum()
+
+
+def tree_sum_product(parents, log_unary, pairwise, n_sweeps):
+    """Sum-product on a tree with discrete states, with run_bp's schedule (parents first, each sweep).
+
+    ``parents`` (K,) with -1 for the root (parents before children); ``log_unary`` list of (n_k,);
+    ``pairwise[c]`` (n_parent, n_c) for every non-root node c. Returns the list of beliefs (marginals on
+    a tree once information has crossed it: ``n_sweeps`` > depth).
+    """
+    n = len(parents)
+    children = [[c for c in range(n) if parents[c] == k] for k in range(n)]
+    beliefs = [np.full(len(u), 1.0 / len(u)) for u in log_unary]
+    messages = {}
+    for _ in range(n_sweeps):
+        for k in range(n):
+            psis = {c: pairwise[c] for c in children[k]}
+            if parents[k] >= 0:
+                psis[parents[k]] = pairwise[k].T
+            beliefs[k] = sum_product_update(k, np.asarray(log_unary[k], dtype=float), psis, beliefs, messages)
+    return beliefs
 
 
 def _psi(tree, limits, p, r_p, x_p, est_p, c, r_c, x_c, est_c, sigma, a):

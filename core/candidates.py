@@ -99,7 +99,10 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
     return rot, joint, flippable
 
 
-def _initial_signs(tree, camera, ends):
+def depth_signs(tree, camera, ends=None):
+    """Per BP node: +1 when its segment's far end is farther from the camera than its joint in the tree's
+    initial posture, -1 when nearer, 0 for nodes without a segment."""
+    ends = segment_ends(tree) if ends is None else ends
     signs = np.zeros(len(tree.nodes), dtype=int)
     for k, e in enumerate(ends):
         if e is not None:
@@ -118,7 +121,7 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
     for k, e in enumerate(ends):
         if e is not None:
             target_uv[k] = camera.project(est_x[k] + est_r[k] @ e)[0]
-    base_signs = _initial_signs(tree, camera, ends)
+    base_signs = depth_signs(tree, camera, ends)
     segs = tuple(k for k, e in enumerate(ends) if e is not None)
     prob = []
     for k in segs:

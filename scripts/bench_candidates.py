@@ -1,10 +1,18 @@
 """Benchmark stage 3 on the paper's synthetic protocol: best-candidate and first-candidate posture error.
 
 For the CMU golf swing and the CMU baseball pitch: ``--postures`` postures at regular intervals,
-silhouettes of the MPFB2 solver body at 160x120, initial posture = truth with every moving joint angle
-changed by U[-20, 20] deg; BP + depth-flip candidates; d_B of the best and the first candidate against the
-truth (mean, std, min, max), how often the best is a flipped one, time per frame (median).
-Paper: mean 7 deg, std 2.6, range 2-15. Targets here: mean <= 5 deg, max <= 12 deg, <= 2 s per frame.
+silhouettes of the MPFB2 solver body, initial posture = truth with every moving joint angle changed by
+U[-20, 20] deg; BP + depth-flip candidates; d_B of the best and the first candidate against the truth
+(mean, std, min, max), how often the best is a flipped one, time per frame (median), per image size.
+At 320x240 a 30 cm bone across the view spans ~36 px, the paper's scale; 160x120 is half of it.
+
+Baseline in the same run, the *projection floor*: candidates assembled by ``candidates.assemble`` from
+the true joint projections plus Gaussian noise of ``--floor-noise-px`` px per axis, with the true depth
+order of every segment (an oracle for everything but 2D precision). It is what d_B costs when the
+joint projections are off by that much, whatever finds them. Also printed: BP's own 2D error, the
+median distance in px between the segment ends of the best candidate and of the truth.
+Paper: mean 7 deg, std 2.6, range 2-15. Targets here: mean <= 5 deg, max <= 12 deg, <= 2 s per frame
+at 160x120.
 """
 
 import argparse
@@ -30,62 +38,104 @@ def stats(values):
             "max_deg": float(v.max())}
 
 
+def run_size(name, ref, body, limits, size, args):
+    from sportreg.core.bp import BPParams, BodyTree, run_bp
+    from sportreg.core.candidates import assemble, depth_signs, make_candidates, segment_ends
+    from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
+    sk = ref.skeleton
+    camera = protocol_camera(sk, ref.postures, *size)
+    ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
+    rng = np.random.default_rng(args.seed)
+    best, first, init_err, flipped, seconds, floor, uv_err, per_bone = [], [], [], [], [], [], [], []
+    for i in range(len(ps.frames)):
+        truth, initial = ps.truth.select([i]), ps.initial.select([i])
+        t0 = time.perf_counter()
+        bp, tree = run_bp(sk, body, initial, ps.masks[i], camera, BPParams(seed=args.seed + i), limits)
+        cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
+        seconds.append(time.perf_counter() - t0)
+        errs = [posture_error_deg(sk, truth, c) for c in cs.postures]
+        k = int(np.argmin([e.mean_deg[0] for e in errs]))
+        best.append(errs[k].mean_deg[0])
+        per_bone.append(errs[k].per_bone_deg[0])
+        first.append(errs[0].mean_deg[0])
+        flipped.append(bool(cs.flipped[k]))
+        init_err.append(posture_error_deg(sk, truth, initial).mean_deg[0])
+        # The projection floor and BP's 2D error, against the truth's own tree.
+        true_tree = BodyTree(sk, body, truth)
+        ends = segment_ends(true_tree)
+        seg = [k for k, e in enumerate(ends) if e is not None]
+        true_uv = np.zeros((len(ends), 2))
+        for s in seg:
+            true_uv[s] = camera.project(true_tree.x0[s] + true_tree.r0[s] @ ends[s])[0]
+        noisy = true_uv + rng.normal(scale=args.floor_noise_px, size=true_uv.shape)
+        r, x, _ = assemble(true_tree, true_tree.r0, true_tree.x0, camera, depth_signs(true_tree, camera, ends), noisy)
+        floor.append(posture_error_deg(sk, truth, true_tree.posture(r, x)).mean_deg[0])
+        cand_tree = BodyTree(sk, body, cs.postures[k])
+        cand_uv = np.array([camera.project(cand_tree.x0[s] + cand_tree.r0[s] @ ends[s])[0] for s in seg])
+        uv_err.append(float(np.median(np.linalg.norm(cand_uv - true_uv[seg], axis=1))))
+    per_bone = np.array(per_bone)
+    scored = ~np.isnan(per_bone).all(axis=0)
+    bones = np.full(per_bone.shape[1], np.nan)
+    bones[scored] = np.nanmean(per_bone[:, scored], axis=0)
+    worst = np.argsort(-np.where(scored, bones, -1))[:6]
+    f = {"n_images": len(best), "best_candidate": stats(best), "first_candidate": stats(first),
+         "initial_posture": stats(init_err), "projection_floor": stats(floor),
+         "floor_noise_px": args.floor_noise_px, "best_is_flipped_fraction": float(np.mean(flipped)),
+         "segment_end_error_px_median": float(np.median(uv_err)), "per_frame_s": float(np.median(seconds)),
+         "best_candidate_per_bone_mean_deg": {sk.joint_names[j]: float(bones[j]) for j in np.nonzero(scored)[0]}}
+    print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
+          f"first candidate {f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best "
+          f"candidate {f['best_candidate']['mean_deg']:.1f} +- {f['best_candidate']['std_deg']:.1f} (range "
+          f"{f['best_candidate']['min_deg']:.1f}-{f['best_candidate']['max_deg']:.1f}); best is flipped in "
+          f"{100 * f['best_is_flipped_fraction']:.0f}%; segment ends off by {f['segment_end_error_px_median']:.1f} px "
+          f"(median); projection floor at {args.floor_noise_px:g} px noise {f['projection_floor']['mean_deg']:.1f} deg "
+          f"(ratio best/floor {f['best_candidate']['mean_deg'] / f['projection_floor']['mean_deg']:.2f}); "
+          f"{f['per_frame_s']:.2f} s per frame", flush=True)
+    print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
+    return f
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--postures", type=int, default=110)
     p.add_argument("--candidates", type=int, default=16)
+    p.add_argument("--sizes", default="160x120,320x240", help="image sizes, comma-separated WxH")
+    p.add_argument("--motions", default="golf,baseball")
+    p.add_argument("--floor-noise-px", type=float, default=0.5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.bp import BPParams, run_bp
-    from sportreg.core.candidates import make_candidates
     from sportreg.core.joint_limits import cmu_default_limits
     from sportreg.core.mpfb2_body import mpfb2_body
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
     from sportreg.sportreg_addon.adapter import load_reference
     figures = {}
-    for name, path in MOTIONS.items():
+    motions = args.motions.split(",")
+    for name in motions:
         bpy.ops.wm.read_factory_settings(use_empty=True)
-        ref = load_reference(path)
+        ref = load_reference(MOTIONS[name])
         body = mpfb2_body(ref.skeleton, SHARED_DATA / "mpfb2", decimate_to_triangles=3500)
         limits = cmu_default_limits(ref.skeleton)
-        camera = protocol_camera(ref.skeleton, ref.postures, 160, 120)
-        ps = make_protocol_set(ref.skeleton, ref.postures, body, camera,
-                               ProtocolParams(n_postures=args.postures, seed=args.seed))
-        best, first, init_err, flipped, seconds = [], [], [], [], []
-        for i in range(len(ps.frames)):
-            truth, initial = ps.truth.select([i]), ps.initial.select([i])
-            t0 = time.perf_counter()
-            bp, tree = run_bp(ref.skeleton, body, initial, ps.masks[i], camera, BPParams(seed=args.seed + i),
-                              limits)
-            cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
-            seconds.append(time.perf_counter() - t0)
-            errs = [posture_error_deg(ref.skeleton, truth, c).mean_deg[0] for c in cs.postures]
-            k = int(np.argmin(errs))
-            best.append(errs[k])
-            first.append(errs[0])
-            flipped.append(bool(cs.flipped[k]))
-            init_err.append(posture_error_deg(ref.skeleton, truth, initial).mean_deg[0])
-        figures[name] = {"n_images": len(best), "best_candidate": stats(best), "first_candidate": stats(first),
-                         "initial_posture": stats(init_err), "best_is_flipped_fraction": float(np.mean(flipped)),
-                         "per_frame_s": float(np.median(seconds))}
-        f = figures[name]
-        print(f"{name}: {len(best)} images; initial error {f['initial_posture']['mean_deg']:.1f} deg; first candidate "
-              f"{f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best candidate "
-              f"{f['best_candidate']['mean_deg']:.1f} +- {f['best_candidate']['std_deg']:.1f} (range "
-              f"{f['best_candidate']['min_deg']:.1f}-{f['best_candidate']['max_deg']:.1f}); best is flipped in "
-              f"{100 * f['best_is_flipped_fraction']:.0f}%; {f['per_frame_s']:.2f} s per frame")
-    figures["overall"] = {
-        "best_candidate_mean_deg": float(np.mean([figures[m]["best_candidate"]["mean_deg"] for m in MOTIONS])),
-        "best_candidate_max_deg": float(max(figures[m]["best_candidate"]["max_deg"] for m in MOTIONS)),
-        "per_frame_s": float(np.median([figures[m]["per_frame_s"] for m in MOTIONS]))}
-    o = figures["overall"]
-    print(f"overall: best candidate mean {o['best_candidate_mean_deg']:.1f} deg (target <= 5), max "
-          f"{o['best_candidate_max_deg']:.1f} (target <= 12); {o['per_frame_s']:.2f} s per frame (target <= 2)")
+        for size in sizes:
+            figures[f"{name}_{size[0]}x{size[1]}"] = run_size(name, ref, body, limits, size, args)
+    overall = {}
+    for size in sizes:
+        keys = [f"{m}_{size[0]}x{size[1]}" for m in motions]
+        tag = f"{size[0]}x{size[1]}"
+        overall[tag] = {
+            "best_candidate_mean_deg": float(np.mean([figures[k]["best_candidate"]["mean_deg"] for k in keys])),
+            "best_candidate_max_deg": float(max(figures[k]["best_candidate"]["max_deg"] for k in keys)),
+            "projection_floor_mean_deg": float(np.mean([figures[k]["projection_floor"]["mean_deg"] for k in keys])),
+            "per_frame_s": float(np.median([figures[k]["per_frame_s"] for k in keys]))}
+        o = overall[tag]
+        print(f"overall {tag}: best candidate mean {o['best_candidate_mean_deg']:.1f} deg (target <= 5), max "
+              f"{o['best_candidate_max_deg']:.1f} (target <= 12), projection floor {o['projection_floor_mean_deg']:.1f}; "
+              f"{o['per_frame_s']:.2f} s per frame (target <= 2 at 160x120)")
+    figures["overall"] = overall
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
     return figures
