@@ -1,10 +1,47 @@
-"""Operators: each one a thin call into the adapter / pipeline; domain errors become reports."""
+"""Operators: each one a thin call into the adapter, the pipeline (in a background process) or the
+results module; domain errors become reports, and ``poll_message_set`` says why one is greyed out."""
+
+import json
+import logging
+from pathlib import Path
 
 import bpy
+import numpy as np
 
-from ..core.errors import SportregError
-from .adapter import load_reference
+from ..core.camera import load_camera_json, look_at_camera
+from ..core.errors import InputFileError, SportregError
+from ..core.video_io import read_masks
+from . import ui_results
+from .adapter import camera_from_blender, camera_to_blender, export_reference, load_reference
+from .background_job import BackgroundJob
 
+log = logging.getLogger(__name__)
+PACKAGE = __package__.rpartition(".")[0]  # "sportreg" in development, "bl_ext.<repo>.sportreg" installed
+STAGE_LABELS = {1: "reference and camera", 2: "up to stage 2 (timing)", 4: "all stages"}
+_running = {"job": None}  # the one background job of this Blender session
+
+
+def _path(p):
+    return bpy.path.abspath(p) if p else ""
+
+
+def _props(context):
+    return context.scene.sportreg
+
+
+def _need(cls, ok, message):
+    """Poll helper: ``ok``, and when it is not, the message that explains the greyed-out button."""
+    if not ok:
+        cls.poll_message_set(message)
+    return bool(ok)
+
+
+def _fail(op, exc):
+    op.report({"ERROR"}, str(exc))
+    return {"CANCELLED"}
+
+
+# --- Set up -------------------------------------------------------------------------------------
 
 class SPORTREG_OT_import_reference(bpy.types.Operator):
     """Import the expert's reference motion and check it (units, frame rate, hierarchy)"""
@@ -15,22 +52,543 @@ class SPORTREG_OT_import_reference(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        props = context.scene.sportreg
-        if not props.reference_path:
-            cls.poll_message_set("Choose a reference motion file first")
-            return False
-        return True
+        return _need(cls, _props(context).reference_path,
+                     "Choose a reference motion file first")
 
     def execute(self, context):
-        props = context.scene.sportreg
+        props = _props(context)
         scale = props.bvh_scale_m_per_unit or None
         try:
-            ref = load_reference(bpy.path.abspath(props.reference_path), scale)
+            ref = load_reference(_path(props.reference_path), scale)
         except SportregError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+            return _fail(self, exc)
         props.reference_armature = ref.armature
         props.reference_summary = (f"{ref.postures.n_frames} frames, {ref.skeleton.n_joints} joints, "
                                    f"{ref.postures.fps:g} fps, {ref.scale_m_per_unit:g} m/unit")
         self.report({"INFO"}, f"Reference: {props.reference_summary}")
         return {"FINISHED"}
+
+
+def _scene_fps(fps):
+    """(fps, fps_base) with fps / fps_base = ``fps`` frames per second (29.97: 30 and 1.001)."""
+    nominal = max(1, int(round(fps)))
+    base = nominal / fps
+    return nominal, (1.001 if abs(base - 1.001) < 1e-4 else 1.0 if abs(base - 1.0) < 1e-6 else base)
+
+
+def _ensure_camera(context):
+    props = _props(context)
+    cam_ob = props.camera_object
+    if cam_ob is None:
+        cam_ob = bpy.data.objects.new("sportreg_camera", bpy.data.cameras.new("sportreg_camera"))
+        context.scene.collection.objects.link(cam_ob)
+        props.camera_object = cam_ob
+    context.scene.camera = cam_ob
+    return cam_ob
+
+
+class SPORTREG_OT_load_video(bpy.types.Operator):
+    """Load the performer's video as the camera background; the scene's frame rate and range follow it"""
+
+    bl_idname = "sportreg.load_video"
+    bl_label = "Load Video"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _need(cls, _props(context).video_path,
+                     "Choose the performer's video file first")
+
+    def execute(self, context):
+        props, scene = _props(context), context.scene
+        path = Path(_path(props.video_path))
+        if not path.is_file():
+            return _fail(self, InputFileError(path, "video file not found."))
+        try:
+            clip = bpy.data.movieclips.load(str(path), check_existing=True)
+        except RuntimeError as exc:
+            return _fail(self, InputFileError(path, f"Blender cannot open it as a video ({exc})."))
+        if clip.frame_duration < 1 or clip.fps <= 0:
+            return _fail(self, InputFileError(path, "Blender reads no frames or no frame rate from it."))
+        scene.render.fps, scene.render.fps_base = _scene_fps(clip.fps)
+        scene.frame_start = ui_results.FIRST_FRAME
+        scene.frame_end = ui_results.FIRST_FRAME + clip.frame_duration - 1
+        if props.camera_object is None:  # a camera from a file sets the resolution; otherwise the video does
+            scene.render.resolution_x, scene.render.resolution_y = clip.size
+            scene.render.resolution_percentage = 100
+        cam = _ensure_camera(context).data
+        cam.show_background_images = True
+        bg = next((b for b in cam.background_images if b.source == "MOVIE_CLIP"), None) or cam.background_images.new()
+        bg.source = "MOVIE_CLIP"
+        bg.clip = clip
+        props.video_summary = f"{clip.frame_duration} frames, {clip.fps:.3f} fps, {clip.size[0]}x{clip.size[1]} px"
+        self.report({"INFO"}, f"Video: {props.video_summary}")
+        return {"FINISHED"}
+
+
+class SPORTREG_OT_load_camera(bpy.types.Operator):
+    """Set the camera (created if none is picked) and the scene resolution from the JSON camera file"""
+
+    bl_idname = "sportreg.load_camera"
+    bl_label = "Camera from File"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _need(cls, _props(context).camera_path,
+                     "Choose a camera file (JSON, or a performer case's case.json) first")
+
+    def execute(self, context):
+        try:
+            camera = load_camera_json(_path(_props(context).camera_path))
+            cam_ob = _ensure_camera(context)
+            camera_to_blender(camera, cam_ob, context.scene)
+        except SportregError as exc:
+            return _fail(self, exc)
+        self.report({"INFO"}, f"Camera '{cam_ob.name}': {camera.width_px}x{camera.height_px} px, "
+                              f"f = {camera.fx_px:.1f} px")
+        return {"FINISHED"}
+
+
+class SPORTREG_OT_create_camera(bpy.types.Operator):
+    """Create a camera 5 m in front of the reference armature (its -Y side), looking at it"""
+
+    bl_idname = "sportreg.create_camera"
+    bl_label = "Create Camera"
+    bl_options = {"REGISTER", "UNDO"}
+
+    distance_m: bpy.props.FloatProperty(name="Distance", default=5.0, min=0.5, unit="LENGTH",
+                                        description="Distance in metres from the reference to the camera")
+    fov_x_deg: bpy.props.FloatProperty(name="Field of View", default=45.0, min=5.0, max=150.0,
+                                       description="Horizontal field of view in degrees")
+
+    @classmethod
+    def poll(cls, context):
+        return _need(cls, _props(context).reference_armature is not None,
+                     "Import or pick the reference armature first: the camera is aimed at it")
+
+    def execute(self, context):
+        props, scene = _props(context), context.scene
+        arm = props.reference_armature
+        heads = np.array([arm.matrix_world @ pb.head for pb in arm.pose.bones])
+        centre = heads.mean(axis=0)
+        eye = centre + np.array([0.0, -self.distance_m, 0.0])
+        width = scene.render.resolution_x * scene.render.resolution_percentage // 100
+        height = scene.render.resolution_y * scene.render.resolution_percentage // 100
+        try:
+            camera = look_at_camera(eye, centre, fov_x_deg=self.fov_x_deg, width_px=width, height_px=height)
+            props.camera_object = None
+            camera_to_blender(camera, _ensure_camera(context), scene)
+        except SportregError as exc:
+            return _fail(self, exc)
+        props.camera_source = "OBJECT"
+        return {"FINISHED"}
+
+
+class SPORTREG_OT_preview_mask(bpy.types.Operator):
+    """Show the current frame's performer mask (from the masks file) over the camera view"""
+
+    bl_idname = "sportreg.preview_mask"
+    bl_label = "Preview Mask"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        props = _props(context)
+        if not props.masks_path:
+            cls.poll_message_set("Choose the masks (.npz or a folder of PNGs) first")
+            return False
+        if props.camera_object is None:
+            cls.poll_message_set("Load or pick the camera first: the mask is shown in its view")
+            return False
+        return True
+
+    def execute(self, context):
+        props, scene = _props(context), context.scene
+        try:
+            masks = read_masks(_path(props.masks_path))
+        except SportregError as exc:
+            return _fail(self, exc)
+        i = int(np.clip(scene.frame_current - ui_results.FIRST_FRAME, 0, len(masks) - 1))
+        mask = masks[i]
+        h, w = mask.shape
+        img = bpy.data.images.get("sportreg_mask_preview")
+        if img is not None and tuple(img.size) != (w, h):
+            bpy.data.images.remove(img)
+            img = None
+        if img is None:
+            img = bpy.data.images.new("sportreg_mask_preview", w, h, alpha=True)
+        rgba = np.zeros((h, w, 4), np.float32)
+        rgba[mask] = (1.0, 0.2, 0.8, 0.6)
+        img.pixels.foreach_set(rgba[::-1].ravel())  # Blender images are bottom row first
+        img.update()
+        cam = props.camera_object.data
+        cam.show_background_images = True
+        bg = next((b for b in cam.background_images if b.source == "IMAGE" and b.image == img), None)
+        if bg is None:
+            bg = cam.background_images.new()
+            bg.source, bg.image = "IMAGE", img
+        bg.display_depth = "FRONT"
+        bg.alpha = 0.6
+        self.report({"INFO"}, f"Mask of video frame {i}: {int(mask.sum())} px of {mask.size}")
+        return {"FINISHED"}
+
+
+class SPORTREG_OT_segment_video(bpy.types.Operator):
+    """Segment the performer in the video (the masks for stages 2-4)"""
+
+    bl_idname = "sportreg.segment_video"
+    bl_label = "Segment Video"
+
+    @classmethod
+    def poll(cls, context):
+        cls.poll_message_set("Segmentation of raw video is not available yet: give the performer's masks "
+                             "(.npz or a folder of PNGs)")
+        return False
+
+    def execute(self, context):
+        return {"CANCELLED"}
+
+
+# --- Run ----------------------------------------------------------------------------------------
+
+def _output_dir(props):
+    out = _path(props.output_dir)
+    if not out or out.startswith("//"):  # an unsaved file: "//" cannot be resolved
+        out = str(Path(bpy.app.tempdir or "/tmp") / "sportreg_results")
+    return out
+
+
+def job_settings(context, last_stage):
+    """The flat settings of a background job (see background_job.job_from_settings) from the panel."""
+    props, scene = _props(context), context.scene
+    out = Path(_output_dir(props))
+    reference = _path(props.reference_path)
+    if not reference:
+        arm = props.reference_armature
+        if arm is None:
+            raise InputFileError("reference", "choose a reference file or pick the reference armature.")
+        out.mkdir(parents=True, exist_ok=True)
+        reference = str(out / "reference_armature.blend")
+        ids = {arm, arm.data} | ({arm.animation_data.action} if arm.animation_data and arm.animation_data.action
+                                 else set())
+        bpy.data.libraries.write(reference, ids, fake_user=True)
+    camera = None
+    if last_stage >= 2 or props.camera_object is not None or props.camera_path:
+        if props.camera_source == "FILE" and props.camera_path:
+            camera = _path(props.camera_path)
+        elif props.camera_object is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            camera = str(out / "camera.json")
+            Path(camera).write_text(json.dumps(camera_from_blender(props.camera_object, scene).to_dict(), indent=2))
+    return {"reference_path": reference, "output_dir": str(out), "masks_path": _path(props.masks_path) or None,
+            "camera_path": camera, "video_path": _path(props.video_path) or None,
+            "truth_dir": _path(props.truth_dir) or None, "bvh_scale_m_per_unit": props.bvh_scale_m_per_unit or None,
+            "k": props.window_factor_k, "initial_yaw_deg": props.initial_yaw_deg, "last_stage": last_stage,
+            "max_video_frames": props.max_video_frames or None, "n_candidates": props.n_candidates,
+            "smoothness_per_deg": props.smoothness_per_deg, "save_blend": props.save_blend}
+
+
+class _RunStages:
+    """Start the pipeline in a background process; modal (timer, Esc cancels) when invoked from the UI,
+    blocking until the end when executed from a script."""
+
+    bl_options = {"REGISTER"}
+    last_stage = 4
+
+    @classmethod
+    def poll(cls, context):
+        props = _props(context)
+        if _running["job"] is not None:
+            cls.poll_message_set("A registration job is running: wait for it or cancel it (Esc)")
+            return False
+        if not props.reference_path and props.reference_armature is None:
+            cls.poll_message_set("Choose the reference motion (file or armature) first")
+            return False
+        if cls.last_stage >= 2 and not props.masks_path:
+            cls.poll_message_set("Stages 2-4 need the performer's masks: choose the masks file first")
+            return False
+        if cls.last_stage >= 2 and not (props.camera_path and props.camera_source == "FILE") \
+                and props.camera_object is None:
+            cls.poll_message_set("Stages 2-4 need the video's camera: choose a camera file or pick a camera")
+            return False
+        return True
+
+    def _start(self, context):
+        props = _props(context)
+        job = BackgroundJob(job_settings(context, self.last_stage), PACKAGE).start()
+        _running["job"] = job
+        props.job_running = True
+        props.job_progress = 0.0
+        props.job_status = f"Running {STAGE_LABELS[self.last_stage]}..."
+        return job
+
+    def _show_progress(self, context, stage, i, n):
+        props = _props(context)
+        props.job_progress = i / max(n, 1)
+        props.job_status = f"{i}/{n} {stage}"
+        context.window_manager.progress_update(props.job_progress * 100)
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"sportreg: {props.job_status} (Esc cancels)")
+
+    def _finish(self, context, state):
+        props = _props(context)
+        job = _running["job"]
+        _running["job"] = None
+        props.job_running = False
+        context.window_manager.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        message = job.message()
+        if state == "cancelled":
+            props.job_status = "Cancelled"
+            self.report({"WARNING"}, "sportreg: the run was cancelled; outputs of finished stages stay")
+            return {"CANCELLED"}
+        if state != "ok":
+            props.job_status = f"Failed: {message}"
+            self.report({"ERROR"}, f"sportreg: {message} (log: {job.out / 'job.log'})")
+            return {"CANCELLED"}
+        props.job_progress = 1.0
+        props.job_status = f"Done: {message}"
+        if (job.out / "registration.npz").is_file() and self.last_stage >= 4:
+            props.results_dir = str(job.out)
+            try:
+                _load_results_into(context)
+            except SportregError as exc:
+                return _fail(self, exc)
+        self.report({"INFO"}, f"sportreg: {message}")
+        return {"FINISHED"}
+
+    def execute(self, context):
+        try:
+            job = self._start(context)
+        except SportregError as exc:
+            return _fail(self, exc)
+        context.window_manager.progress_begin(0, 100)
+        state = job.wait(on_progress=lambda stage, i, n: self._show_progress(context, stage, i, n))
+        return self._finish(context, state)
+
+    def invoke(self, context, event):
+        try:
+            self._start(context)
+        except SportregError as exc:
+            return _fail(self, exc)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.25, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def step(self, context):
+        """One poll of the background job: {'RUNNING_MODAL'} while it runs, else the operator's result."""
+        job = _running["job"]
+        if job is None:
+            return {"CANCELLED"}
+        state = job.poll()
+        p = job.progress()
+        if p is not None:
+            self._show_progress(context, *p)
+        if state == "running":
+            return {"RUNNING_MODAL"}
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        return self._finish(context, state)
+
+    def modal(self, context, event):
+        if event.type == "ESC" and _running["job"] is not None:
+            _running["job"].cancel()
+        if event.type in {"TIMER", "ESC"}:
+            return self.step(context)
+        return {"PASS_THROUGH"}
+
+
+class SPORTREG_OT_run_reference(_RunStages, bpy.types.Operator):
+    """Stage 1: import the reference in the background and project it through the camera (seconds)"""
+
+    bl_idname = "sportreg.run_reference"
+    bl_label = "Run Stage 1"
+    last_stage = 1
+
+
+class SPORTREG_OT_run_alignment(_RunStages, bpy.types.Operator):
+    """Stages 1-2: the temporal correspondence and rigid transform of the video against the reference"""
+
+    bl_idname = "sportreg.run_alignment"
+    bl_label = "Run Stages 1-2"
+    last_stage = 2
+
+
+class SPORTREG_OT_run_all(_RunStages, bpy.types.Operator):
+    """All stages (1-4) in the background: posture candidates take seconds per video frame"""
+
+    bl_idname = "sportreg.run_all"
+    bl_label = "Run All"
+    last_stage = 4
+
+
+class SPORTREG_OT_cancel_run(bpy.types.Operator):
+    """Stop the running registration job (outputs of finished stages stay)"""
+
+    bl_idname = "sportreg.cancel_run"
+    bl_label = "Cancel Run"
+
+    @classmethod
+    def poll(cls, context):
+        return _need(cls, _running["job"] is not None, "No registration job is running")
+
+    def execute(self, context):
+        _running["job"].cancel()  # the run operator's next timer step reports it
+        return {"FINISHED"}
+
+
+def cancel_running_job():
+    """Stop a running job (add-on unregistration) without waiting for its operator."""
+    job = _running["job"]
+    if job is not None:
+        job.cancel()
+        _running["job"] = None
+
+
+# --- Inspect ------------------------------------------------------------------------------------
+
+def _results_dir(props):
+    return _path(props.results_dir) or _output_dir(props)
+
+
+def _load_results_into(context):
+    props = _props(context)
+    res, perf_ob, ref_ob = ui_results.load_results(context.scene, _results_dir(props), props.comparison_offset_m)
+    props.performer_armature, props.matched_reference_armature = perf_ob, ref_ob
+    ui_results.colour_by_error(context.scene)
+    props.results_summary = (f"{res.n_video_frames} video frames, mean posture error "
+                             f"{float(np.mean(res.frame_error_deg)):.1f} deg")
+    return res
+
+
+class SPORTREG_OT_load_results(bpy.types.Operator):
+    """Load a finished run: the performer and the matched reference keyed on video frames, errors as curves"""
+
+    bl_idname = "sportreg.load_results"
+    bl_label = "Load Results"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _need(cls, (Path(_results_dir(_props(context))) / "registration.npz").is_file(),
+                     "No registration.npz in the results (or output) folder: run all stages first")
+
+    def execute(self, context):
+        try:
+            _load_results_into(context)
+        except SportregError as exc:
+            return _fail(self, exc)
+        self.report({"INFO"}, f"sportreg: {_props(context).results_summary}")
+        return {"FINISHED"}
+
+
+def _poll_results(cls, context):
+    perf = _props(context).performer_armature
+    return _need(cls, perf is not None and ui_results.ERRORS_PROP in perf, "Load the results first")
+
+
+class SPORTREG_OT_jump_worst_frame(bpy.types.Operator):
+    """Go to one of the video frames with the highest posture error"""
+
+    bl_idname = "sportreg.jump_worst_frame"
+    bl_label = "Jump to Worst Frame"
+
+    rank: bpy.props.IntProperty(name="Rank", default=0, min=0,
+                                description="0 is the worst frame, 1 the second worst, and so on (a count)")
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_results(cls, context)
+
+    def execute(self, context):
+        worst = ui_results.worst_frames(_props(context).performer_armature, self.rank + 1)
+        if len(worst) <= self.rank:
+            self.report({"ERROR"}, f"only {len(worst)} video frames in the results")
+            return {"CANCELLED"}
+        frame, err = worst[self.rank]
+        context.scene.frame_set(frame)
+        self.report({"INFO"}, f"Frame {frame}: posture error {err:.1f} deg")
+        return {"FINISHED"}
+
+
+class SPORTREG_OT_set_candidate(bpy.types.Operator):
+    """Show another stage-3 candidate posture for the current video frame (the display only)"""
+
+    bl_idname = "sportreg.set_candidate"
+    bl_label = "Set Candidate"
+    bl_options = {"REGISTER", "UNDO"}
+
+    candidate: bpy.props.IntProperty(name="Candidate", default=0, min=0,
+                                     description="Index of the candidate posture of this frame (0-based count)")
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_results(cls, context) and _need(
+            cls, ui_results.n_candidates(_props(context).performer_armature, context.scene.frame_current) > 0,
+            "registration.npz holds no candidate postures (the pipeline does not save them yet)")
+
+    def execute(self, context):
+        try:
+            err = ui_results.set_candidate(context.scene, _props(context).performer_armature,
+                                           context.scene.frame_current, self.candidate)
+        except SportregError as exc:
+            return _fail(self, exc)
+        self.report({"INFO"}, f"Candidate {self.candidate}: posture error {err:.1f} deg")
+        return {"FINISHED"}
+
+
+class SPORTREG_OT_export_comparison(bpy.types.Operator):
+    """Export the performer and the matched reference (keyed on video frames) as two FBX or GLB files"""
+
+    bl_idname = "sportreg.export_comparison"
+    bl_label = "Export Comparison"
+
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH", description="Base path of the exported files; "
+                                       "_performer and _reference are added before the extension (.fbx or .glb)")
+    filter_glob: bpy.props.StringProperty(default="*.fbx;*.glb", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_results(cls, context) and _need(
+            cls, _props(context).matched_reference_armature is not None,
+            "The matched reference armature is missing: load the results again")
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            self.filepath = str(Path(_results_dir(_props(context))) / "comparison.fbx")
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        props, scene = _props(context), context.scene
+        base = Path(_path(self.filepath))
+        if base.suffix.lower() not in (".fbx", ".glb"):
+            return _fail(self, InputFileError(base, "choose a .fbx or .glb file name."))
+        n = len(props.performer_armature["sportreg_chosen_candidate"])
+        keep = scene.frame_start, scene.frame_end, scene.frame_current
+        written = []
+        try:
+            for ob, tag in ((props.performer_armature, "performer"), (props.matched_reference_armature, "reference")):
+                path = base.with_name(f"{base.stem}_{tag}{base.suffix}")
+                export_reference(ob, path, ui_results.FIRST_FRAME, ui_results.FIRST_FRAME + n - 1)
+                written.append(str(path))
+        except SportregError as exc:
+            return _fail(self, exc)
+        finally:
+            scene.frame_start, scene.frame_end = keep[0], keep[1]
+            scene.frame_set(keep[2])
+        self.report({"INFO"}, f"Exported {', '.join(written)}")
+        return {"FINISHED"}
+
+
+classes = (
+    SPORTREG_OT_import_reference, SPORTREG_OT_load_video, SPORTREG_OT_load_camera, SPORTREG_OT_create_camera,
+    SPORTREG_OT_preview_mask, SPORTREG_OT_segment_video, SPORTREG_OT_run_reference, SPORTREG_OT_run_alignment,
+    SPORTREG_OT_run_all, SPORTREG_OT_cancel_run, SPORTREG_OT_load_results, SPORTREG_OT_jump_worst_frame,
+    SPORTREG_OT_set_candidate, SPORTREG_OT_export_comparison,
+)

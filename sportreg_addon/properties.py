@@ -1,7 +1,36 @@
+"""The add-on's settings and state: one PropertyGroup at ``Scene.sportreg``.
+
+Defaults of solver settings are read from the core parameter dataclasses, except the stage-2
+window factor k, whose default is the batch CLI's (1.5), so that the UI and the batch agree.
+"""
+
 import bpy
+
+from ..core.registration import RegistrationParams
+
+_REG = RegistrationParams()
+
+
+def _is_armature(_self, ob):
+    return ob.type == "ARMATURE"
+
+
+def _is_camera(_self, ob):
+    return ob.type == "CAMERA"
+
+
+def _move_matched_reference(self, _context):
+    if self.matched_reference_armature is not None:
+        self.matched_reference_armature.location.x = self.comparison_offset_m
+
+
+def _recolour(_self, context):
+    from .ui_results import colour_by_error
+    colour_by_error(context.scene)
 
 
 class SportregSceneProperties(bpy.types.PropertyGroup):
+    # --- Set up: reference
     reference_path: bpy.props.StringProperty(
         name="Reference", subtype="FILE_PATH",
         description="The expert's reference motion file: BVH, FBX, glTF/GLB or .blend with an animated armature")
@@ -9,7 +38,106 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         name="BVH Scale", default=0.0, min=0.0, soft_max=1.0, precision=5,
         description="Metres per BVH length unit; 0 guesses the unit from the skeleton's height")
     reference_armature: bpy.props.PointerProperty(
-        name="Reference Armature", type=bpy.types.Object,
-        description="The armature imported from the reference file")
+        name="Reference Armature", type=bpy.types.Object, poll=_is_armature,
+        description="The armature holding the expert's reference motion (imported or picked in the scene)")
     reference_summary: bpy.props.StringProperty(
-        name="Summary", description="What the last import found (frames, joints, frame rate, units)")
+        name="Summary", description="What the last import found (frames, joints, frame rate in frames per "
+                                    "second, metres per file unit)")
+    # --- Set up: video and camera
+    video_path: bpy.props.StringProperty(
+        name="Video", subtype="FILE_PATH",
+        description="The performer's video file; it becomes the camera background and sets the scene's frame "
+                    "rate (frames per second) and frame range")
+    video_summary: bpy.props.StringProperty(
+        name="Video Summary", description="What the loaded video holds (frames, frame rate in frames per second, "
+                                          "size in pixels)")
+    camera_path: bpy.props.StringProperty(
+        name="Camera File", subtype="FILE_PATH",
+        description="A JSON camera (focal lengths and principal point in pixels, OpenCV extrinsics in metres) "
+                    "or a performer case's case.json")
+    camera_object: bpy.props.PointerProperty(
+        name="Camera", type=bpy.types.Object, poll=_is_camera,
+        description="The camera that filmed the performer; its lens in millimetres and the scene resolution in "
+                    "pixels define the projection")
+    camera_source: bpy.props.EnumProperty(
+        name="Camera Source",
+        items=(("FILE", "Camera File", "Run with the JSON camera file exactly as calibrated"),
+               ("OBJECT", "Camera Object", "Run with the picked Blender camera (written to camera.json in the "
+                                           "output folder)")),
+        default="FILE",
+        description="Which camera the registration uses: the calibration file or the Blender camera object")
+    # --- Set up: the performer's body regions
+    masks_path: bpy.props.StringProperty(
+        name="Masks", subtype="FILE_PATH",
+        description="The performer's silhouette per video frame: an .npz with 'silhouettes' (frames, rows, "
+                    "columns in pixels) or a folder of PNG masks")
+    truth_dir: bpy.props.StringProperty(
+        name="Truth", subtype="DIR_PATH",
+        description="Optional performer case folder with truth.npz; the run then reports errors against it in "
+                    "frames and degrees")
+    # --- Solver settings
+    window_factor_k: bpy.props.FloatProperty(
+        name="Window Factor k", default=1.5, min=0.1, soft_max=5.0,
+        description="Stage 2 window factor k (a ratio, no unit): each video frame may match reference frames "
+                    "within w = ceil(k L / L') frames")
+    initial_yaw_deg: bpy.props.FloatProperty(
+        name="Facing", default=0.0, soft_min=-180.0, soft_max=180.0,
+        description="The performer's facing relative to the reference, in degrees about the vertical; "
+                    "stage 2 searches 30 degrees either side")
+    last_stage: bpy.props.EnumProperty(
+        name="Last Stage",
+        items=(("1", "Reference", "Stage 1 only: import the reference and project it through the camera"),
+               ("2", "Timing", "Up to stage 2: temporal correspondence and rigid transform (seconds)"),
+               ("4", "Postures", "All stages: posture candidates and refinement (seconds per video frame)")),
+        default="4",
+        description="The last stage that Run computes; later stages take longer (stage 3 costs seconds per "
+                    "video frame)")
+    max_video_frames: bpy.props.IntProperty(
+        name="Max Video Frames", default=0, min=0,
+        description="Use only the first N video frames for a quick preview (a count of frames); 0 uses all")
+    n_candidates: bpy.props.IntProperty(
+        name="Candidates", default=_REG.n_candidates, min=1, max=64,
+        description="Posture candidates per video frame that stage 3 keeps for the refinement (a count)")
+    smoothness_per_deg: bpy.props.FloatProperty(
+        name="Smoothness", default=_REG.smoothness_per_deg, min=0.0, soft_max=1.0, precision=3,
+        description="Stage 4 penalty per degree of change in posture error between consecutive video frames "
+                    "(cost units per degree)")
+    save_blend: bpy.props.BoolProperty(
+        name="Save results.blend", default=True,
+        description="Also write results.blend (armatures, bodies, camera) into the output folder")
+    output_dir: bpy.props.StringProperty(
+        name="Output", subtype="DIR_PATH", default="//sportreg_results",
+        description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, summary.json)")
+    # --- Run state (written by the operators)
+    job_status: bpy.props.StringProperty(
+        name="Status", description="The last run's state and message, as shown in the panel")
+    job_progress: bpy.props.FloatProperty(
+        name="Progress", min=0.0, max=1.0, subtype="FACTOR",
+        description="Fraction of the running job's steps that are done (0 to 1)")
+    job_running: bpy.props.BoolProperty(
+        name="Running", description="True while a registration job runs in the background")
+    # --- Inspect
+    results_dir: bpy.props.StringProperty(
+        name="Results", subtype="DIR_PATH",
+        description="Folder of a finished run (registration.npz, alignment.npz, reference.npz) to load; "
+                    "empty uses the output folder")
+    performer_armature: bpy.props.PointerProperty(
+        name="Performer", type=bpy.types.Object, poll=_is_armature,
+        description="The performer's recovered armature, keyed on video frames")
+    matched_reference_armature: bpy.props.PointerProperty(
+        name="Matched Reference", type=bpy.types.Object, poll=_is_armature,
+        description="The reference posture matched to each video frame, placed by stage 2's rigid transform "
+                    "and keyed on video frames")
+    comparison_offset_m: bpy.props.FloatProperty(
+        name="Offset", default=0.0, soft_min=-3.0, soft_max=3.0, unit="LENGTH", update=_move_matched_reference,
+        description="Sideways distance in metres of the matched reference from the performer along world X; "
+                    "0 shows it over the performer")
+    error_scale_deg: bpy.props.FloatProperty(
+        name="Colour Scale", default=20.0, min=0.1, soft_max=90.0, update=_recolour,
+        description="Posture error in degrees that is coloured full red; green is 0 degrees")
+    n_worst_frames: bpy.props.IntProperty(
+        name="Worst Frames", default=5, min=1, max=50,
+        description="How many of the worst video frames (highest posture error in degrees) the panel lists")
+    results_summary: bpy.props.StringProperty(
+        name="Results Summary", description="What the loaded results hold (video frames, mean posture error in "
+                                            "degrees)")

@@ -1,0 +1,370 @@
+"""The add-on's UI in real bpy on the embedded sample scene: set up, run (a background process running the
+same pipeline as the batch), inspect, export, and a Workbench render of the result frame."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import sportreg  # noqa: E402
+from sportreg.core.camera import load_camera_json  # noqa: E402
+from sportreg.core.posture_error import posture_error_deg  # noqa: E402
+from sportreg.core.video_io import read_masks, read_video  # noqa: E402
+from sportreg.sportreg_addon import background_job, operators, ui_results  # noqa: E402
+from sportreg.sportreg_addon.adapter import camera_from_blender  # noqa: E402
+from sportreg_paths import REPO  # noqa: E402
+
+SAMPLE = REPO / "sample_scenes" / "sample_swing.bvh"
+CASE = REPO / "sample_scenes" / "performer"
+N_FRAMES = 3  # stage 3 costs seconds per video frame
+REPORT_PNG = REPO / "output" / "test_ui" / "result_frame.png"  # kept for a person to look at (git-ignored)
+
+
+def _set_up(scene, out_dir):
+    props = scene.sportreg
+    props.reference_path = str(SAMPLE)
+    props.video_path = str(CASE / "video.mp4")
+    props.camera_path = str(CASE / "case.json")
+    props.masks_path = str(CASE / "truth.npz")
+    props.truth_dir = str(CASE)
+    props.max_video_frames = N_FRAMES
+    props.output_dir = str(out_dir)
+    return props
+
+
+def _figures(summary):
+    """The report's figures without timings (which differ between any two runs)."""
+    def strip(d):
+        return {k: strip(v) if isinstance(v, dict) else v for k, v in d.items() if k != "timings_s"}
+    return strip(summary["figures"])
+
+
+@pytest.fixture(scope="module")
+def batch_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("batch")
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(out / "blender_user"))
+    res = subprocess.run([sys.executable, str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE),
+                          "--out", str(out), "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"),
+                          "--video", str(CASE / "video.mp4"), "--truth", str(CASE), "--max-video-frames",
+                          str(N_FRAMES)], capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def ui_run(tmp_path_factory):
+    """"Run All" from the UI on the sample, once for the module: (output dir, operator result, status text)."""
+    out = tmp_path_factory.mktemp("ui_run")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sportreg.register()
+    try:
+        props = _set_up(bpy.context.scene, out)
+        assert bpy.ops.sportreg.import_reference() == {"FINISHED"}
+        assert bpy.ops.sportreg.load_video() == {"FINISHED"}
+        assert bpy.ops.sportreg.load_camera() == {"FINISHED"}
+        result = bpy.ops.sportreg.run_all()
+        status, loaded = props.job_status, props.performer_armature is not None
+    finally:
+        sportreg.unregister()
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    return out, result, status, loaded
+
+
+@pytest.fixture
+def registered(clean_scene):
+    sportreg.register()
+    yield clean_scene
+    sportreg.unregister()
+
+
+def test_run_all_from_the_ui_gives_the_batch_figures(ui_run, batch_dir):
+    out, result, status, loaded = ui_run
+    assert result == {"FINISHED"} and status.startswith("Done: ") and loaded
+    ui, batch = (json.loads((d / "summary.json").read_text()) for d in (out, batch_dir))
+    assert ui["status"] == batch["status"] == "ok"
+    assert ui["figures"]["stage2"]["n_video_frames"] == N_FRAMES
+    assert _figures(ui) == _figures(batch)
+    for name in ("registration.npz", "alignment.npz"):
+        a, b = np.load(out / name), np.load(batch_dir / name)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}:{key}")
+    # The child reported its progress, stage by stage, up to "done".
+    lines = [json.loads(ln) for ln in (out / background_job.PROGRESS_FILE).read_text().splitlines()]
+    assert lines[0]["stage"] == "import reference" and lines[-1]["stage"] == "done"
+    assert any(ln["stage"].startswith("stage 3 frame 3/3") for ln in lines)
+
+
+def test_register_and_unregister_twice_leave_nothing_behind(clean_scene):
+    before_handlers = len(bpy.app.handlers.frame_change_post)
+    for _ in range(2):
+        sportreg.register()
+        assert hasattr(bpy.types.Scene, "sportreg")
+        assert bpy.types.SPORTREG_PT_inspect.bl_category == "SportReg"
+        assert len(bpy.app.handlers.frame_change_post) == before_handlers + 1
+        sportreg.unregister()
+        assert not hasattr(bpy.types.Scene, "sportreg")
+        assert not [n for n in dir(bpy.types) if n.startswith("SPORTREG_")]
+        assert len(bpy.app.handlers.frame_change_post) == before_handlers
+        with pytest.raises(AttributeError):
+            bpy.ops.sportreg.run_all()
+
+
+def test_every_property_has_a_sentence_description_with_units(registered):
+    props = registered.sportreg
+    for prop in props.bl_rna.properties:
+        if prop.identifier in ("rna_type", "name"):
+            continue
+        assert len(prop.description.split()) >= 5, prop.identifier
+    for name in ("window_factor_k", "initial_yaw_deg", "smoothness_per_deg", "comparison_offset_m", "error_scale_deg",
+                 "max_video_frames", "n_candidates"):
+        desc = props.bl_rna.properties[name].description
+        assert any(u in desc for u in ("degree", "metre", "count", "no unit", "frames")), (name, desc)
+
+
+def test_set_up_operators_on_the_sample(registered):
+    scene = registered
+    props = _set_up(scene, "/nonexistent")
+    assert bpy.ops.sportreg.import_reference() == {"FINISHED"}
+    assert props.reference_armature.type == "ARMATURE"
+    assert bpy.ops.sportreg.load_video() == {"FINISHED"}
+    fps = scene.render.fps / scene.render.fps_base
+    assert fps == pytest.approx(json.loads((CASE / "case.json").read_text())["video_fps"], abs=1e-3)
+    assert (scene.frame_start, scene.frame_end) == (1, 40)
+    cam = props.camera_object
+    bg = cam.data.background_images[0]
+    assert bg.source == "MOVIE_CLIP" and bg.clip.frame_duration == 40 and cam.data.show_background_images
+    assert bpy.ops.sportreg.load_camera() == {"FINISHED"}
+    assert props.camera_object == cam and scene.camera == cam
+    case_cam = load_camera_json(CASE / "case.json")
+    ours = camera_from_blender(cam, scene)
+    pts = np.array([[0.0, 0.0, 1.0], [0.5, 0.3, 1.7], [-0.4, -0.2, 0.1]])
+    np.testing.assert_allclose(ours.project(pts)[0], case_cam.project(pts)[0], atol=0.01)
+    # The mask preview is the masks file's frame at the current scene frame.
+    scene.frame_set(5)
+    assert bpy.ops.sportreg.preview_mask() == {"FINISHED"}
+    img = bpy.data.images["sportreg_mask_preview"]
+    shown = np.array(img.pixels[:]).reshape(240, 320, 4)[::-1, :, 3] > 0
+    assert np.array_equal(shown, read_masks(CASE / "truth.npz")[4])
+    with pytest.raises(RuntimeError, match="Segmentation of raw video is not available yet"):
+        bpy.ops.sportreg.segment_video()
+    assert bpy.ops.sportreg.create_camera() == {"FINISHED"}
+    new_cam = props.camera_object
+    assert new_cam != cam and props.camera_source == "OBJECT"
+    # The created camera sees the reference: its joints project inside the image.
+    heads = np.array([props.reference_armature.matrix_world @ pb.head for pb in props.reference_armature.pose.bones])
+    uv, depth = camera_from_blender(new_cam, scene).project(heads)
+    assert (depth > 0).all() and camera_from_blender(new_cam, scene).in_image(uv).all()
+
+
+def test_greyed_out_operators_say_why(registered):
+    messages = {
+        "run_all": "Choose the reference motion",
+        "load_video": "Choose the performer's video file first",
+        "load_results": "No registration.npz",
+        "jump_worst_frame": "Load the results first",
+        "export_comparison": "Load the results first",
+        "cancel_run": "No registration job is running",
+        "create_camera": "Import or pick the reference armature first",
+    }
+    registered.sportreg.output_dir = "/nonexistent/sportreg"
+    for op, message in messages.items():
+        with pytest.raises(RuntimeError, match=message):
+            getattr(bpy.ops.sportreg, op)()
+    registered.sportreg.reference_path = str(SAMPLE)
+    with pytest.raises(RuntimeError, match="Stages 2-4 need the performer's masks"):
+        bpy.ops.sportreg.run_alignment()
+
+
+def test_errors_reach_the_user_as_reports(registered, tmp_path):
+    props = _set_up(registered, tmp_path)
+    props.masks_path = str(tmp_path / "missing.npz")
+    with pytest.raises(RuntimeError, match=r"missing\.npz: mask file not found"):
+        bpy.ops.sportreg.run_alignment()
+    assert props.job_status.startswith("Failed: ") and not props.job_running
+    props.video_path = str(tmp_path / "no_video.mp4")
+    with pytest.raises(RuntimeError, match=r"no_video\.mp4: video file not found"):
+        bpy.ops.sportreg.load_video()
+
+
+def test_stage_1_run_writes_the_reference_outputs(registered, tmp_path):
+    _set_up(registered, tmp_path)
+    assert bpy.ops.sportreg.run_reference() == {"FINISHED"}
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "ok" and "stage2" not in summary["figures"]
+    assert summary["figures"]["reference"]["n_frames"] == 120 and (tmp_path / "reference.npz").is_file()
+
+
+def test_background_job_reports_progress_and_can_be_cancelled(registered, tmp_path):
+    props = _set_up(registered, tmp_path)
+    props.max_video_frames, props.save_blend = 20, False
+    job = background_job.BackgroundJob(operators.job_settings(bpy.context, 4), operators.PACKAGE).start()
+    try:
+        seen = []
+        while job.poll() == "running" and not any(s.startswith("stage 2") for s, _, _ in seen):
+            p = job.progress()
+            if p is not None and p not in seen:
+                seen.append(p)
+            time.sleep(0.05)
+        assert job.poll() == "running", job.message()  # stages 2-4 on 20 frames take far longer than this
+        assert all(a[1] <= b[1] for a, b in zip(seen, seen[1:]))  # what the timer saw, in order
+        lines = [json.loads(ln) for ln in (tmp_path / background_job.PROGRESS_FILE).read_text().splitlines()]
+        assert [ln["stage"] for ln in lines[:2]] == ["import reference", "reference outputs"]
+        assert all(a["i"] <= b["i"] for a, b in zip(lines, lines[1:]))
+    finally:
+        job.cancel()
+    assert job.poll() == "cancelled" and job.process.returncode != 0
+    assert not (tmp_path / "registration.npz").exists()
+
+
+def test_bad_solver_settings_are_refused_before_the_child_starts(registered, tmp_path):
+    _set_up(registered, tmp_path)
+    settings = operators.job_settings(bpy.context, 2) | {"k": -1.0}
+    with pytest.raises(sportreg.core.errors.ParameterError, match="`k` must be positive"):
+        background_job.BackgroundJob(settings, operators.PACKAGE)
+    assert not (tmp_path / background_job.JOB_FILE).exists()
+
+
+def _load(scene, ui_run):
+    out = ui_run[0]
+    scene.sportreg.results_dir = str(out)
+    assert bpy.ops.sportreg.load_results() == {"FINISHED"}
+    return out, scene.sportreg.performer_armature, scene.sportreg.matched_reference_armature
+
+
+def test_inspect_errors_colours_and_worst_frames(registered, ui_run):
+    scene = registered
+    out, perf, ref = _load(scene, ui_run)
+    reg = np.load(out / "registration.npz")
+    names = list(reg["joint_names"])
+    for i in range(N_FRAMES):
+        scene.frame_set(1 + i)
+        mean, bones = ui_results.frame_errors(perf, scene.frame_current)
+        assert mean == pytest.approx(reg["frame_error_deg"][i], abs=1e-4)
+        scored = {n: e for n, e in zip(names, reg["per_bone_error_deg"][i]) if np.isfinite(e)}
+        assert bones == pytest.approx(scored, abs=1e-6)
+        # Animated custom properties (the Graph Editor's curves) follow the frame.
+        assert perf[ui_results.FRAME_ERROR_PROP] == pytest.approx(reg["frame_error_deg"][i], abs=1e-4)
+        worst = max(scored, key=scored.get)
+        assert perf.pose.bones[worst][ui_results.BONE_ERROR_PROP] == pytest.approx(scored[worst], abs=1e-4)
+        # Bone and body-part colours are the error colours of this frame.
+        expect = ui_results.error_colour(scored[worst], scene.sportreg.error_scale_deg)
+        assert tuple(perf.pose.bones[worst].color.custom.normal) == pytest.approx(expect[:3], abs=1 / 255)  # bytes
+        part = next(c for c in perf.children if c.parent_bone == worst)
+        assert tuple(part.color) == pytest.approx(expect, abs=1e-6)
+    order = np.argsort(-reg["frame_error_deg"], kind="stable")
+    for rank in range(N_FRAMES):
+        assert bpy.ops.sportreg.jump_worst_frame(rank=rank) == {"FINISHED"}
+        assert scene.frame_current == 1 + order[rank]
+    # The matched reference is B_C(t') (d_B 0 to the reference frame C(t')) and moves with the offset.
+    from sportreg.sportreg_addon.adapter import postures_from_armature
+    res = ui_results.LoadedResults(out)
+    shown = postures_from_armature(ref, res.skeleton, 1, N_FRAMES)
+    assert posture_error_deg(res.skeleton, res.reference.select(reg["correspondence"]), shown).mean_deg.max() < 0.01
+    scene.sportreg.comparison_offset_m = 1.0
+    assert ref.location.x == pytest.approx(1.0)
+    with pytest.raises(RuntimeError, match="holds no candidate postures"):
+        bpy.ops.sportreg.set_candidate(candidate=0)
+
+
+def test_switching_to_another_candidate(registered, ui_run, tmp_path):
+    """With candidate postures in registration.npz (made here: candidate 1 of every frame is the matched
+    reference posture itself), switching a frame to it shows that posture and its error (~0 deg)."""
+    out = tmp_path / "with_candidates"
+    shutil.copytree(ui_run[0], out, ignore=shutil.ignore_patterns("*.blend"))
+    res = ui_results.LoadedResults(out)
+    reg = dict(np.load(out / "registration.npz"))
+    n, j = res.n_video_frames, res.skeleton.n_joints
+    roots, rots = np.full((n, 3, 3), np.nan), np.full((n, 3, j, 4), np.nan)
+    roots[:, 0], rots[:, 0] = res.performer.root_translation_m, res.performer.local_rotations_wxyz
+    roots[:, 1], rots[:, 1] = res.matched_reference.root_translation_m, res.matched_reference.local_rotations_wxyz
+    np.savez(out / "registration.npz", **reg, candidate_root_translation_m=roots, candidate_local_rotations_wxyz=rots)
+    scene = registered
+    _load(scene, (out,))
+    perf = scene.sportreg.performer_armature
+    scene.frame_set(2)
+    assert ui_results.n_candidates(perf, 2) == 2
+    assert bpy.ops.sportreg.set_candidate(candidate=1) == {"FINISHED"}
+    mean, bones = ui_results.frame_errors(perf, 2)
+    assert mean < 0.01 and max(bones.values()) < 0.05
+    from sportreg.sportreg_addon.adapter import postures_from_armature
+    shown = postures_from_armature(perf, res.skeleton, 2, 2)
+    np.testing.assert_allclose(shown.root_translation_m[0], res.matched_reference.root_translation_m[1], atol=1e-4)
+    # Other frames keep the refinement's choice.
+    mean1, _ = ui_results.frame_errors(perf, 1)
+    assert mean1 == pytest.approx(reg["frame_error_deg"][0], abs=1e-4)
+    with pytest.raises(RuntimeError, match="video frame 1 has no candidate 2"):
+        bpy.ops.sportreg.set_candidate(candidate=2)
+
+
+def test_export_comparison_fbx_and_glb(registered, ui_run, tmp_path):
+    _load(registered, ui_run)
+    for suffix in (".fbx", ".glb"):
+        assert bpy.ops.sportreg.export_comparison(filepath=str(tmp_path / f"cmp{suffix}")) == {"FINISHED"}
+        for tag in ("performer", "reference"):
+            assert (tmp_path / f"cmp_{tag}{suffix}").stat().st_size > 10_000
+    before = {ob.name for ob in bpy.data.objects}
+    bpy.ops.import_scene.fbx(filepath=str(tmp_path / "cmp_performer.fbx"), anim_offset=0.0)
+    arm = next(ob for ob in bpy.data.objects if ob.name not in before and ob.type == "ARMATURE")
+    start, end = arm.animation_data.action.frame_range
+    assert (round(start), round(end)) == (1, N_FRAMES)
+    with pytest.raises(RuntimeError, match=r"\.obj: choose a \.fbx or \.glb"):
+        bpy.ops.sportreg.export_comparison(filepath=str(tmp_path / "cmp.obj"))
+
+
+def _render(scene, png):
+    scene.render.engine = "BLENDER_WORKBENCH"
+    shading = scene.display.shading
+    shading.light, shading.color_type = "STUDIO", "OBJECT"
+    scene.render.film_transparent = True
+    scene.render.resolution_percentage = 200
+    scene.view_settings.view_transform = "Standard"
+    scene.render.filepath = str(png)
+    bpy.ops.render.render(write_still=True)
+    return cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+
+
+def _colours(bgra):
+    body = bgra[..., 3] > 0
+    b, g, r = (bgra[..., c].astype(int) for c in range(3))
+    return body, body & (b > r + 40) & (b > g), body & (np.maximum(r, g) > b + 40)
+
+
+def test_workbench_render_of_the_result_frame(registered, ui_run, tmp_path):
+    """The camera view of frame 2: the performer's body coloured by error over the matched reference (blue),
+    composited over the video frame as the viewport shows it with the camera background; then beside it."""
+    scene = registered
+    _load(scene, ui_run)
+    scene.sportreg.camera_path = str(CASE / "case.json")
+    assert bpy.ops.sportreg.load_camera() == {"FINISHED"}
+    scene.sportreg.error_scale_deg = 5.0  # the sample's errors are a few degrees: spread the colours
+    scene.frame_set(2)
+    bgra = _render(scene, tmp_path / "result_frame.png")
+    assert bgra.shape == (480, 640, 4)
+    video, _ = read_video(CASE / "video.mp4", max_frames=2)
+    plate = cv2.resize(video[1], (640, 480), interpolation=cv2.INTER_LINEAR).astype(float)
+    alpha = bgra[..., 3:4] / 255.0
+    composite = (bgra[..., :3] * alpha + plate * (1 - alpha)).astype(np.uint8)
+    # Both bodies are in view: the reference's blue and the performer's error colours (green-yellow-red).
+    body, blue, warm = _colours(bgra)
+    assert blue.sum() > 200 and warm.sum() > 200, (blue.sum(), warm.sum())
+    # The bodies lie over the performer's silhouette in the video (the case's mask, scaled).
+    mask = cv2.resize(read_masks(CASE / "truth.npz")[1].astype(np.uint8), (640, 480), interpolation=cv2.INTER_NEAREST)
+    assert (body & (mask > 0)).sum() / body.sum() > 0.8
+    # Beside: the matched reference 0.8 m along world X, apart from the performer.
+    scene.sportreg.comparison_offset_m = 0.8
+    beside = _render(scene, tmp_path / "result_frame_beside.png")
+    _, blue2, warm2 = _colours(beside)
+    cols = np.nonzero(blue2.any(axis=0))[0], np.nonzero(warm2.any(axis=0))[0]
+    assert abs(np.median(cols[0]) - np.median(cols[1])) > 60  # px at 640 wide
+    REPORT_PNG.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(tmp_path / "result_frame.png", REPORT_PNG)
+    shutil.copy(tmp_path / "result_frame_beside.png", REPORT_PNG.with_name("result_frame_beside.png"))
+    cv2.imwrite(str(REPORT_PNG.with_name("result_over_video.png")), composite)
