@@ -289,56 +289,54 @@ def job_settings(context, last_stage):
             "smoothness_per_deg": props.smoothness_per_deg, "save_blend": props.save_blend}
 
 
-class _RunStages:
-    """Start the pipeline in a background process; modal (timer, Esc cancels) when invoked from the UI,
-    blocking until the end when executed from a script."""
+class RunDriver:
+    """One run of the pipeline in a background process, seen from the UI: :meth:`start`, then :meth:`step`
+    on every timer tick (the modal operator) or :meth:`wait` (a script), which returns the operator result.
 
-    bl_options = {"REGISTER"}
-    last_stage = 4
+    ``report(level_set, message)`` is the operator's ``self.report``. Progress goes to the window
+    manager's progress indicator, the workspace status text and ``Scene.sportreg.job_status``.
+    """
 
-    @classmethod
-    def poll(cls, context):
-        props = _props(context)
-        if _running["job"] is not None:
-            cls.poll_message_set("A registration job is running: wait for it or cancel it (Esc)")
-            return False
-        if not props.reference_path and props.reference_armature is None:
-            cls.poll_message_set("Choose the reference motion (file or armature) first")
-            return False
-        if cls.last_stage >= 2 and not props.masks_path:
-            cls.poll_message_set("Stages 2-4 need the performer's masks: choose the masks file first")
-            return False
-        if cls.last_stage >= 2 and not (props.camera_path and props.camera_source == "FILE") \
-                and props.camera_object is None:
-            cls.poll_message_set("Stages 2-4 need the video's camera: choose a camera file or pick a camera")
-            return False
-        return True
+    def __init__(self, context, last_stage, report):
+        self.context, self.last_stage, self.report = context, last_stage, report
+        self.job = None
 
-    def _start(self, context):
-        props = _props(context)
-        job = BackgroundJob(job_settings(context, self.last_stage), PACKAGE).start()
-        _running["job"] = job
-        props.job_running = True
-        props.job_progress = 0.0
+    def start(self):
+        props = _props(self.context)
+        self.job = BackgroundJob(job_settings(self.context, self.last_stage), PACKAGE).start()
+        _running["job"] = self.job
+        props.job_running, props.job_progress = True, 0.0
         props.job_status = f"Running {STAGE_LABELS[self.last_stage]}..."
-        return job
+        self.context.window_manager.progress_begin(0, 100)
+        return self
 
-    def _show_progress(self, context, stage, i, n):
-        props = _props(context)
+    def _show_progress(self, stage, i, n):
+        props = _props(self.context)
         props.job_progress = i / max(n, 1)
         props.job_status = f"{i}/{n} {stage}"
-        context.window_manager.progress_update(props.job_progress * 100)
-        if context.workspace is not None:
-            context.workspace.status_text_set(f"sportreg: {props.job_status} (Esc cancels)")
+        self.context.window_manager.progress_update(props.job_progress * 100)
+        if self.context.workspace is not None:
+            self.context.workspace.status_text_set(f"sportreg: {props.job_status} (Esc cancels)")
 
-    def _finish(self, context, state):
-        props = _props(context)
-        job = _running["job"]
+    def step(self):
+        """One poll of the child: {'RUNNING_MODAL'} while it runs, else the finished operator's result."""
+        state = self.job.poll()
+        p = self.job.progress()
+        if p is not None:
+            self._show_progress(*p)
+        return {"RUNNING_MODAL"} if state == "running" else self._finish(state)
+
+    def wait(self):
+        state = self.job.wait(on_progress=self._show_progress)
+        return self._finish(state)
+
+    def _finish(self, state):
+        props, job = _props(self.context), self.job
         _running["job"] = None
         props.job_running = False
-        context.window_manager.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        self.context.window_manager.progress_end()
+        if self.context.workspace is not None:
+            self.context.workspace.status_text_set(None)
         message = job.message()
         if state == "cancelled":
             props.job_status = "Cancelled"
@@ -350,57 +348,63 @@ class _RunStages:
             return {"CANCELLED"}
         props.job_progress = 1.0
         props.job_status = f"Done: {message}"
-        if (job.out / "registration.npz").is_file() and self.last_stage >= 4:
+        if self.last_stage >= 4 and (job.out / "registration.npz").is_file():
             props.results_dir = str(job.out)
             try:
-                _load_results_into(context)
+                _load_results_into(self.context)
             except SportregError as exc:
-                return _fail(self, exc)
+                self.report({"ERROR"}, str(exc))
+                return {"CANCELLED"}
         self.report({"INFO"}, f"sportreg: {message}")
         return {"FINISHED"}
 
+
+class _RunStages:
+    """Start the pipeline in a background process; modal (timer, Esc cancels) when invoked from the UI,
+    blocking until the end when executed from a script."""
+
+    bl_options = {"REGISTER"}
+    last_stage = 4
+
+    @classmethod
+    def poll(cls, context):
+        props = _props(context)
+        camera = (props.camera_path and props.camera_source == "FILE") or props.camera_object is not None
+        return (_need(cls, _running["job"] is None,
+                      "A registration job is running: wait for it or cancel it (Esc)")
+                and _need(cls, props.reference_path or props.reference_armature is not None,
+                          "Choose the reference motion (file or armature) first")
+                and _need(cls, cls.last_stage < 2 or props.masks_path,
+                          "Stages 2-4 need the performer's masks: choose the masks file first")
+                and _need(cls, cls.last_stage < 2 or camera,
+                          "Stages 2-4 need the video's camera: choose a camera file or pick a camera"))
+
     def execute(self, context):
         try:
-            job = self._start(context)
+            driver = RunDriver(context, self.last_stage, self.report).start()
         except SportregError as exc:
             return _fail(self, exc)
-        context.window_manager.progress_begin(0, 100)
-        state = job.wait(on_progress=lambda stage, i, n: self._show_progress(context, stage, i, n))
-        return self._finish(context, state)
+        return driver.wait()
 
     def invoke(self, context, event):
         try:
-            self._start(context)
+            self._driver = RunDriver(context, self.last_stage, self.report).start()
         except SportregError as exc:
             return _fail(self, exc)
         wm = context.window_manager
-        wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(0.25, window=context.window)
         wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
-    def step(self, context):
-        """One poll of the background job: {'RUNNING_MODAL'} while it runs, else the operator's result."""
-        job = _running["job"]
-        if job is None:
-            return {"CANCELLED"}
-        state = job.poll()
-        p = job.progress()
-        if p is not None:
-            self._show_progress(context, *p)
-        if state == "running":
-            return {"RUNNING_MODAL"}
-        if getattr(self, "_timer", None) is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        return self._finish(context, state)
-
     def modal(self, context, event):
-        if event.type == "ESC" and _running["job"] is not None:
-            _running["job"].cancel()
-        if event.type in {"TIMER", "ESC"}:
-            return self.step(context)
-        return {"PASS_THROUGH"}
+        if event.type == "ESC":
+            self._driver.job.cancel()
+        if event.type not in {"TIMER", "ESC"}:
+            return {"PASS_THROUGH"}
+        result = self._driver.step()
+        if result != {"RUNNING_MODAL"}:
+            context.window_manager.event_timer_remove(self._timer)
+        return result
 
 
 class SPORTREG_OT_run_reference(_RunStages, bpy.types.Operator):

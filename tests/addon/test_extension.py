@@ -9,6 +9,7 @@ operator itself runs on the virtualenv's copies; a separate interpreter therefor
 from the extracted wheels alone to show that those work.
 """
 
+import json
 import subprocess
 import sys
 import zipfile
@@ -93,6 +94,14 @@ def test_install_enable_run_disable_uninstall(linux_zip, clean_scene, tmp_path):
         assert bpy.ops.sportreg.import_reference() == {"FINISHED"}
         assert clean_scene.sportreg.reference_armature is not None
         assert clean_scene.sportreg.reference_summary.startswith("120 frames, 31 joints, 30 fps")
+        # A background run (stage 1) from the installed add-on: the child runs the zip's own job runner.
+        runner = sys.modules[f"{MODULE}.sportreg_addon.background_job"]
+        assert runner.PACKAGE_ROOT.resolve() == (user_ext / "user_default" / "sportreg").resolve()
+        clean_scene.sportreg.output_dir = str(tmp_path / "run")
+        assert bpy.ops.sportreg.run_reference() == {"FINISHED"}
+        assert (tmp_path / "run" / "reference.npz").is_file()
+        assert f"--package {MODULE} --root {runner.PACKAGE_ROOT}" in " ".join(
+            runner.BackgroundJob(json.loads((tmp_path / "run" / "job.json").read_text()), MODULE).command())
         # scipy and OpenCV from the extracted wheels alone (numpy from this interpreter, as Blender's own).
         code = ("import sys; site = sys.argv[1]; sys.path.insert(0, site); import numpy, scipy, cv2; "
                 "from scipy.spatial.transform import Rotation; "

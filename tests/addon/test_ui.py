@@ -194,34 +194,57 @@ def test_errors_reach_the_user_as_reports(registered, tmp_path):
         bpy.ops.sportreg.load_video()
 
 
-def test_stage_1_run_writes_the_reference_outputs(registered, tmp_path):
-    _set_up(registered, tmp_path)
-    assert bpy.ops.sportreg.run_reference() == {"FINISHED"}
+def _drive(driver, until=None, timeout_s=120):
+    """Tick the run driver as the modal operator's timer does, until it ends or ``until()`` holds."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        result = driver.step()
+        if result != {"RUNNING_MODAL"} or (until is not None and until()):
+            return result
+        time.sleep(0.1)
+    raise AssertionError("the background job did not end in time")
+
+
+def test_stage_1_through_the_modal_driver(registered, tmp_path):
+    """The modal operator's path (start, then one step per timer tick) on stage 1, with the picked Blender
+    camera (written to camera.json) and the picked armature instead of a reference file."""
+    props = _set_up(registered, tmp_path)
+    assert bpy.ops.sportreg.import_reference() == {"FINISHED"}
+    assert bpy.ops.sportreg.load_camera() == {"FINISHED"}
+    props.camera_source, props.reference_path = "OBJECT", ""
+    reports = []
+    driver = operators.RunDriver(bpy.context, 1, lambda level, msg: reports.append((level, msg))).start()
+    assert props.job_running and props.job_status.startswith("Running reference")
+    assert _drive(driver) == {"FINISHED"}, reports
+    assert not props.job_running and props.job_progress == 1.0 and props.job_status.startswith("Done: ")
+    assert reports == [({"INFO"}, reports[0][1])] and "reference_armature.blend" in reports[0][1]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "ok" and "stage2" not in summary["figures"]
-    assert summary["figures"]["reference"]["n_frames"] == 120 and (tmp_path / "reference.npz").is_file()
+    assert summary["figures"]["reference"]["n_frames"] == 120
+    assert summary["figures"]["reference"]["joints_visible_fraction"] == 1.0
+    ref = np.load(tmp_path / "reference.npz")
+    np.testing.assert_allclose(ref["camera_K"], load_camera_json(CASE / "case.json").K, atol=1e-6)
 
 
-def test_background_job_reports_progress_and_can_be_cancelled(registered, tmp_path):
+def test_cancel_stops_the_background_job(registered, tmp_path):
     props = _set_up(registered, tmp_path)
     props.max_video_frames, props.save_blend = 20, False
-    job = background_job.BackgroundJob(operators.job_settings(bpy.context, 4), operators.PACKAGE).start()
+    reports = []
+    driver = operators.RunDriver(bpy.context, 4, lambda level, msg: reports.append((level, msg))).start()
     try:
-        seen = []
-        while job.poll() == "running" and not any(s.startswith("stage 2") for s, _, _ in seen):
-            p = job.progress()
-            if p is not None and p not in seen:
-                seen.append(p)
-            time.sleep(0.05)
-        assert job.poll() == "running", job.message()  # stages 2-4 on 20 frames take far longer than this
-        assert all(a[1] <= b[1] for a, b in zip(seen, seen[1:]))  # what the timer saw, in order
-        lines = [json.loads(ln) for ln in (tmp_path / background_job.PROGRESS_FILE).read_text().splitlines()]
-        assert [ln["stage"] for ln in lines[:2]] == ["import reference", "reference outputs"]
-        assert all(a["i"] <= b["i"] for a, b in zip(lines, lines[1:]))
+        result = _drive(driver, until=lambda: props.job_status.split(" ", 1)[-1].startswith("stage 2"))
+        assert result == {"RUNNING_MODAL"}, reports  # stages 2-4 on 20 frames take far longer than this
+        assert bpy.ops.sportreg.cancel_run() == {"FINISHED"}
+        assert _drive(driver) == {"CANCELLED"}
     finally:
-        job.cancel()
-    assert job.poll() == "cancelled" and job.process.returncode != 0
-    assert not (tmp_path / "registration.npz").exists()
+        driver.job.cancel()
+    assert props.job_status == "Cancelled" and not props.job_running and reports[0][0] == {"WARNING"}
+    assert driver.job.process.returncode != 0 and not (tmp_path / "registration.npz").exists()
+    with pytest.raises(RuntimeError, match="No registration job is running"):
+        bpy.ops.sportreg.cancel_run()
+    lines = [json.loads(ln) for ln in (tmp_path / background_job.PROGRESS_FILE).read_text().splitlines()]
+    assert [ln["stage"] for ln in lines[:2]] == ["import reference", "reference outputs"]
+    assert all(a["i"] <= b["i"] for a, b in zip(lines, lines[1:]))
 
 
 def test_bad_solver_settings_are_refused_before_the_child_starts(registered, tmp_path):
@@ -368,3 +391,68 @@ def test_workbench_render_of_the_result_frame(registered, ui_run, tmp_path):
     shutil.copy(tmp_path / "result_frame.png", REPORT_PNG)
     shutil.copy(tmp_path / "result_frame_beside.png", REPORT_PNG.with_name("result_frame_beside.png"))
     cv2.imwrite(str(REPORT_PNG.with_name("result_over_video.png")), composite)
+
+
+class _Layout:
+    """Stands in for bpy.types.UILayout, which exists only while Blender draws a region (never headless):
+    records what a panel draws and checks that every property and operator it names exists."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def _child(self, *args, **kwargs):
+        return _Layout(self.log)
+
+    row = column = box = _child
+
+    def label(self, text="", icon="NONE"):
+        self.log.append(("label", text))
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, name
+        self.log.append(("prop", name))
+
+    def operator(self, idname, text="", icon="NONE"):
+        module, name = idname.split(".")
+        rna = getattr(getattr(bpy.ops, module), name).get_rna_type()  # KeyError if not registered
+        self.log.append(("operator", idname, text))
+        return _OperatorProperties(rna)
+
+
+class _OperatorProperties:
+    def __init__(self, rna):
+        object.__setattr__(self, "rna", rna)
+
+    def __setattr__(self, name, value):
+        assert name in self.rna.properties, name
+
+
+def _draw_all(context):
+    from types import SimpleNamespace
+
+    from sportreg.sportreg_addon import panels
+    log = []
+    for panel in panels.classes:
+        assert panel.bl_category == "SportReg" and panel.bl_space_type == "VIEW_3D"
+        panel.draw(SimpleNamespace(layout=_Layout(log)), context)
+    return log
+
+
+def test_panels_draw_the_setup_run_and_results(registered, ui_run):
+    before = _draw_all(bpy.context)
+    drawn_ops = {e[1] for e in before if e[0] == "operator"}
+    assert {"sportreg.import_reference", "sportreg.load_video", "sportreg.load_camera", "sportreg.run_all",
+            "sportreg.load_results", "sportreg.segment_video", "sportreg.preview_mask"} <= drawn_ops
+    assert "sportreg.jump_worst_frame" not in drawn_ops  # nothing to inspect yet
+    out, perf, _ = _load(registered, ui_run)
+    registered.frame_set(3)
+    after = _draw_all(bpy.context)
+    reg = np.load(out / "registration.npz")
+    labels = [e[1] for e in after if e[0] == "label"]
+    assert f"Frame 3: posture error {reg['frame_error_deg'][2]:.1f} deg" in labels
+    errors = reg["per_bone_error_deg"][2]
+    worst = int(np.nanargmax(errors))
+    assert labels[labels.index(str(reg["joint_names"][worst])) + 1] == f"{errors[worst]:.1f} deg"
+    jumps = [e[2] for e in after if e[0] == "operator" and e[1] == "sportreg.jump_worst_frame"]
+    i = int(np.argmax(reg["frame_error_deg"]))
+    assert len(jumps) == N_FRAMES and jumps[0] == f"Frame {i + 1}: {reg['frame_error_deg'][i]:.1f} deg"
