@@ -8,8 +8,9 @@ Blender (4.2-5.0: Python 3.11) ships numpy, so only scipy (cp311) and opencv-pyt
 cache outside the repository, the extension files are copied into a staging folder whose
 manifest lists the wheels and platforms, and Blender's own extension CLI builds the zips
 (``build --split-platforms``). Each zip is then checked: it must hold exactly its platform's
-wheels, byte-identical to the downloaded ones, a manifest naming them, and nothing but the
-extension's own files. Any failure exits with status 1 and says which zip and what is wrong.
+wheels, byte-identical to the downloaded ones, a manifest naming them, nothing but the extension's
+own files, and pass Blender's ``validate``. Any failure exits with status 1 and says which zip and
+what is wrong.
 """
 
 import argparse
@@ -120,7 +121,12 @@ def stage_source(stage_dir, wheels, platforms):
     first_table = next(i for i, ln in enumerate(lines) if ln.startswith("["))
     extra = [f"platforms = {_toml_list(platforms)}",
              f"wheels = {_toml_list('./wheels/' + w.path.name for w in wheels)}", ""]
-    (stage_dir / "blender_manifest.toml").write_text("\n".join(lines[:first_table] + extra + lines[first_table:]) + "\n")
+    text = "\n".join(lines[:first_table] + extra + lines[first_table:]) + "\n"
+    staged = tomllib.loads(text)
+    if staged.get("platforms") != list(platforms) or len(staged.get("wheels", [])) != len(wheels):
+        raise BuildError("blender_manifest.toml: could not write `platforms` and `wheels` into the staged copy "
+                         "(keep each of them on one line in the source manifest).")
+    (stage_dir / "blender_manifest.toml").write_text(text)
 
 
 def blender_ext_cli():
@@ -199,6 +205,9 @@ def build(platforms, out_dir, cache_dir):
         if not zip_path.is_file():
             raise BuildError(f"Blender's extension build made no {zip_path.name}:\n{done.stdout}")
         check_zip(zip_path, platform, wheels)
+        valid = subprocess.run([sys.executable, str(cli), "validate", str(zip_path)], capture_output=True, text=True)
+        if valid.returncode != 0:
+            raise BuildError(f"{zip_path}: Blender's validation fails:\n{valid.stdout}{valid.stderr}")
         zips[platform] = zip_path
         log.info("%s: %.1f MB, checked", zip_path, zip_path.stat().st_size / 1e6)
     return zips

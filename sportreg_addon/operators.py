@@ -3,6 +3,7 @@ results module; domain errors become reports, and ``poll_message_set`` says why 
 
 import json
 import logging
+import tempfile
 from pathlib import Path
 
 import bpy
@@ -254,8 +255,8 @@ class SPORTREG_OT_segment_video(bpy.types.Operator):
 
 def _output_dir(props):
     out = _path(props.output_dir)
-    if not out or out.startswith("//"):  # an unsaved file: "//" cannot be resolved
-        out = str(Path(bpy.app.tempdir or "/tmp") / "sportreg_results")
+    if not out or out.startswith("//"):  # an unsaved file: "//" cannot be resolved (Blender's own temp
+        out = str(Path(tempfile.gettempdir()) / "sportreg_results")  # folder would vanish when it quits)
     return out
 
 

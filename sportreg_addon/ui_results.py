@@ -287,6 +287,7 @@ def set_candidate(scene, perf_ob, frame, candidate):
     return float(err.mean_deg[0])
 
 
+@bpy.app.handlers.persistent  # kept when another .blend is opened
 def on_frame_change(scene, _depsgraph=None):
     """frame_change_post handler: recolour the performer for the new frame."""
     if getattr(scene, "sportreg", None) is not None:

@@ -109,6 +109,8 @@ def test_register_and_unregister_twice_leave_nothing_behind(clean_scene):
         assert hasattr(bpy.types.Scene, "sportreg")
         assert bpy.types.SPORTREG_PT_inspect.bl_category == "SportReg"
         assert len(bpy.app.handlers.frame_change_post) == before_handlers + 1
+        bpy.ops.wm.read_homefile(use_empty=True)  # opening a file keeps the (persistent) colouring handler
+        assert len(bpy.app.handlers.frame_change_post) == before_handlers + 1
         sportreg.unregister()
         assert not hasattr(bpy.types.Scene, "sportreg")
         assert not [n for n in dir(bpy.types) if n.startswith("SPORTREG_")]
