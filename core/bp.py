@@ -50,8 +50,9 @@ CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head"
 
 @dataclass(frozen=True)
 class BPParams:
-    n_particles: int = 40
-    n_iterations: int = 10
+    # 20 x 20 over 40 x 10 (same renders): 16.4 vs 18.4 deg best candidate on 30 golf protocol images.
+    n_particles: int = 20
+    n_iterations: int = 20
     rotation_noise_deg: tuple = (20.0, 2.0)  # (first, last iteration), std of the proposal turn
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
@@ -62,7 +63,8 @@ class BPParams:
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
     # axis across the segment and the ray, the segment itself): in-image swing is what the silhouette
     # sees, twist it hardly sees (and a twist swings the children's directions).
-    segment_noise_factors: tuple = (1.0, 1.0, 1.0)
+    # (1.5, 1, 0.1) over isotropic: 18.4 vs 19.1 deg on the same 30 images (40 x 10).
+    segment_noise_factors: tuple = (1.5, 1.0, 0.1)
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
     seed: int = 0
