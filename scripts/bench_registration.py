@@ -52,6 +52,8 @@ def main(argv=None):
         res = register(sk, body, reference, case.silhouettes, case.camera, stage2)
         c_err = np.abs(res.correspondence - case.correspondence)
         vs_truth = posture_error_deg(sk, case.performer, res.performer)
+        # Baseline: stage 2's posture T_t'(B_C(t')), the start that stage 3 refines.
+        start = posture_error_deg(sk, case.performer, stage2.transformed_postures(sk, reference))
         true_eps = case.true_error.mean_deg
         corr = float(np.corrcoef(res.frame_error_deg, true_eps)[0, 1]) if np.std(true_eps) > 0 else float("nan")
         nearest = [int(np.argmin([posture_error_deg(sk, case.performer.select([i]), c).mean_deg[0]
@@ -61,6 +63,7 @@ def main(argv=None):
             "mean_abs_error_frames": float(c_err.mean()), "stage2_mean_abs_error_frames":
                 float(np.abs(stage2.correspondence - case.correspondence).mean()),
             "recovered_posture_error_deg": float(np.mean(vs_truth.mean_deg)),
+            "stage2_start_posture_error_deg": float(np.mean(start.mean_deg)),
             "recovered_per_bone_error_deg": {n: float(np.nanmean(vs_truth.per_bone_deg[:, j]))
                                              for j, n in enumerate(sk.joint_names) if vs_truth.scored[j]},
             "error_curve_correlation": corr,
@@ -69,16 +72,19 @@ def main(argv=None):
             "stage4_s": res.timings_s["stage4"]}
         f = figures[name]
         print(f"{name}: (a) |C - C_true| {f['mean_abs_error_frames']:.2f} frames (stage 2: "
-              f"{f['stage2_mean_abs_error_frames']:.2f}); (b) posture vs truth {f['recovered_posture_error_deg']:.1f} deg;"
+              f"{f['stage2_mean_abs_error_frames']:.2f}); (b) posture vs truth {f['recovered_posture_error_deg']:.1f} deg "
+              f"(stage-2 start {f['stage2_start_posture_error_deg']:.1f}, ratio "
+              f"{f['recovered_posture_error_deg'] / f['stage2_start_posture_error_deg']:.2f});"
               f" (c) eps correlation {f['error_curve_correlation']:.2f}; (d) nearest chosen "
               f"{100 * f['chosen_is_nearest_fraction']:.0f}%; stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
               f"{f['stage4_s']:.1f} s")
-    keys = ("mean_abs_error_frames", "recovered_posture_error_deg", "error_curve_correlation",
-            "chosen_is_nearest_fraction")
+    keys = ("mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
+            "stage2_start_posture_error_deg", "error_curve_correlation", "chosen_is_nearest_fraction",
+            "stage3_s")
     figures["overall"] = {k: float(np.mean([v[k] for v in figures.values()])) for k in keys}
     o = figures["overall"]
     print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0); (b) {o['recovered_posture_error_deg']:.1f} "
-          f"deg (target <= 8); (c) {o['error_curve_correlation']:.2f} (target >= 0.9); (d) "
+          f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9); (d) "
           f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
