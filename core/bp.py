@@ -95,6 +95,7 @@ class BPResult:
     history: list = field(default_factory=list)  # per iteration: d_S of the estimate
     estimate_rotations: np.ndarray = None  # (K, 3, 3) node world rotations of ``estimate``
     estimate_positions: np.ndarray = None  # (K, 3) node joint positions of ``estimate``, m
+    start_distance: float = None  # d_S of the initial posture
 
 
 class BodyTree:
@@ -226,6 +227,17 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     limits = limits or cmu_default_limits(skeleton)
     rng = np.random.default_rng(params.seed)
     n_nodes, n_p = len(tree.nodes), params.n_particles
+    observed = np.asarray(observed, dtype=bool)
+    if observed.shape != (camera.height_px, camera.width_px):
+        raise ParameterError(f"`observed` is {observed.shape}, the camera's image is "
+                             f"{(camera.height_px, camera.width_px)} (rows, cols).")
+    start_distance = float(_estimate_distance(tree, tree.r0, tree.x0, observed, camera, params))
+    if not observed.any():  # nothing to fit: the initial posture is the only estimate
+        ones = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
+        return BPResult("empty_observation", "the observed body region is empty; kept the initial posture",
+                        tree.nodes, tree.parents, [np.repeat(r[None], n_p, axis=0) for r in tree.r0],
+                        [np.repeat(x[None], n_p, axis=0) for x in tree.x0], ones, initial, np.zeros(n_nodes),
+                        [start_distance], np.array(tree.r0), np.array(tree.x0), start_distance), tree
     rot = [np.repeat(tree.r0[k][None], n_p, axis=0) for k in range(n_nodes)]
     pos = [np.repeat(tree.x0[k][None], n_p, axis=0) for k in range(n_nodes)]
     w = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
@@ -234,6 +246,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     scorer = PartSampleScorer(observed, np.zeros_like(observed, dtype=bool), camera, params.distance)
     order = list(range(n_nodes))  # parents first
     history = []
+    best_r, best_x = np.array(tree.r0), np.array(tree.x0)
     for it in range(params.n_iterations):
         turn = np.radians(params.schedule("rotation_noise_deg", it))
         sigma = params.schedule("sigma_m", it)
@@ -303,8 +316,11 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
     # The estimate is the iteration's whose silhouette fitted best (messages can trade fit for consistency).
     estimate = tree.posture(best_r, best_x)
-    return BPResult("ok", f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes", tree.nodes,
-                    tree.parents, rot, pos, w, estimate, spread, history, best_r, best_x), tree
+    status = ("failed" if not np.all(np.isfinite(history)) else
+              "ok" if min(history) < start_distance else "no_improvement")
+    return BPResult(status, f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes; d_S "
+                    f"{start_distance:.3f} -> {min(history):.3f}", tree.nodes, tree.parents, rot, pos, w, estimate,
+                    spread, history, best_r, best_x, start_distance), tree
 
 
 def sum_product_update(k, log_local, psis, beliefs, messages):

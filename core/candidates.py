@@ -35,6 +35,10 @@ class CandidateSet:
     distances: np.ndarray  # d_S of each candidate against the observation
     segment_nodes: tuple  # the BP nodes that can flip
     flip_probability: np.ndarray  # per segment node: BP particle weight on the flipped depth order
+    spread_deg: np.ndarray = None  # per BP node: angular spread of its particles (how ambiguous it is)
+    n_iterations: int = 0  # BP iterations run
+    status: str = "ok"  # BP's status ("ok", "no_improvement", "empty_observation", "failed")
+    message: str = ""
 
 
 def segment_ends(tree):
@@ -159,4 +163,5 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
     kwargs = {} if distance_params is None else {"params": distance_params}
     dists = np.array([silhouette_distance(rasterize_mask(tree.body.posed_vertices(forward_kinematics(
         tree.skeleton, p), 0), tree.body.triangles, camera), observed, **kwargs) for p in postures])
-    return CandidateSet(postures, flipped, dists, segs, prob)
+    return CandidateSet(postures, flipped, dists, segs, prob, bp.spread_deg, len(bp.history) if bp.status !=
+                        "empty_observation" else 0, bp.status, bp.message)

@@ -5,6 +5,7 @@ from sportreg.core.body_model import mannequin
 from sportreg.core.bp import BPParams, run_bp
 from sportreg.core.camera import look_at_camera
 from sportreg.core.candidates import make_candidates, segment_ends
+from sportreg.core.errors import ParameterError
 from sportreg.core.joint_limits import cmu_default_limits
 from sportreg.core.raster import rasterize_mask
 from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
@@ -64,3 +65,28 @@ def test_candidates_respect_limits_and_are_deterministic(frame):
     assert cs2.flipped == cs.flipped
     np.testing.assert_allclose(cs2.distances, cs.distances)
     assert np.all(np.isfinite(cs.distances)) and len(res.history) == params.n_iterations
+
+
+def test_result_reports_status_spread_and_iterations(frame):
+    sk, body, cam, obs, init, params, res, tree = frame
+    cs = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=4)
+    # The perturbed start fits worse than what BP finds: d_S must go down and the status say so.
+    assert res.status == "ok" and min(res.history) < res.start_distance
+    assert cs.status == "ok" and cs.n_iterations == params.n_iterations
+    assert cs.spread_deg.shape == (len(tree.nodes),) and np.all(cs.spread_deg >= 0)
+
+
+def test_empty_observation_keeps_the_initial_posture(frame):
+    sk, body, cam, obs, init, params, res, tree = frame
+    empty = np.zeros_like(obs)
+    bp, tree2 = run_bp(sk, body, init, empty, cam, params)
+    assert bp.status == "empty_observation"
+    np.testing.assert_allclose(bp.estimate.local_rotations_wxyz, init.local_rotations_wxyz)
+    cs = make_candidates(tree2, bp, empty, cam, cmu_default_limits(sk), n_candidates=4)
+    assert cs.status == "empty_observation" and cs.n_iterations == 0 and len(cs.postures) >= 1
+
+
+def test_observation_of_the_wrong_size_is_refused(frame):
+    sk, body, cam, obs, init, params, res, tree = frame
+    with pytest.raises(ParameterError, match="observed"):
+        run_bp(sk, body, init, obs[:-1], cam, params)
