@@ -6,18 +6,24 @@ every reference frame t within ``band_half_width`` of stage 2's C(t') (the bande
 ``refinement``); the DP picks one candidate per frame and the refined C.
 """
 
+import logging
+import multiprocessing
 import time
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .bp import BPParams, run_bp
+from .errors import ParameterError
 from .candidates import make_candidates
 from .joint_limits import cmu_default_limits
 from .posture_error import posture_error_deg
 from .refinement import default_band_half_width, refinement_dp
 from .skeleton import PostureSequence
 from .temporal import window_size
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -28,6 +34,11 @@ class RegistrationParams:
     k: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
     open_end: bool = False  # the video may end inside the reference motion (as stage 2)
+    n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)
+
+    def __post_init__(self):
+        if self.n_workers < 1:
+            raise ParameterError(f"`n_workers` must be >= 1, got {self.n_workers}.")
 
 
 @dataclass
@@ -43,17 +54,15 @@ class RegistrationResult:
     timings_s: dict = field(default_factory=dict)
 
 
-def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None):
+def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
+             frame_store=None):
+    """Stages 3 and 4. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``): ``load(i)`` gives frame i's
+    candidates when already computed (else None) and ``save(i, candidates)`` keeps them as they come, so an
+    interrupted run resumes at the next frame."""
     t0 = time.perf_counter()
     limits = cmu_default_limits(skeleton)
     starts = alignment.transformed_postures(skeleton, reference)
-    cand_sets = []
-    for i in range(len(masks)):
-        bp, tree = run_bp(skeleton, body, starts.select([i]), masks[i], camera,
-                          BPParams(**{**params.bp.__dict__, "seed": params.bp.seed + i}), limits)
-        cand_sets.append(make_candidates(tree, bp, masks[i], camera, limits, params.n_candidates))
-        if progress:
-            progress("stage 3", i + 1, len(masks))
+    cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, frame_store)
     t3 = time.perf_counter()
     n_video, n_ref = len(masks), reference.n_frames
     w = window_size(n_ref, n_video, params.k)
@@ -79,3 +88,49 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
     err = posture_error_deg(skeleton, reference.select(corr), performer)
     return RegistrationResult(dp.status, dp.message, cand_sets, chosen, corr, performer, err.mean_deg,
                               err.per_bone_deg, {"stage3": t3 - t0, "stage4": t4 - t3})
+
+
+def _stage3_frame(skeleton, body, start, mask, camera, params, limits, i):
+    """Candidates of video frame i (seed: the BP seed + i, whichever process runs it)."""
+    bp, tree = run_bp(skeleton, body, start, mask, camera, replace(params.bp, seed=params.bp.seed + i), limits)
+    return make_candidates(tree, bp, mask, camera, limits, params.n_candidates)
+
+
+def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, store):
+    n = len(masks)
+    cand_sets = [store.load(i) if store is not None else None for i in range(n)]
+    todo = [i for i in range(n) if cand_sets[i] is None]
+    done = n - len(todo)
+    if done and progress:
+        progress("stage 3", done, n)
+
+    def finished(i, cs):
+        nonlocal done
+        cand_sets[i] = cs
+        if store is not None:
+            store.save(i, cs)
+        done += 1
+        if progress:
+            progress("stage 3", done, n)
+
+    # 'fork': workers inherit the loaded modules (the add-on's package name is only known to this process)
+    # and never touch bpy; where fork is missing (Windows) stage 3 runs in this process.
+    workers = min(params.n_workers, len(todo))
+    if workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        log.info("stage 3: no 'fork' start method here, running %d frames in one process", len(todo))
+        workers = 1
+    if workers <= 1:
+        for i in todo:
+            finished(i, _stage3_frame(skeleton, body, starts.select([i]), masks[i], camera, params, limits, i))
+        return cand_sets
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = {pool.submit(_stage3_frame, skeleton, body, starts.select([i]), masks[i], camera, params, limits,
+                               i): i for i in todo}
+        try:
+            for fut in as_completed(futures):
+                finished(futures[fut], fut.result())
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+    return cand_sets

@@ -2,12 +2,16 @@
 
 Runs with the bpy module, or in a real Blender as
 ``blender -b --python scripts/sportreg_batch.py -- --reference R --out DIR``.
-Exit status: 0 ok, 2 bad input or a failed stage (message on stderr; summary.json written either way).
+Exit status: 0 ok, 2 bad input or a failed stage (message on stderr; report.json written either way),
+130 interrupted (Ctrl-C; run the same command again to resume).
 """
 
 import argparse
+import dataclasses
 import logging
+import os
 import sys
+import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -17,51 +21,129 @@ from sportreg_paths import load_sportreg  # noqa: E402
 def parse_args(argv):
     if "--" in argv:  # blender -b --python script.py -- args
         argv = argv[argv.index("--") + 1:]
-    p = argparse.ArgumentParser(description="sportreg: register a performer's video against a reference motion "
-                                            "(the stages that exist so far).")
+    p = argparse.ArgumentParser(description="sportreg: register a performer's video against a reference motion.")
     p.add_argument("--reference", required=True, help="reference motion: .bvh, .fbx, .glb/.gltf or .blend")
+    p.add_argument("--reference-armature", default=None, help="armature name in a .blend reference")
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--masks", default=None, help="performer's body regions: .npz (silhouettes) or a PNG folder")
     p.add_argument("--camera", default=None, help="camera JSON (a performer case's case.json works)")
+    p.add_argument("--camera-id", default=None, help="camera id in a multi-camera file (JSON: key under \"cameras\")")
     p.add_argument("--video", default=None, help="performer's video (overlays and Blender background)")
     p.add_argument("--truth", default=None, help="performer case folder: compare the results with its truth")
+    p.add_argument("--config", default=None,
+                   help="TOML file of solver settings: top-level job settings and [alignment], [registration], "
+                        "[registration.bp], [camera] tables (field names of the parameter dataclasses)")
     p.add_argument("--bvh-scale", type=float, default=None,
                    help="metres per BVH unit (default: guessed from the skeleton's height)")
-    p.add_argument("--k", type=float, default=1.5, help="stage 2 window factor k (w = ceil(k L / L'))")
-    p.add_argument("--yaw-deg", type=float, default=0.0,
-                   help="performer's facing relative to the reference, degrees (searched +-30 around it)")
+    p.add_argument("--k", type=float, default=None, help="window factor k (w = ceil(k L / L')); default 1.5")
+    p.add_argument("--yaw-deg", type=float, default=None,
+                   help="performer's facing relative to the reference, degrees (searched +-30 around it); default 0")
     p.add_argument("--camera-distance-m", type=float, default=5.0, help="default camera distance, metres")
     p.add_argument("--image-size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"),
                    help="default camera image size, pixels")
     p.add_argument("--stages", type=int, choices=(2, 4), default=4,
                    help="with masks: stop after stage 2 (temporal correspondence) or run stages 3-4 too")
     p.add_argument("--max-video-frames", type=int, default=None, help="use only the first N video frames")
-    p.add_argument("--no-blend", action="store_true", help="do not write results.blend")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes for stage 3 (frames are independent; the result does not depend on it)")
+    p.add_argument("--no-cache", action="store_true", help="recompute every stage (ignore DIR/cache)")
+    p.add_argument("--no-blend", action="store_true", help="do not write result.blend")
+    p.add_argument("--no-export", action="store_true", help="do not write comparison.fbx / comparison.glb")
     return p.parse_args(argv)
+
+
+def apply_settings(obj, settings, source, where=""):
+    """A copy of dataclass ``obj`` with ``settings`` (nested tables for nested dataclasses); unknown names
+    are refused, naming the file and the setting."""
+    from sportreg.core.errors import ParameterError
+    fields = {f.name for f in dataclasses.fields(obj)}
+    changes = {}
+    for key, value in settings.items():
+        if key not in fields:
+            raise ParameterError(f"{source}: unknown setting `{where}{key}` (known: {', '.join(sorted(fields))}).")
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current) and isinstance(value, dict):
+            value = apply_settings(current, value, source, f"{where}{key}.")
+        elif isinstance(current, tuple) and isinstance(value, list):
+            value = tuple(value)
+        changes[key] = value
+    try:
+        return dataclasses.replace(obj, **changes)
+    except TypeError as exc:
+        raise ParameterError(f"{source}: bad setting in `{where or 'top level'}` ({exc}).") from None
+
+
+def _config(path):
+    from sportreg.core.errors import InputFileError
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read the config ({exc.strerror or exc}).") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(path, f"not valid TOML ({exc}).") from None
+
+
+def build_job(args):
+    from sportreg.core.alignment import AlignmentParams
+    from sportreg.core.registration import RegistrationParams
+    from sportreg.sportreg_addon.pipeline import DefaultCameraParams, RegistrationJob
+
+    job = RegistrationJob(
+        args.reference, args.out, masks_path=args.masks, camera_path=args.camera, video_path=args.video,
+        truth_dir=args.truth, bvh_scale_m_per_unit=args.bvh_scale,
+        camera=DefaultCameraParams(distance_m=args.camera_distance_m, width_px=args.image_size[0],
+                                   height_px=args.image_size[1]),
+        alignment=AlignmentParams(k=1.5), registration=RegistrationParams(n_workers=max(args.workers, 1)),
+        last_stage=args.stages, max_video_frames=args.max_video_frames, save_blend=not args.no_blend,
+        camera_id=args.camera_id, reference_armature=args.reference_armature, use_cache=not args.no_cache,
+        export_comparison=not args.no_export)
+    if args.config:
+        settings = _config(args.config)
+        for fixed in ("reference_path", "output_dir"):
+            if fixed in settings:
+                from sportreg.core.errors import ParameterError
+                raise ParameterError(f"{args.config}: `{fixed}` is given on the command line, not in the config.")
+        job = apply_settings(job, settings, args.config)
+    overrides = {k: v for k, v in (("k", args.k), ("initial_yaw_deg", args.yaw_deg)) if v is not None}
+    if overrides:
+        job = dataclasses.replace(job, alignment=dataclasses.replace(job.alignment, **overrides))
+    return job
+
+
+def _duration(seconds):
+    seconds = int(round(seconds))
+    return f"{seconds // 60} min {seconds % 60:02d} s" if seconds >= 60 else f"{seconds} s"
+
+
+def progress_line(stage, i, n, eta_s=None):
+    text = f"[sportreg] {stage}" + (f" {i}/{n}" if n > 1 else "")
+    if eta_s is not None and i < n:
+        text += f", about {_duration(eta_s)} left"
+    print(text, flush=True)
 
 
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    logging.basicConfig(level=logging.INFO, format="[sportreg] %(message)s")
+    # Our messages at INFO; Blender's exporters log every primitive at INFO, keep those quiet.
+    logging.basicConfig(level=logging.WARNING, format="[sportreg] %(message)s")
+    logging.getLogger("sportreg").setLevel(logging.INFO)
     load_sportreg()
-    from sportreg.core.alignment import AlignmentParams
     from sportreg.core.errors import SportregError
-    from sportreg.sportreg_addon.pipeline import DefaultCameraParams, RegistrationJob, run_job
-
-    def progress(stage, i, n):
-        print(f"[sportreg] {i}/{n} {stage}", flush=True)
 
     try:
-        cam = DefaultCameraParams(distance_m=args.camera_distance_m, width_px=args.image_size[0],
-                                  height_px=args.image_size[1])
-        job = RegistrationJob(args.reference, args.out, args.masks, args.camera, args.video, args.truth,
-                              args.bvh_scale, cam, AlignmentParams(k=args.k, initial_yaw_deg=args.yaw_deg),
-                              last_stage=args.stages, max_video_frames=args.max_video_frames,
-                              save_blend=not args.no_blend)
+        job = build_job(args)
     except SportregError as exc:
         print(f"sportreg: error: {exc}", file=sys.stderr)
         return 2
-    result = run_job(job, progress)
+    import bpy
+    from sportreg.sportreg_addon.pipeline import run_job
+    bpy.ops.wm.read_factory_settings(use_empty=True)  # the result files hold the job's objects only
+    try:
+        result = run_job(job, progress_line)
+    except KeyboardInterrupt:
+        print(f"sportreg: interrupted; run the same command again to resume (finished stages are in "
+              f"{Path(job.output_dir) / 'cache'}).", file=sys.stderr)
+        return 130
     if result.status != "ok":
         print(f"sportreg: error: {result.message}", file=sys.stderr)
         return 2
@@ -71,6 +153,8 @@ def main(argv=None):
             print(f"[sportreg]   {section}.{k}: {v}")
     for k, v in result.outputs.items():
         print(f"[sportreg]   wrote {k}: {v}")
+    print(f"[sportreg] results are in {Path(job.output_dir).resolve()} (start with report.json"
+          + (", result.blend" if "blend" in result.outputs else "") + ")")
     return 0
 
 

@@ -1,12 +1,26 @@
 """The one pipeline behind both the add-on operators and the headless batch.
 
-Stages that exist so far: reference import, the camera (stage 1: given as JSON, or a
-default framing of the reference), forward kinematics and the joint-limit check, and,
-when the performer's body regions S' are given (masks; segmentation of raw video is a
-later stage), stage 2: temporal correspondence C and rigid transform T (``core.alignment``).
-Every stage's results are written as soon as they exist, so a failure keeps them.
+Stages: reference import; the camera (stage 1: given as JSON, or a default framing of the reference);
+forward kinematics and the joint-limit check; with the performer's body regions S' (masks; segmentation
+of raw video is a later stage): stage 2, the temporal correspondence C and rigid transform T
+(``core.alignment``), then stages 3-4, posture candidates per video frame and the refinement DP
+(``core.registration``). Then what the user gets back: ``report.json``, CSV tables, PNG plots,
+``result.blend``, ``comparison.fbx`` / ``comparison.glb``.
+
+* Progress: ``progress(stage, i, n)``, called with ``eta_s=`` (seconds left in the stage, or None)
+  when the callback accepts that keyword.
+* Cache: stage 2's result and stage 3's candidates (one entry per video frame) are kept in
+  ``<output>/cache`` under keys of their inputs and parameters (``core.stage_cache``): a rerun reuses them,
+  a changed stage-3 parameter keeps stage 2, an interrupted run resumes at the next unfinished frame.
+  Stage 4 (about a second) is recomputed every run.
+* Every file is written atomically; a failure leaves the finished stages' outputs and a ``report.json``
+  with status "failed" and a message naming the input at fault.
+* Frames whose mask is (nearly) empty are skipped by stages 2-4; the report lists them, their C is
+  interpolated, their posture held from the nearest registered frame, their errors left empty.
 """
 
+import hashlib
+import inspect
 import json
 import logging
 import time
@@ -17,22 +31,30 @@ import bpy
 import cv2
 import numpy as np
 
-from ..core.alignment import AlignmentParams, align_time
+from ..core.alignment import AlignmentParams, AlignmentResult, align_time
+from ..core.atomic_io import atomic_savez, atomic_write_image, atomic_write_json, atomic_write_text
 from ..core.body_model import mannequin
-from ..core.camera import look_at_camera, load_camera_json
-from ..core.errors import ParameterError, SportregError
+from ..core.camera import PinholeCamera, load_camera_json, look_at_camera
+from ..core.candidates import CandidateSet
+from ..core.errors import InputFileError, ParameterError, SportregError
 from ..core.joint_limits import cmu_default_limits
 from ..core.overlay import contact_sheet, draw_skeleton
 from ..core.performer_case import load_truth
+from ..core.plots import draw_bones, error_bgr, error_curve, heading_views, skeleton_tile
 from ..core.posture_error import posture_error_deg
-from ..core.registration import RegistrationParams, register
 from ..core.raster import rasterize_mask
+from ..core.registration import RegistrationParams, register
+from ..core.report import per_bone_csv, per_bone_summary, per_frame_csv, per_frame_per_bone_csv, versions
 from ..core.silhouette import region_edges
-from ..core.skeleton import forward_kinematics
+from ..core.skeleton import PostureSequence, forward_kinematics
+from ..core.stage_cache import StageCache, file_digest, stage_key
 from ..core.video_io import read_masks, read_video
-from .adapter import armature_from_skeleton, body_objects, camera_to_blender, load_reference, write_postures
+from .adapter import load_reference
+from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 
 log = logging.getLogger(__name__)
+
+REPORT_NAME = "report.json"
 
 
 @dataclass(frozen=True)
@@ -69,11 +91,25 @@ class RegistrationJob:
     last_stage: int = 4  # 2: stop after the temporal correspondence; 4: candidates and the refinement DP too
     max_video_frames: int | None = None  # use only the first N frames of the masks (a quick preview)
     save_blend: bool = True
+    camera_id: str | None = None  # which camera of a multi-camera file (JSON: key of its "cameras" object)
+    reference_armature: str | None = None  # armature name in a .blend reference (default: the animated one)
+    use_cache: bool = True  # reuse finished stages from <output_dir>/cache
+    export_comparison: bool = True  # comparison.fbx and comparison.glb (needs stages 3-4)
+    min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
+    plot_frames: int = 5  # video frames shown in registration_frames.png
+
+    def __post_init__(self):
+        if self.last_stage not in (2, 4):
+            raise ParameterError(f"`last_stage` must be 2 or 4, got {self.last_stage}.")
+        if self.max_video_frames is not None and self.max_video_frames < 1:
+            raise ParameterError(f"`max_video_frames` must be >= 1, got {self.max_video_frames}.")
+        if self.min_mask_area_px < 0:
+            raise ParameterError(f"`min_mask_area_px` must be >= 0, got {self.min_mask_area_px}.")
 
 
 @dataclass
 class JobResult:
-    status: str  # "ok" or "failed"
+    status: str  # "ok", "failed" or "interrupted"
     message: str
     outputs: dict = field(default_factory=dict)
     figures: dict = field(default_factory=dict)
@@ -88,82 +124,396 @@ def _default_camera(joint_xyz_m, params):
                           height_px=params.height_px)
 
 
+def _load_camera(path, camera_id):
+    """The JSON camera; with ``camera_id``, the entry of that id under "cameras" (an object or a list of
+    objects with "id")."""
+    if camera_id is None:
+        return load_camera_json(path)
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "camera file not found.")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputFileError(path, f"not readable JSON ({exc}).") from None
+    cams = data.get("cameras") if isinstance(data, dict) else None
+    if isinstance(cams, list):
+        cams = {str(c.get("id")): c for c in cams if isinstance(c, dict)}
+    if not isinstance(cams, dict) or str(camera_id) not in cams:
+        have = ", ".join(sorted(map(str, cams))) if isinstance(cams, dict) and cams else "none"
+        raise InputFileError(path, f"no camera with id '{camera_id}' (cameras in the file: {have}).")
+    try:
+        return PinholeCamera.from_dict(cams[str(camera_id)], source=str(path))
+    except ParameterError as exc:
+        raise InputFileError(path, f"camera '{camera_id}': {str(exc).split(': ', 1)[-1]}") from None
+
+
+def _accepts_eta(callback):
+    try:
+        inspect.signature(callback).bind("stage", 0, 1, eta_s=None)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+class _Progress:
+    """Forwards (stage, i, n) and an ETA from the rate since the stage's first report."""
+
+    def __init__(self, callback):
+        self.callback = callback
+        self.with_eta = callback is not None and _accepts_eta(callback)
+        self.stage, self.t0, self.i0 = None, 0.0, 0
+        self.last = None
+
+    def __call__(self, stage, i, n):
+        if self.callback is None:
+            return
+        if (stage, i, n) == self.last:
+            return  # the same step reported twice (a stage's start and its first sub-step)
+        self.last = (stage, i, n)
+        now = time.perf_counter()
+        if stage != self.stage:
+            self.stage, self.t0, self.i0 = stage, now, i
+        eta = None
+        if i > self.i0:
+            eta = (now - self.t0) / (i - self.i0) * max(n - i, 0)
+        if self.with_eta:
+            self.callback(stage, i, n, eta_s=eta)
+        else:
+            self.callback(stage, i, n)
+
+
 class _Run:
     def __init__(self, job, progress):
         self.job = job
         self.out = Path(job.output_dir)
         self.result = JobResult("ok", "")
-        self.report = progress or (lambda stage, i, n: None)
+        self.progress = _Progress(progress)
+        self.cache = StageCache(self.out, job.use_cache)
+        self.stage = "start"
+        self.report = {"inputs": {}, "cache": {}, "video": {}, "frames": {}}
+        self.t_start = time.perf_counter()
 
-    def timed(self, name, fn, *args):
+    def begin(self, stage, i=0, n=1):
+        self.stage = stage
+        self.progress(stage, i, n)
+
+    def timed(self, name, fn, *args, **kwargs):
         t0 = time.perf_counter()
-        value = fn(*args)
+        value = fn(*args, **kwargs)
         self.result.history.append({"stage": name, "seconds": round(time.perf_counter() - t0, 4)})
         return value
 
+    def wrote(self, key, path):
+        self.result.outputs[key] = str(path)
+
 
 def run_job(job, progress=None):
-    """Run the existing stages; writes into ``job.output_dir``. SportregErrors come back as a result with
-    status "failed" and their message (everything written before stays on disk)."""
+    """Run the stages; writes into ``job.output_dir``. SportregErrors come back as a result with status
+    "failed" and their message (everything written before stays on disk, finished stages stay cached).
+    Ctrl-C writes the report with status "interrupted" and re-raises."""
     run = _Run(job, progress)
-    run.out.mkdir(parents=True, exist_ok=True)
+    try:
+        run.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        run.result.status = "failed"
+        run.result.message = f"{run.out}: the output folder cannot be created ({exc.strerror or exc})."
+        log.error("%s", run.result.message)
+        return run.result
     try:
         _run_stages(run)
     except SportregError as exc:
         run.result.status = "failed"
         run.result.message = str(exc)
         log.error("%s", exc)
-    payload = asdict(run.result)
-    payload["job"] = {k: (asdict(v) if hasattr(v, "__dataclass_fields__") else v) for k, v in vars(job).items()}
-    summary = run.out / "summary.json"
-    summary.write_text(json.dumps(payload, indent=2, default=str))
-    run.result.outputs["summary"] = str(summary)
+    except KeyboardInterrupt:
+        run.result.status = "interrupted"
+        run.result.message = (f"interrupted during {run.stage}; finished stages are kept in {run.cache.root}: "
+                              "run the same job again to resume.")
+        _write_report(run)
+        raise
+    _write_report(run)
     return run.result
+
+
+def _write_report(run):
+    job, result = run.job, run.result
+    payload = {"status": result.status, "message": result.message, "failed_stage": None
+               if result.status == "ok" else run.stage}
+    payload.update(run.report)
+    payload["parameters"] = asdict(job)
+    payload["versions"] = versions({"bpy": bpy.app.version_string})
+    payload["timings_s"] = {h["stage"]: h["seconds"] for h in result.history}
+    payload["timings_s"]["total"] = round(time.perf_counter() - run.t_start, 3)
+    payload.update(figures=result.figures, history=result.history, outputs=dict(result.outputs))
+    path = run.out / REPORT_NAME
+    try:
+        atomic_write_json(path, payload)
+        result.outputs["report"] = str(path)
+    except InputFileError as exc:
+        if result.status == "ok":
+            result.status = "failed"
+            result.message = str(exc)
+        else:
+            result.message += f" (and the report could not be written: {exc})"
+        log.error("%s", exc)
+
+
+def _input_entry(path, **extra):
+    """Path and content hash of an input for the report (no hash when it cannot be read: its loader says why)."""
+    if path is None:
+        return None
+    try:
+        digest = file_digest(path) if Path(path).exists() else None
+    except OSError:
+        digest = None
+    return {"path": str(Path(path).resolve()), "sha256": digest, **extra}
 
 
 def _run_stages(run):
     job, result = run.job, run.result
-    n_steps = (5 if job.last_stage < 4 else 6) if job.masks_path else 3
-    run.report("import reference", 0, n_steps)
-    ref = run.timed("import reference", load_reference, job.reference_path, job.bvh_scale_m_per_unit)
+    if job.masks_path and not job.camera_path:
+        raise ParameterError("`camera_path` is needed with `masks_path`: stage 2 compares renders with the "
+                             "masks through the video's camera.")
+    run.begin("import reference")
+    if not Path(job.reference_path).is_file():
+        raise InputFileError(job.reference_path, "reference file not found.")
+    run.report["inputs"]["reference"] = _input_entry(job.reference_path)
+    ref = run.timed("import reference", load_reference, job.reference_path, job.bvh_scale_m_per_unit,
+                    job.reference_armature)
+    if ref.postures.n_frames < 2:
+        raise InputFileError(job.reference_path, f"the reference has {ref.postures.n_frames} frame; a motion "
+                                                 "needs at least 2.")
     fk = forward_kinematics(ref.skeleton, ref.postures)
     cmu = "LeftUpLeg" in ref.skeleton.joint_names and "RightUpLeg" in ref.skeleton.joint_names
     limits = cmu_default_limits(ref.skeleton) if cmu else None
-    camera = load_camera_json(job.camera_path) if job.camera_path else _default_camera(fk.joint_xyz_m, job.camera)
     violation = limits.violation_deg(ref.postures.local_rotations_wxyz) if limits is not None else None
     result.figures["reference"] = {
         "n_frames": ref.postures.n_frames, "n_joints": ref.skeleton.n_joints, "fps": ref.postures.fps,
         "scale_m_per_unit": ref.scale_m_per_unit,
         "joint_frames_within_limits_fraction": None if violation is None else float((violation <= 1e-6).mean()),
         "max_limit_violation_deg": None if violation is None else float(violation.max())}
-    run.report("reference outputs", 1, n_steps)
+    run.begin("camera")
+    if job.camera_path:
+        run.report["inputs"]["camera"] = _input_entry(job.camera_path, camera_id=job.camera_id)
+        camera = _load_camera(job.camera_path, job.camera_id)
+    else:
+        camera = _default_camera(fk.joint_xyz_m, job.camera)
+    video = None
+    if job.video_path:
+        run.begin("read video")
+        run.report["inputs"]["video"] = _input_entry(job.video_path)
+        video = run.timed("read video", read_video, job.video_path)
+    run.begin("reference outputs")
     _write_reference(run, ref, fk, camera)
-    alignment = None
-    if job.masks_path:
-        if not job.camera_path:
-            raise ParameterError("`camera_path` is needed with `masks_path`: stage 2 compares renders with the "
-                                 "masks through the video's camera.")
-        if not cmu:
-            raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
-                                 "for its body model.")
-        run.report("stage 2: temporal correspondence", 2, n_steps)
-        alignment, masks = _stage2(run, ref, camera)
-        if job.last_stage >= 4:
-            run.report("stages 3-4: posture candidates and refinement", 3, n_steps)
-            _stages34(run, ref, camera, masks, alignment)
-    if job.save_blend:
-        run.report("results .blend", n_steps - 1, n_steps)
-        run.timed("write .blend", _write_blend, run, ref, camera, alignment)
+    if not job.masks_path:
+        if job.save_blend:
+            _outputs(run, ref, camera, video, None)
+        result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
+                          f"{Path(job.reference_path).name}")
+        run.begin("done", 1, 1)
+        return
+    if not cmu:
+        raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
+                             "for its body model.")
+    masks, valid = _read_masks(run, camera, video, ref)
+    stage2 = _stage2(run, ref, camera, masks, valid, video)
+    reg = None
+    if job.last_stage >= 4:
+        reg = _stages34(run, ref, camera, masks, valid, stage2)
+    _outputs(run, ref, camera, video, (masks, valid, stage2, reg))
+    n_skip = int((~valid).sum())
     result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
-                      f"{Path(job.reference_path).name}" + (f"; stage 2 on {len(alignment.correspondence)} video "
-                                                            "frames" if alignment is not None else ""))
-    run.report("done", n_steps, n_steps)
+                      f"{Path(job.reference_path).name}; stages 2{'-4' if reg else ''} on {len(masks)} video frames"
+                      + (f" ({n_skip} with an empty mask skipped)" if n_skip else ""))
+    run.begin("done", 1, 1)
+
+
+def _read_masks(run, camera, video, ref):
+    job = run.job
+    run.begin("read masks")
+    run.report["inputs"]["masks"] = _input_entry(job.masks_path)
+    masks = read_masks(job.masks_path)
+    n_all = len(masks)
+    if video is not None and len(video[0]) != n_all:
+        raise InputFileError(job.masks_path, f"{n_all} masks but the video ({job.video_path}) has {len(video[0])} "
+                                             "frames: give one mask per video frame.")
+    if video is not None and video[0].shape[1:3] != masks.shape[1:]:
+        raise InputFileError(job.video_path, f"frames are {video[0].shape[2]}x{video[0].shape[1]} px but the masks "
+                                             f"({job.masks_path}) are {masks.shape[2]}x{masks.shape[1]}.")
+    if job.max_video_frames is not None and job.max_video_frames < n_all:
+        masks = masks[:job.max_video_frames]
+    if masks.shape[1:] != (camera.height_px, camera.width_px):
+        raise ParameterError(f"{job.masks_path}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
+                             f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
+    area = masks.reshape(len(masks), -1).sum(axis=1)
+    valid = area >= max(job.min_mask_area_px, 1)
+    if not valid.any():
+        raise InputFileError(job.masks_path, f"no mask holds a body region (all {len(masks)} frames have fewer than "
+                                             f"{max(job.min_mask_area_px, 1)} pixels).")
+    if len(masks) - valid.sum() > 0:
+        log.warning("%s: %d frames with an empty mask are skipped: %s", job.masks_path, int((~valid).sum()),
+                    np.nonzero(~valid)[0].tolist())
+    video_fps = video[1] if video is not None and video[1] > 0 else None
+    ref_fps = ref.postures.fps
+    note = None
+    if video_fps is None:
+        note = "video frame rate unknown (no video given): the result timeline uses the reference's rate."
+    elif abs(video_fps - ref_fps) > 1e-3 * ref_fps:
+        note = (f"the video runs at {video_fps:.3f} fps and the reference at {ref_fps:.3f} fps: C maps video frames "
+                "to reference frames whatever the rates; the result timeline runs at the video's rate.")
+    run.report["video"] = {"n_frames_in_input": n_all, "n_frames_used": len(masks), "fps": video_fps,
+                           "reference_fps": ref_fps, "fps_note": note,
+                           "empty_mask_frames": np.nonzero(~valid)[0].tolist(),
+                           "mask_area_px": area.tolist()}
+    return masks, valid
+
+
+def _stage2(run, ref, camera, masks, valid, video):
+    job = run.job
+    body = mannequin(ref.skeleton)
+    params = job.alignment
+    if job.max_video_frames is not None and job.max_video_frames < run.report["video"]["n_frames_in_input"]:
+        params = replace(params, open_end=True)  # a cut video ends inside the reference motion
+    run.stage2_params = params
+    masks_digest = stage_key("masks", masks.shape, _array_digest(np.packbits(masks)))
+    run.masks_key = masks_digest
+    run.ref_key = stage_key("reference", run.report["inputs"]["reference"]["sha256"], job.bvh_scale_m_per_unit,
+                            job.reference_armature)
+    run.camera_key = stage_key("camera", camera.to_dict())
+    key = stage_key("stage2", run.ref_key, run.camera_key, masks_digest, valid, params)
+    run.stage2_key = key
+    res = run.cache.load("stage2", key, [AlignmentResult])
+    run.begin("stage 2: temporal correspondence", 0, len(params.yaw_offsets_deg))
+    if res is not None:
+        run.report["cache"]["stage2"] = "reused"
+        run.result.history.append({"stage": "stage 2", "seconds": 0.0, "cached": True})
+    else:
+        res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, masks[valid], camera, params,
+                        lambda stage, i, n: run.progress("stage 2: temporal correspondence", i, n))
+        run.cache.save("stage2", key, res)
+        run.report["cache"]["stage2"] = "computed"
+    run.begin("stage 2 outputs")
+    npz = run.out / "alignment.npz"
+    full_c = _interp_frames(res.correspondence, valid)
+    atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], yaw_deg=res.yaw_deg,
+                 translation_m=res.translation_m, pivot_m=res.pivot_m, frame_cost=res.frame_cost,
+                 cost=res.cost.astype(np.float32))
+    run.wrote("alignment_arrays", npz)
+    fig = {"status": res.status, "mean_cost": res.mean_cost, "n_video_frames": int(len(masks)),
+           "n_registered_frames": int(valid.sum()), "timings_s": res.timings_s,
+           "median_yaw_deg": float(np.median(res.yaw_deg))}
+    if job.truth_dir:
+        truth, _ = load_truth(job.truth_dir)
+        c_true = truth["correspondence"][:len(full_c)]
+        if len(c_true) == len(full_c):
+            err = np.abs(full_c - c_true)
+            fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
+                       max_abs_correspondence_error_frames=int(err.max()))
+    run.result.figures["stage2"] = fig
+    run.report["frames"]["stage2_correspondence"] = full_c.tolist()
+    _alignment_overlay(run, ref, body, camera, masks, valid, res, video)
+    return res
+
+
+def _array_digest(a):
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def _interp_frames(values, valid):
+    """Per-frame integer values over all frames from those of the registered frames (interpolated)."""
+    vi = np.nonzero(valid)[0]
+    if len(vi) == len(valid):
+        return np.asarray(values)
+    return np.round(np.interp(np.arange(len(valid)), vi, np.asarray(values, float))).astype(int)
+
+
+def _hold_frames(postures, valid):
+    """Postures over all frames: a skipped frame holds the nearest registered frame's posture."""
+    vi = np.nonzero(valid)[0]
+    nearest = np.abs(np.arange(len(valid))[:, None] - vi[None, :]).argmin(axis=1)
+    return postures.select(nearest)
+
+
+def _nan_frames(values, valid):
+    out = np.full((len(valid),) + np.shape(values)[1:], np.nan)
+    out[valid] = values
+    return out
+
+
+def _stages34(run, ref, camera, masks, valid, stage2):
+    """Candidates per frame (cached per frame) and the refinement DP."""
+    job = run.job
+    body = mannequin(ref.skeleton)
+    reg_params = replace(job.registration, k=run.stage2_params.k, open_end=run.stage2_params.open_end)
+    key3 = stage_key("stage3", run.stage2_key, reg_params.bp, reg_params.n_candidates)
+    store = run.cache.frames("stage3", key3, [CandidateSet, PostureSequence])
+    n = int(valid.sum())
+    reused = sum(store.has(i) for i in range(n)) if job.use_cache else 0
+    run.report["cache"]["stage3"] = f"{reused} of {n} frames reused"
+    run.begin("stage 3: posture candidates", reused, n)
+
+    def forward(stage, i, n_):
+        if stage == "stage 3":
+            run.progress("stage 3: posture candidates", i, n_)
+    res = run.timed("stages 3-4", register, ref.skeleton, body, ref.postures, masks[valid], camera, stage2,
+                    reg_params, forward, frame_store=store)
+    run.begin("stage 4 outputs")
+    full_c = _interp_frames(res.correspondence, valid)
+    eps = _nan_frames(res.frame_error_deg, valid)
+    per_bone = _nan_frames(res.per_bone_error_deg, valid)
+    performer = _hold_frames(res.performer, valid)
+    npz = run.out / "registration.npz"
+    atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], chosen_candidate=res.chosen,
+                 frame_error_deg=eps, per_bone_error_deg=per_bone,
+                 performer_root_translation_m=performer.root_translation_m,
+                 performer_local_rotations_wxyz=performer.local_rotations_wxyz,
+                 joint_names=np.array(ref.skeleton.joint_names))
+    run.wrote("registration_arrays", npz)
+    names = ref.skeleton.joint_names
+    scored = np.isfinite(per_bone).any(axis=0)
+    summary = per_bone_summary(per_bone, names)
+    n_cand = [len(cs.postures) for cs in res.candidates]
+    chosen_full = np.full(len(valid), -1)
+    chosen_full[valid] = res.chosen
+    ncand_full = np.zeros(len(valid), int)
+    ncand_full[valid] = n_cand
+    fps = run.report["video"]["fps"]
+    csv = run.out / "posture_error_per_frame.csv"
+    atomic_write_text(csv, per_frame_csv({
+        "time_s": [i / fps for i in range(len(valid))] if fps else [None] * len(valid),
+        "registered": [int(v) for v in valid], "stage2_reference_frame": run.report["frames"]["stage2_correspondence"],
+        "reference_frame": full_c.tolist(), "posture_error_deg": eps.tolist(), "chosen_candidate": chosen_full.tolist(),
+        "n_candidates": ncand_full.tolist()}))
+    run.wrote("per_frame_csv", csv)
+    csv = run.out / "posture_error_per_bone.csv"
+    atomic_write_text(csv, per_frame_per_bone_csv(full_c, eps, per_bone, names, scored))
+    run.wrote("posture_error_csv", csv)
+    csv = run.out / "bone_error_summary.csv"
+    atomic_write_text(csv, per_bone_csv(summary))
+    run.wrote("per_bone_csv", csv)
+    fig = {"status": res.status, "mean_posture_error_deg": float(np.nanmean(eps)), "timings_s": res.timings_s,
+           "worst_bones_deg": {k: v["mean_deg"] for k, v in list(summary.items())[:5]}}
+    if job.truth_dir:
+        truth, _ = load_truth(job.truth_dir)
+        nv = len(valid)
+        fig["mean_abs_correspondence_error_frames"] = float(np.abs(full_c - truth["correspondence"][:nv]).mean())
+        true_perf = PostureSequence(truth["performer_root_translation_m"][:nv],
+                                    truth["performer_local_rotations_wxyz"][:nv], ref.postures.fps)
+        fig["posture_vs_truth_deg"] = float(np.mean(posture_error_deg(ref.skeleton, true_perf, performer).mean_deg))
+    run.result.figures["stages34"] = fig
+    run.report["frames"].update(correspondence=full_c.tolist(), posture_error_deg=eps.tolist(),
+                                chosen_candidate=chosen_full.tolist(), n_candidates=ncand_full.tolist())
+    run.report["epsilon_deg"] = eps.tolist()
+    run.report["per_bone_error_deg"] = {names[j]: per_bone[:, j].tolist() for j in range(len(names)) if scored[j]}
+    run.report["per_bone_summary"] = summary
+    return {"result": res, "correspondence": full_c, "eps": eps, "per_bone": per_bone, "performer": performer}
 
 
 def _write_reference(run, ref, fk, camera):
     uv, depth = camera.project(fk.joint_xyz_m)
     npz = run.out / "reference.npz"
-    np.savez_compressed(
+    atomic_savez(
         npz, joint_names=np.array(ref.skeleton.joint_names), parent_indices=ref.skeleton.parent_indices,
         rest_offsets_m=ref.skeleton.rest_offsets_m, rest_rotations_wxyz=ref.skeleton.rest_rotations_wxyz,
         rest_tail_offsets_m=ref.skeleton.rest_tail_offsets_m, root_translation_m=ref.postures.root_translation_m,
@@ -171,135 +521,133 @@ def _write_reference(run, ref, fk, camera):
         frame_joint_xyz_m=fk.joint_xyz_m, frame_joint_colrow_px=uv, frame_joint_depth_m=depth,
         camera_K=camera.K, camera_R=camera.rotation, camera_t_m=camera.translation_m,
         camera_size_px=np.array([camera.width_px, camera.height_px]))
-    run.result.outputs["reference_arrays"] = str(npz)
+    run.wrote("reference_arrays", npz)
     picks = np.linspace(0, ref.postures.n_frames - 1, min(8, ref.postures.n_frames)).round().astype(int)
     blank = np.full((camera.height_px, camera.width_px, 3), 40, np.uint8)
     tiles = [draw_skeleton(blank, uv[f], ref.skeleton.parent_indices) for f in picks]
     png = run.out / "reference_skeleton.png"
-    cv2.imwrite(str(png), contact_sheet(tiles, 4, [f"frame {f + ref.postures.start_frame}" for f in picks]))
-    run.result.outputs["reference_overlay"] = str(png)
+    atomic_write_image(png, contact_sheet(tiles, 4, [f"frame {f + ref.postures.start_frame}" for f in picks]))
+    run.wrote("reference_overlay", png)
     run.result.figures["reference"]["joints_visible_fraction"] = float(camera.in_image(uv).mean())
 
 
-def _stage2(run, ref, camera):
-    job = run.job
-    masks = read_masks(job.masks_path)
-    cut = job.max_video_frames is not None and job.max_video_frames < len(masks)
-    if cut:
-        masks = masks[:job.max_video_frames]
-    if masks.shape[1:] != (camera.height_px, camera.width_px):
-        raise ParameterError(f"{job.masks_path}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
-                             f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
-    body = mannequin(ref.skeleton)
-    params = job.alignment
-    if cut:
-        params = replace(params, open_end=True)  # a cut video ends inside the reference motion
-    run.stage2_params = params
-    res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, masks, camera, params,
-                    lambda stage, i, n: run.report(f"{stage} {i}/{n}", 2, 5))
-    npz = run.out / "alignment.npz"
-    np.savez_compressed(npz, correspondence=res.correspondence, yaw_deg=res.yaw_deg,
-                        translation_m=res.translation_m, pivot_m=res.pivot_m, frame_cost=res.frame_cost,
-                        cost=res.cost.astype(np.float32))
-    run.result.outputs["alignment_arrays"] = str(npz)
-    fig = {"status": res.status, "mean_cost": res.mean_cost, "n_video_frames": len(res.correspondence),
-           "timings_s": res.timings_s, "median_yaw_deg": float(np.median(res.yaw_deg))}
-    if job.truth_dir:
-        truth, _ = load_truth(job.truth_dir)
-        c_true = truth["correspondence"][:len(res.correspondence)]
-        if len(c_true) == len(res.correspondence):
-            err = np.abs(res.correspondence - c_true)
-            fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
-                       max_abs_correspondence_error_frames=int(err.max()))
-    run.result.figures["stage2"] = fig
-    _alignment_overlay(run, ref, body, camera, masks, res)
-    return res, masks
+def _background(masks, video):
+    if video is not None:
+        return video[0][:len(masks)]
+    return np.repeat((masks[..., None] * 120).astype(np.uint8), 3, axis=-1)
 
 
-def _stages34(run, ref, camera, masks, alignment):
-    """Candidates per frame and the refinement DP; writes the per-frame, per-bone posture errors."""
-    job = run.job
-    body = mannequin(ref.skeleton)
-    reg_params = replace(job.registration, k=run.stage2_params.k, open_end=run.stage2_params.open_end)
-    res = run.timed("stages 3-4", register, ref.skeleton, body, ref.postures, masks, camera, alignment, reg_params,
-                    lambda stage, i, n: run.report(f"{stage} frame {i}/{n}", 3, 6))
-    npz = run.out / "registration.npz"
-    np.savez_compressed(npz, correspondence=res.correspondence, chosen_candidate=res.chosen,
-                        frame_error_deg=res.frame_error_deg, per_bone_error_deg=res.per_bone_error_deg,
-                        performer_root_translation_m=res.performer.root_translation_m,
-                        performer_local_rotations_wxyz=res.performer.local_rotations_wxyz,
-                        joint_names=np.array(ref.skeleton.joint_names))
-    run.result.outputs["registration_arrays"] = str(npz)
-    csv = run.out / "posture_error_per_bone.csv"
-    scored = [j for j in range(ref.skeleton.n_joints) if np.isfinite(res.per_bone_error_deg[:, j]).any()]
-    lines = ["video_frame,reference_frame,mean_deg," + ",".join(ref.skeleton.joint_names[j] + "_deg" for j in scored)]
-    for i in range(len(res.frame_error_deg)):
-        lines.append(f"{i},{res.correspondence[i]},{res.frame_error_deg[i]:.2f}," +
-                     ",".join(f"{res.per_bone_error_deg[i, j]:.2f}" for j in scored))
-    csv.write_text("\n".join(lines) + "\n")
-    run.result.outputs["posture_error_csv"] = str(csv)
-    fig = {"status": res.status, "mean_posture_error_deg": float(np.mean(res.frame_error_deg)),
-           "timings_s": res.timings_s,
-           "worst_bones_deg": dict(sorted(((ref.skeleton.joint_names[j], float(np.nanmean(res.per_bone_error_deg[:, j])))
-                                           for j in scored), key=lambda kv: -kv[1])[:5])}
-    if job.truth_dir:
-        truth, _ = load_truth(job.truth_dir)
-        n = len(res.correspondence)
-        c_true = truth["correspondence"][:n]
-        fig["mean_abs_correspondence_error_frames"] = float(np.abs(res.correspondence - c_true).mean())
-        true_perf = type(res.performer)(truth["performer_root_translation_m"][:n],
-                                        truth["performer_local_rotations_wxyz"][:n], ref.postures.fps)
-        fig["posture_vs_truth_deg"] = float(np.mean(posture_error_deg(ref.skeleton, true_perf, res.performer).mean_deg))
-    run.result.figures["stages34"] = fig
-    run.registration = res
-
-
-def _alignment_overlay(run, ref, body, camera, masks, res):
-    """Aligned reference silhouette outlines (red) over the video or the masks, 8 frames."""
-    if run.job.video_path:
-        frames, _ = read_video(run.job.video_path, max_frames=len(masks))
-    else:
-        frames = np.repeat((masks[..., None] * 120).astype(np.uint8), 3, axis=-1)
+def _alignment_overlay(run, ref, body, camera, masks, valid, res, video):
+    """Aligned reference silhouette outlines (red) over the video or the masks, 8 registered frames."""
+    frames = _background(masks, video)
     moved = forward_kinematics(ref.skeleton, res.transformed_postures(ref.skeleton, ref.postures))
-    picks = np.linspace(0, min(len(frames), len(masks)) - 1, 8).round().astype(int)
+    vi = np.nonzero(valid)[0]
+    picks = np.unique(np.linspace(0, len(vi) - 1, min(8, len(vi))).round().astype(int))
     tiles = []
-    for f in picks:
-        tile = frames[f].copy()
-        edge = region_edges(rasterize_mask(body.posed_vertices(moved, f), body.triangles, camera))
+    for k in picks:
+        tile = frames[vi[k]].copy()
+        edge = region_edges(rasterize_mask(body.posed_vertices(moved, k), body.triangles, camera))
         tile[edge] = (0, 0, 255)
         tiles.append(tile)
     png = run.out / "alignment_overlay.png"
-    cv2.imwrite(str(png), contact_sheet(tiles, 4, [f"video {f} -> ref {res.correspondence[f]}" for f in picks]))
-    run.result.outputs["alignment_overlay"] = str(png)
+    atomic_write_image(png, contact_sheet(tiles, 4, [f"video {vi[k]} -> ref {res.correspondence[k]}" for k in picks]))
+    run.wrote("alignment_overlay", png)
 
 
-def _write_blend(run, ref, camera, alignment):
-    scene = bpy.context.scene
-    copy = armature_from_skeleton(ref.skeleton, name="sportreg_reference")
-    if "LeftUpLeg" in ref.skeleton.joint_names:
-        body_objects(mannequin(ref.skeleton), ref.skeleton, copy, name_prefix="reference_body")
-    write_postures(copy, ref.skeleton, ref.postures)
-    performer = getattr(run, "registration", None)
-    if performer is not None:
-        perf_ob = armature_from_skeleton(ref.skeleton, name="sportreg_performer")
-        body_objects(mannequin(ref.skeleton), ref.skeleton, perf_ob, name_prefix="performer_body")
-        write_postures(perf_ob, ref.skeleton, performer.performer, frame_start=1)
-    if alignment is not None:
-        staged = armature_from_skeleton(ref.skeleton, name="sportreg_stage2")
-        write_postures(staged, ref.skeleton, alignment.transformed_postures(ref.skeleton, ref.postures),
-                       frame_start=1)
-    cam_ob = bpy.data.objects.new("sportreg_camera", bpy.data.cameras.new("sportreg_camera"))
-    scene.collection.objects.link(cam_ob)
-    camera_to_blender(camera, cam_ob, scene)
-    scene.camera = cam_ob
-    if run.job.video_path:
-        clip = bpy.data.movieclips.load(str(Path(run.job.video_path).resolve()))
-        cam_ob.data.show_background_images = True
-        bg = cam_ob.data.background_images.new()
-        bg.source = "MOVIE_CLIP"
-        bg.clip = clip
-    scene.frame_start = ref.postures.start_frame
-    scene.frame_end = ref.postures.start_frame + ref.postures.n_frames - 1
-    blend = run.out / "results.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
-    run.result.outputs["blend"] = str(blend)
+def _matched_reference(ref, stage2, valid, correspondence):
+    """T_t'(B_C(t')) over all video frames, with C the refined correspondence (T of stage 2)."""
+    vi = np.nonzero(valid)[0]
+    moved = replace(stage2, correspondence=np.asarray(correspondence)[vi])
+    return _hold_frames(moved.transformed_postures(ref.skeleton, ref.postures), valid)
+
+
+def _plots(run, ref, camera, masks, valid, reg, matched):
+    """error_curve.png (Fig. 4) and registration_frames.png (Fig. 5: overlay, front, side)."""
+    names = ref.skeleton.joint_names
+    eps, per_bone = reg["eps"], reg["per_bone"]
+    worst = list(run.report["per_bone_summary"])[:3]
+    img = error_curve(eps, [(f"{b}", per_bone[:, names.index(b)]) for b in worst],
+                      skipped=np.nonzero(~valid)[0].tolist(), fps=run.report["video"]["fps"],
+                      title="posture error d_B per video frame, and the 3 worst bones")
+    png = run.out / "error_curve.png"
+    atomic_write_image(png, img)
+    run.wrote("error_curve_plot", png)
+
+    perf = reg["performer"]
+    frames = _background(masks, run.video)
+    vi = np.nonzero(valid)[0]
+    picks = vi[np.unique(np.linspace(0, len(vi) - 1, min(run.job.plot_frames, len(vi))).round().astype(int))]
+    fk_perf = forward_kinematics(ref.skeleton, perf)
+    fk_ref = forward_kinematics(ref.skeleton, matched)
+    uv, _ = camera.project(fk_perf.joint_xyz_m)
+    li, ri = names.index("LeftUpLeg"), names.index("RightUpLeg")
+    parents = ref.skeleton.parent_indices
+    size = (camera.width_px, camera.height_px)
+    row1, row2, row3 = [], [], []
+    for f in picks:
+        colors = error_bgr(per_bone[f])
+        tile = frames[f].copy()
+        tile[region_edges(masks[f])] = (255, 255, 0)
+        row1.append(draw_bones(tile, uv[f], parents, colors))
+        ref_front, ref_side = heading_views(fk_ref, f, li, ri)
+        perf_front, perf_side = heading_views(fk_perf, f, li, ri)
+        row2.append(skeleton_tile(ref_front, perf_front, parents, colors, size, f"front, video {f}"))
+        row3.append(skeleton_tile(ref_side, perf_side, parents, colors, size, f"side, d_B {eps[f]:.1f} deg"))
+    labels = ([f"video {f} -> ref {reg['correspondence'][f]}" for f in picks] + [None] * (2 * len(picks)))
+    sheet = contact_sheet(row1 + row2 + row3, len(picks), None)
+    for k, text in enumerate(labels[:len(picks)]):
+        cv2.putText(sheet, text, (k * size[0] + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+    png = run.out / "registration_frames.png"
+    atomic_write_image(png, sheet)
+    run.wrote("registration_frames_plot", png)
+
+
+def _outputs(run, ref, camera, video, staged):
+    job = run.job
+    run.video = video
+    reg = matched = None
+    if staged is not None:
+        masks, valid, stage2, reg = staged
+        corr = reg["correspondence"] if reg is not None else _interp_frames(stage2.correspondence, valid)
+        matched = _matched_reference(ref, stage2, valid, corr)
+        if reg is not None:
+            run.begin("plots")
+            run.timed("plots", _plots, run, ref, camera, masks, valid, reg, matched)
+    if not job.save_blend and not (job.export_comparison and reg is not None):
+        return
+    run.begin("result.blend")
+    rs = ResultScene(ref.skeleton, mannequin(ref.skeleton) if "LeftUpLeg" in ref.skeleton.joint_names else None,
+                     ref.postures, matched if matched is not None else ref.postures, camera=camera,
+                     video_path=job.video_path, video_fps=run.report["video"].get("fps"))
+    if reg is not None:
+        rs.performer = reg["performer"]
+        rs.alternatives = _alternatives(reg["result"], valid)
+        rs.frame_error_deg, rs.per_bone_error_deg = reg["eps"], reg["per_bone"]
+    objects = run.timed("result scene", build_result_scene, rs)
+    if job.save_blend:
+        path = run.out / "result.blend"
+        run.timed("write result.blend", save_blend, path)
+        run.wrote("blend", path)
+    if job.export_comparison and reg is not None:
+        for suffix in ("fbx", "glb"):
+            run.begin(f"comparison.{suffix}")
+            path = run.out / f"comparison.{suffix}"
+            run.timed(f"write comparison.{suffix}", export_comparison, objects, path, rs.matched_reference.n_frames)
+            run.wrote(f"comparison_{suffix}", path)
+
+
+def _alternatives(res, valid):
+    """Per rank k = 1, 2, ...: the k-th other candidate of every frame (the first candidate where a frame has
+    fewer), over all video frames."""
+    n_max = max(len(cs.postures) for cs in res.candidates)
+    out = []
+    for k in range(1, n_max):
+        picks = []
+        for cs, chosen in zip(res.candidates, res.chosen):
+            others = [l for l in range(len(cs.postures)) if l != max(chosen, 0)]
+            picks.append(cs.postures[others[k - 1]] if k - 1 < len(others) else cs.postures[0])
+        seq = PostureSequence(np.concatenate([p.root_translation_m for p in picks]),
+                              np.concatenate([p.local_rotations_wxyz for p in picks]), res.performer.fps)
+        out.append(_hold_frames(seq, valid))
+    return out

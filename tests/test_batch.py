@@ -26,7 +26,7 @@ def test_main_job_on_the_sample(tmp_path):
                "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"),
                "--video", str(CASE / "video.mp4"), "--truth", str(CASE), "--stages", "2"], tmp_path)
     assert res.returncode == 0, res.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "report.json").read_text())
     assert summary["status"] == "ok"
     ref = summary["figures"]["reference"]
     assert ref["n_frames"] == 120 and ref["n_joints"] == 31
@@ -42,7 +42,7 @@ def test_main_job_on_the_sample(tmp_path):
     assert stage2["mean_abs_correspondence_error_frames"] < 6.0
     aligned = np.load(out / "alignment.npz")
     assert np.all(np.diff(aligned["correspondence"]) > 0)
-    for name in ("results.blend", "reference_skeleton.png", "alignment_overlay.png"):
+    for name in ("result.blend", "reference_skeleton.png", "alignment_overlay.png"):
         assert (out / name).stat().st_size > 0
 
 
@@ -50,16 +50,19 @@ def test_stages_3_and_4_on_the_first_sample_frames(tmp_path):
     out = tmp_path / "out"
     res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
                "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"), "--truth", str(CASE),
-               "--max-video-frames", "4"], tmp_path)
+               "--max-video-frames", "4", "--workers", "2"], tmp_path)
     assert res.returncode == 0, res.stderr
-    fig = json.loads((out / "summary.json").read_text())["figures"]
+    assert "stage 3: posture candidates 4/4" in res.stdout and "results are in" in res.stdout
+    fig = json.loads((out / "report.json").read_text())["figures"]
     assert fig["stages34"]["status"] == "ok" and fig["stage2"]["n_video_frames"] == 4
     assert fig["stages34"]["posture_vs_truth_deg"] < 15.0
     reg = np.load(out / "registration.npz")
     assert reg["per_bone_error_deg"].shape == (4, 31) and np.all(np.diff(reg["correspondence"]) > 0)
     rows = (out / "posture_error_per_bone.csv").read_text().splitlines()
     assert rows[0].startswith("video_frame,reference_frame,mean_deg,") and len(rows) == 5
-    assert (out / "results.blend").stat().st_size > 0
+    # Stage 3 ran in forked workers; Blender in this process still saves and exports afterwards.
+    for name in ("result.blend", "comparison.fbx", "comparison.glb", "error_curve.png", "registration_frames.png"):
+        assert (out / name).stat().st_size > 0
 
 
 def test_reference_only_job(tmp_path):
@@ -67,7 +70,7 @@ def test_reference_only_job(tmp_path):
     res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
                "--no-blend"], tmp_path)
     assert res.returncode == 0, res.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "report.json").read_text())
     assert summary["status"] == "ok" and "stage2" not in summary["figures"]
 
 
@@ -75,7 +78,8 @@ def test_masks_without_a_camera_are_refused(tmp_path):
     res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(tmp_path),
                "--masks", str(CASE / "truth.npz"), "--no-blend"], tmp_path)
     assert res.returncode == 2 and "`camera_path` is needed" in res.stderr
-    assert (tmp_path / "reference.npz").is_file()  # the stages before the failure keep their outputs
+    report = json.loads((tmp_path / "report.json").read_text())  # refused before any stage runs
+    assert report["status"] == "failed" and "`camera_path` is needed" in report["message"]
 
 
 def test_bad_reference_exits_non_zero_and_keeps_a_summary(tmp_path):
@@ -85,7 +89,7 @@ def test_bad_reference_exits_non_zero_and_keeps_a_summary(tmp_path):
     res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(bad), "--out", str(out)], tmp_path)
     assert res.returncode == 2
     assert "broken.bvh" in res.stderr and "CHANNELS says 2 channels but lists 3" in res.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "report.json").read_text())
     assert summary["status"] == "failed" and "broken.bvh" in summary["message"]
 
 

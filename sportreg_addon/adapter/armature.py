@@ -123,7 +123,8 @@ def postures_from_armature(ob, skeleton=None, frame_start=None, frame_end=None, 
 
 
 def joint_heads_world(ob, frames, names):
-    """(F, J, 3) world head positions of the bones ``names`` as Blender evaluates them."""
+    """(F, J, 3) world head positions of the bones ``names`` as Blender evaluates them (fractional frames
+    are evaluated as subframes)."""
     scene = bpy.context.scene
     pbs = ob.pose.bones
     order = np.array([pbs.find(n) for n in names])
@@ -136,7 +137,8 @@ def joint_heads_world(ob, frames, names):
     frame_before = scene.frame_current
     try:
         for k, f in enumerate(frames):
-            scene.frame_set(int(f))
+            whole = int(np.floor(f))
+            scene.frame_set(whole, subframe=float(f) - whole)
             pbs.foreach_get("head", buf[: len(pbs) * 3])
             heads = buf[: len(pbs) * 3].reshape(-1, 3)
             out[k] = heads[order] @ mw[:3, :3].T + mw[:3, 3]

@@ -109,16 +109,22 @@ def load_reference(path, bvh_scale_m_per_unit=None, armature_name=None, required
 
 def export_reference(ob, path, frame_start, frame_end):
     """Export one armature (and its child meshes) with its animation to FBX or GLB."""
+    return export_armatures([ob], path, frame_start, frame_end)
+
+
+def export_armatures(obs, path, frame_start, frame_end):
+    """Export armatures (and their child meshes), each with its active action, to FBX or GLB."""
     path = Path(path)
     suffix = path.suffix.lower()
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = int(frame_start), int(frame_end)
     for other in bpy.context.view_layer.objects:
         other.select_set(False)
-    ob.select_set(True)
-    for child in ob.children:
-        child.select_set(True)
-    bpy.context.view_layer.objects.active = ob
+    for ob in obs:
+        ob.select_set(True)
+        for child in ob.children:
+            child.select_set(True)
+    bpy.context.view_layer.objects.active = obs[0]
     path.parent.mkdir(parents=True, exist_ok=True)
     # Only the armature's active action: both exporters otherwise add every action whose
     # channel paths fit the armature (an imported source action often does), as extra takes.

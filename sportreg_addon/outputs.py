@@ -1,0 +1,156 @@
+"""What the user opens in Blender: ``result.blend`` and the ``comparison.fbx`` / ``.glb`` exports.
+
+Everything is keyed on the video's timeline (video frame t' at scene frame t' + 1), at the video's
+frame rate: the reference matched to each video frame (B_C(t') moved by T_t'), the performer's chosen
+candidate, the other candidates (hidden), the video behind the camera, the posture error as animated
+custom properties (Graph Editor) and bone colours by mean error.
+"""
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy_extras import anim_utils
+
+from ..core.atomic_io import atomic_output, commit_output
+from ..core.plots import error_bgr
+from .adapter import (armature_from_skeleton, body_objects, camera_to_blender, export_armatures,
+                      write_postures)
+
+log = logging.getLogger(__name__)
+
+FIRST_FRAME = 1
+
+
+@dataclass
+class ResultScene:
+    """Inputs of the result scene; postures on video frames unless said otherwise."""
+
+    skeleton: object
+    body: object  # body model for the reference and performer meshes (or None)
+    reference_motion: object  # the reference as imported (its own frames and fps)
+    matched_reference: object  # T_t'(B_C(t')) per video frame
+    performer: object = None  # chosen candidate per video frame
+    alternatives: list = None  # PostureSequence per extra candidate rank
+    frame_error_deg: np.ndarray = None  # (n_video,) NaN where no result
+    per_bone_error_deg: np.ndarray = None  # (n_video, J)
+    camera: object = None
+    video_path: str | None = None
+    video_fps: float | None = None
+
+
+def _set_fps(scene, fps):
+    whole = max(int(round(fps)), 1)
+    scene.render.fps = whole
+    scene.render.fps_base = whole / fps
+
+
+def _collection(name, parent):
+    coll = bpy.data.collections.new(name)
+    parent.children.link(coll)
+    return coll
+
+
+def _armature(rs, name, postures, collection, with_body):
+    ob = armature_from_skeleton(rs.skeleton, name=name, collection=collection)
+    if with_body and rs.body is not None:
+        body_objects(rs.body, rs.skeleton, ob, collection=collection, name_prefix=f"{name}_body")
+    write_postures(ob, rs.skeleton, postures, action_name=f"{name}_action", frame_start=FIRST_FRAME)
+    return ob
+
+
+def _key_custom(ob, data_path, values):
+    """Animated float custom property (keys on finite values only) in ``ob``'s active action."""
+    ad = ob.animation_data
+    channelbag = anim_utils.action_ensure_channelbag_for_slot(ad.action, ad.action_slot)
+    values = np.asarray(values, dtype=float)
+    frames = np.arange(FIRST_FRAME, FIRST_FRAME + len(values), dtype=float)
+    ok = np.isfinite(values)
+    fc = channelbag.fcurves.new(data_path, index=0, group_name="sportreg errors")
+    fc.keyframe_points.add(int(ok.sum()))
+    fc.keyframe_points.foreach_set("co", np.column_stack([frames[ok], values[ok]]).ravel())
+    fc.keyframe_points.foreach_set("interpolation", np.full(int(ok.sum()), 1, dtype=np.int32))
+    fc.update()
+
+
+def _error_properties(ob, rs):
+    ob["posture_error_deg"] = 0.0
+    ob.id_properties_ui("posture_error_deg").update(description="d_B of this frame against the matched reference "
+                                                                "frame, degrees")
+    _key_custom(ob, '["posture_error_deg"]', rs.frame_error_deg)
+    ok = np.isfinite(rs.per_bone_error_deg)
+    counts = ok.sum(axis=0)
+    mean = np.where(counts > 0, np.where(ok, rs.per_bone_error_deg, 0.0).sum(axis=0) / np.maximum(counts, 1), np.nan)
+    colors = error_bgr(mean)[:, ::-1] / 255.0  # BGR -> RGB
+    for j, name in enumerate(rs.skeleton.joint_names):
+        column = rs.per_bone_error_deg[:, j]
+        bone = ob.data.bones[name]
+        bone.color.palette = "CUSTOM"
+        bone.color.custom.normal = colors[j]
+        bone.color.custom.select = np.minimum(colors[j] + 0.3, 1.0)
+        bone.color.custom.active = np.minimum(colors[j] + 0.5, 1.0)
+        if not np.isfinite(column).any():
+            continue  # an unscored bone (too short, a finger)
+        pb = ob.pose.bones[name]
+        pb["error_deg"] = 0.0
+        pb["mean_error_deg"] = float(mean[j])
+        _key_custom(ob, pb.path_from_id('["error_deg"]'), column)
+
+
+def build_result_scene(rs, scene=None):
+    """Objects of the result in ``scene``; returns {role: object}."""
+    scene = scene or bpy.context.scene
+    n_video = rs.matched_reference.n_frames
+    root = _collection("sportreg", scene.collection)
+    objects = {}
+    objects["reference"] = _armature(rs, "sportreg_reference", rs.matched_reference, root, True)
+    # The reference as recorded (its own frames), kept as an action to switch to in the Action editor.
+    source = write_postures(objects["reference"], rs.skeleton, rs.reference_motion,
+                            action_name="sportreg_reference_motion")
+    source.use_fake_user = True
+    ad = objects["reference"].animation_data
+    ad.action = bpy.data.actions["sportreg_reference_action"]
+    ad.action_slot = ad.action.slots[0]
+    if rs.performer is not None:
+        objects["performer"] = _armature(rs, "sportreg_performer", rs.performer, root, True)
+        _error_properties(objects["performer"], rs)
+        alt = _collection("sportreg_candidates", root)
+        for k, postures in enumerate(rs.alternatives or []):
+            objects[f"candidate_{k + 2}"] = _armature(rs, f"sportreg_candidate_{k + 2}", postures, alt, False)
+        alt.hide_viewport = True
+        alt.hide_render = True
+    if rs.camera is not None:
+        cam_ob = bpy.data.objects.new("sportreg_camera", bpy.data.cameras.new("sportreg_camera"))
+        root.objects.link(cam_ob)
+        camera_to_blender(rs.camera, cam_ob, scene)
+        scene.camera = cam_ob
+        objects["camera"] = cam_ob
+        if rs.video_path:
+            clip = bpy.data.movieclips.load(str(Path(rs.video_path).resolve()))
+            clip.frame_start = FIRST_FRAME
+            cam_ob.data.show_background_images = True
+            bg = cam_ob.data.background_images.new()
+            bg.source = "MOVIE_CLIP"
+            bg.clip = clip
+    _set_fps(scene, rs.video_fps or rs.reference_motion.fps)
+    scene.frame_start = FIRST_FRAME
+    scene.frame_end = FIRST_FRAME + n_video - 1
+    scene.frame_set(FIRST_FRAME)
+    return objects
+
+
+def save_blend(path):
+    """Save the current file as a copy at ``path``, atomically."""
+    tmp = atomic_output(path)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True)
+    return commit_output(tmp, path)
+
+
+def export_comparison(objects, path, n_video_frames):
+    """Reference and performer armatures with their meshes, animated on the video timeline (FBX or GLB)."""
+    obs = [objects[k] for k in ("reference", "performer") if k in objects]
+    tmp = atomic_output(path)
+    export_armatures(obs, tmp, FIRST_FRAME, FIRST_FRAME + n_video_frames - 1)
+    return commit_output(tmp, path)

@@ -1,0 +1,64 @@
+"""Stage 3 in worker processes and from a frame store gives exactly the serial, uncached result."""
+
+import dataclasses
+
+import numpy as np
+
+from sportreg.core.alignment import AlignmentParams, align_time
+from sportreg.core.body_model import mannequin
+from sportreg.core.bp import BPParams
+from sportreg.core.candidates import CandidateSet
+from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
+from sportreg.core.registration import RegistrationParams, register
+from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.skeleton import PostureSequence
+from sportreg.core.stage_cache import FrameStore
+
+
+def _case():
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    ref = procedural_swing(sk, 30)
+    case = make_performer_case(sk, ref, PerformerCaseParams(n_video_frames=4, width_px=160, height_px=120,
+                                                            max_deviation_deg=10.0, seed=3), body=body)
+    stage2 = align_time(sk, body, ref, case.silhouettes, case.camera, AlignmentParams(yaw_offsets_deg=(0.0,)))
+    return sk, body, ref, case, stage2
+
+
+def _assert_same_candidates(a, b):
+    assert len(a) == len(b)
+    for ca, cb in zip(a, b):
+        assert len(ca.postures) == len(cb.postures) and ca.flipped == cb.flipped
+        np.testing.assert_array_equal(ca.distances, cb.distances)
+        for pa, pb in zip(ca.postures, cb.postures):
+            np.testing.assert_array_equal(pa.local_rotations_wxyz, pb.local_rotations_wxyz)
+            np.testing.assert_array_equal(pa.root_translation_m, pb.root_translation_m)
+
+
+def test_two_workers_and_a_resumed_store_match_the_serial_run(tmp_path):
+    sk, body, ref, case, stage2 = _case()
+    params = RegistrationParams(bp=BPParams(n_particles=8, n_iterations=2), n_candidates=4)
+    serial = register(sk, body, ref, case.silhouettes, case.camera, stage2, params)
+    seen = []
+    parallel = register(sk, body, ref, case.silhouettes, case.camera, stage2,
+                        dataclasses.replace(params, n_workers=2), lambda s, i, n: seen.append((i, n)))
+    assert seen[-1] == (4, 4) and sorted(i for i, _ in seen) == [1, 2, 3, 4]
+    _assert_same_candidates(serial.candidates, parallel.candidates)
+    np.testing.assert_array_equal(serial.chosen, parallel.chosen)
+    np.testing.assert_array_equal(serial.frame_error_deg, parallel.frame_error_deg)
+    # A store holding frames 0 and 2 (as a killed run leaves it): only frames 1 and 3 are computed.
+    store = FrameStore(tmp_path / "stage3", [CandidateSet, PostureSequence])
+    store.save(0, serial.candidates[0])
+    store.save(2, serial.candidates[2])
+    computed = []
+
+    class Spy(FrameStore):
+        def save(self, i, value):
+            computed.append(i)
+            super().save(i, value)
+    resumed = register(sk, body, ref, case.silhouettes, case.camera, stage2, params,
+                       frame_store=Spy(store.folder, store.classes))
+    assert computed == [1, 3]
+    _assert_same_candidates(serial.candidates, resumed.candidates)
+    np.testing.assert_array_equal(serial.correspondence, resumed.correspondence)
+    np.testing.assert_array_equal(serial.per_bone_error_deg, resumed.per_bone_error_deg)
