@@ -8,10 +8,13 @@ every reference frame t within ``band_half_width`` of stage 2's C(t') (the bande
 
 import logging
 import multiprocessing
+import os
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from .bp import BPParams, run_bp
@@ -96,6 +99,12 @@ def _stage3_frame(skeleton, body, start, mask, camera, params, limits, i):
     return make_candidates(tree, bp, mask, camera, limits, params.n_candidates)
 
 
+def _one_thread_per_worker():
+    cv2.setNumThreads(1)  # the workers already use the cores; OpenCV's own threads would only contend
+    # Ctrl-C reaches the whole process group: the main process reports it, a worker just ends.
+    signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+
+
 def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, store):
     n = len(masks)
     cand_sets = [store.load(i) if store is not None else None for i in range(n)]
@@ -123,7 +132,8 @@ def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progre
         for i in todo:
             finished(i, _stage3_frame(skeleton, body, starts.select([i]), masks[i], camera, params, limits, i))
         return cand_sets
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                             initializer=_one_thread_per_worker) as pool:
         futures = {pool.submit(_stage3_frame, skeleton, body, starts.select([i]), masks[i], camera, params, limits,
                                i): i for i in todo}
         try:

@@ -94,3 +94,23 @@ def test_unknown_config_setting_is_refused(tmp_path):
                          env=env(tmp_path), cwd=REPO)
     assert res.returncode == 2
     assert "bad.toml" in res.stderr and "`registration.bp.n_particle`" in res.stderr
+
+
+def test_ctrl_c_in_stage_3_workers_reports_and_exits_130(tmp_path):
+    config = tmp_path / "small.toml"
+    config.write_text(CONFIG)
+    out = tmp_path / "out"
+    cmd = command(out, config)
+    cmd[cmd.index("--workers") + 1] = "2"
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(tmp_path),
+                            cwd=REPO, start_new_session=True)
+    for line in proc.stdout:
+        if f"stage 3: posture candidates 1/{N_FRAMES}" in line:
+            os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends to the job's processes
+            break
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "run the same command again to resume" in err
+    assert "Traceback" not in err
+    saved = json.loads((out / "report.json").read_text())
+    assert saved["status"] == "interrupted" and "stage 3" in saved["failed_stage"]
+    assert list((out / "cache").glob("stage3-*/frame_*.npz"))
