@@ -84,6 +84,7 @@ def _error_properties(ob, rs):
     counts = ok.sum(axis=0)
     mean = np.where(counts > 0, np.where(ok, rs.per_bone_error_deg, 0.0).sum(axis=0) / np.maximum(counts, 1), np.nan)
     colors = error_bgr(mean)[:, ::-1] / 255.0  # BGR -> RGB
+    ob.data.show_bone_colors = True
     for j, name in enumerate(rs.skeleton.joint_names):
         column = rs.per_bone_error_deg[:, j]
         bone = ob.data.bones[name]

@@ -28,7 +28,6 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import bpy
-import cv2
 import numpy as np
 
 from ..core.alignment import AlignmentParams, AlignmentResult, align_time
@@ -304,6 +303,7 @@ def _run_stages(run):
         run.begin("read video")
         run.report["inputs"]["video"] = _input_entry(job.video_path)
         video = run.timed("read video", read_video, job.video_path)
+        run.report["video"] = {"n_frames_in_input": len(video[0]), "fps": video[1] if video[1] > 0 else None}
     run.begin("reference outputs")
     _write_reference(run, ref, fk, camera)
     if not job.masks_path:
@@ -593,11 +593,8 @@ def _plots(run, ref, camera, masks, valid, reg, matched):
         perf_front, perf_side = heading_views(fk_perf, f, li, ri)
         row2.append(skeleton_tile(ref_front, perf_front, parents, colors, size, f"front, video {f}"))
         row3.append(skeleton_tile(ref_side, perf_side, parents, colors, size, f"side, d_B {eps[f]:.1f} deg"))
-    labels = ([f"video {f} -> ref {reg['correspondence'][f]}" for f in picks] + [None] * (2 * len(picks)))
-    sheet = contact_sheet(row1 + row2 + row3, len(picks), None)
-    for k, text in enumerate(labels[:len(picks)]):
-        cv2.putText(sheet, text, (k * size[0] + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1,
-                    cv2.LINE_AA)
+    labels = [f"video {f} -> ref {reg['correspondence'][f]}" for f in picks] + [""] * (2 * len(picks))
+    sheet = contact_sheet(row1 + row2 + row3, len(picks), labels)  # rows 2-3 carry their own labels
     png = run.out / "registration_frames.png"
     atomic_write_image(png, sheet)
     run.wrote("registration_frames_plot", png)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline_jobs import CASE, N_FRAMES, SAMPLE, small_job
+from pipeline_jobs import N_FRAMES, small_job
 
 VALIDATOR_VERSION = "2.0.0-dev.3.10"
 
@@ -112,6 +112,7 @@ def test_result_blend_holds_the_registration(finished):
         best = list(report["per_bone_summary"])[-1]
         red = {b.name: b.color.custom.normal[0] - b.color.custom.normal[1] for b in perf.data.bones}
         assert perf.data.bones[worst].color.palette == "CUSTOM" and red[worst] >= red[best]
+        assert perf.data.show_bone_colors
     finally:
         bpy.ops.wm.read_factory_settings(use_empty=True)
 
