@@ -53,10 +53,21 @@ def _collection(name, parent):
     return coll
 
 
+BODY_RGBA = {"sportreg_reference": (0.55, 0.65, 0.8, 1.0), "sportreg_performer": (0.9, 0.5, 0.15, 1.0)}
+
+
+def _material(name, rgba):
+    mat = bpy.data.materials.new(name)
+    mat.diffuse_color = rgba  # the viewport's Solid shading shows this colour
+    return mat
+
+
 def _armature(rs, name, postures, collection, with_body):
     ob = armature_from_skeleton(rs.skeleton, name=name, collection=collection)
     if with_body and rs.body is not None:
-        body_objects(rs.body, rs.skeleton, ob, collection=collection, name_prefix=f"{name}_body")
+        mat = _material(f"{name}_body", BODY_RGBA.get(name, (0.7, 0.7, 0.7, 1.0)))
+        for part in body_objects(rs.body, rs.skeleton, ob, collection=collection, name_prefix=f"{name}_body"):
+            part.data.materials.append(mat)
     write_postures(ob, rs.skeleton, postures, action_name=f"{name}_action", frame_start=FIRST_FRAME)
     return ob
 

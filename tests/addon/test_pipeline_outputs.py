@@ -95,7 +95,8 @@ def test_result_blend_holds_the_registration(finished):
         clip = cam.data.background_images[0].clip
         assert clip.frame_duration == 40 and clip.frame_start == 1
         perf = bpy.data.objects["sportreg_performer"]
-        assert any(ch.parent == perf for ch in bpy.data.objects if ch.type == "MESH")
+        bodies = [ch for ch in bpy.data.objects if ch.type == "MESH" and ch.parent == perf]
+        assert bodies and bodies[0].data.materials[0].name == "sportreg_performer_body"
         ref = bpy.data.objects["sportreg_reference"]
         assert ref.animation_data.action.name == "sportreg_reference_action"
         assert "sportreg_reference_motion" in bpy.data.actions
