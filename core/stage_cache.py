@@ -15,6 +15,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -131,7 +132,7 @@ def load_result(path, classes):
             arrays = {k: data[k] for k in data.files if k != "__meta__"}
             meta = json.loads(str(data["__meta__"]))
         return _decode(meta, arrays, {c.__name__: c for c in classes})
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+    except (OSError, EOFError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile) as exc:
         log.warning("%s: unreadable cache entry, recomputing (%s)", path, exc)
         return None
 

@@ -62,3 +62,30 @@ def test_two_workers_and_a_resumed_store_match_the_serial_run(tmp_path):
     _assert_same_candidates(serial.candidates, resumed.candidates)
     np.testing.assert_array_equal(serial.correspondence, resumed.correspondence)
     np.testing.assert_array_equal(serial.per_bone_error_deg, resumed.per_bone_error_deg)
+
+
+@dataclasses.dataclass
+class Entry:
+    postures: list
+    flipped: list
+    nodes: tuple
+    distances: np.ndarray
+    timings: dict
+
+
+def test_cache_entries_come_back_exactly_and_damaged_ones_are_recomputed(tmp_path):
+    store = FrameStore(tmp_path / "stage3", [Entry, PostureSequence])
+    sk = cmu_like_skeleton()
+    rng = np.random.default_rng(0)
+    poses = PostureSequence(rng.normal(size=(1, 3)), rng.normal(size=(1, sk.n_joints, 4)), 9.83)
+    good = Entry([poses, sk.rest_posture(1)], [(), (3, 5)], (1, 2), rng.normal(size=4), {"stage3": 1.5})
+    store.save(0, good)
+    back = store.load(0)
+    assert back.flipped == [(), (3, 5)] and back.nodes == (1, 2) and back.timings == {"stage3": 1.5}
+    np.testing.assert_array_equal(back.distances, good.distances)
+    np.testing.assert_array_equal(back.postures[0].local_rotations_wxyz, poses.local_rotations_wxyz)
+    assert back.postures[0].fps == 9.83
+    data = store._path(0).read_bytes()
+    for damaged in (data[:len(data) // 2], b"", b"PK\x03\x04 not a zip"):
+        store._path(0).write_bytes(damaged)
+        assert store.load(0) is None and not store.has(1)
