@@ -5,7 +5,7 @@ Blender (``blender -b --python background_job.py -- ...``; with the bpy module, 
 Python interpreter) on this very file. The child loads the add-on's package from its folder,
 builds the ``RegistrationJob`` with :func:`job_from_settings` and calls ``pipeline.run_job``:
 the same pipeline as the batch CLI. Progress goes to ``progress.jsonl`` (one JSON line per
-callback: stage, i, n), the result to ``summary.json`` (the pipeline's), the log to ``job.log``.
+callback: stage, i, n), the result to ``report.json`` (the pipeline's), the log to ``job.log``.
 The parent polls those files from a timer; cancelling terminates the child.
 """
 
@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 JOB_FILE = "job.json"
 PROGRESS_FILE = "progress.jsonl"
 LOG_FILE = "job.log"
-SUMMARY_FILE = "summary.json"
+SUMMARY_FILE = "report.json"
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # the extension's folder (holds __init__.py)
 
 
@@ -174,7 +174,7 @@ def run_from_file(job_path):
     job_path = Path(job_path)
     settings = json.loads(job_path.read_text())
     progress_path = job_path.parent / PROGRESS_FILE
-    bpy.ops.wm.read_homefile(use_empty=True)  # the user's startup scene must not end up in results.blend
+    bpy.ops.wm.read_homefile(use_empty=True)  # the user's startup scene must not end up in result.blend
 
     def progress(stage, i, n):
         with open(progress_path, "a") as fh:

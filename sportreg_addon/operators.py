@@ -535,7 +535,7 @@ class SPORTREG_OT_set_candidate(bpy.types.Operator):
     def poll(cls, context):
         return _poll_results(cls, context) and _need(
             cls, ui_results.n_candidates(_props(context).performer_armature, context.scene.frame_current) > 0,
-            "registration.npz holds no candidate postures (the pipeline does not save them yet)")
+            "registration.npz holds no candidate postures for this frame (a skipped frame, or results of an older run)")
 
     def execute(self, context):
         try:

@@ -464,18 +464,27 @@ def _stages34(run, ref, camera, masks, valid, stage2):
     per_bone = _nan_frames(res.per_bone_error_deg, valid)
     performer = _hold_frames(res.performer, valid)
     npz = run.out / "registration.npz"
-    atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], chosen_candidate=res.chosen,
+    chosen_full = np.full(len(valid), -1)
+    chosen_full[valid] = res.chosen
+    # Every frame's candidates (the UI switches between them), NaN-padded to the largest set; NaN on skipped frames.
+    n_l = max(len(cs.postures) for cs in res.candidates)
+    n_j = ref.skeleton.n_joints
+    cand_root = np.full((len(valid), n_l, 3), np.nan)
+    cand_rot = np.full((len(valid), n_l, n_j, 4), np.nan)
+    for i, cs in zip(np.nonzero(valid)[0], res.candidates):
+        for l, p in enumerate(cs.postures):
+            cand_root[i, l], cand_rot[i, l] = p.root_translation_m[0], p.local_rotations_wxyz[0]
+    atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], chosen_candidate=chosen_full,
                  frame_error_deg=eps, per_bone_error_deg=per_bone,
                  performer_root_translation_m=performer.root_translation_m,
                  performer_local_rotations_wxyz=performer.local_rotations_wxyz,
+                 candidate_root_translation_m=cand_root, candidate_local_rotations_wxyz=cand_rot,
                  joint_names=np.array(ref.skeleton.joint_names))
     run.wrote("registration_arrays", npz)
     names = ref.skeleton.joint_names
     scored = np.isfinite(per_bone).any(axis=0)
     summary = per_bone_summary(per_bone, names)
     n_cand = [len(cs.postures) for cs in res.candidates]
-    chosen_full = np.full(len(valid), -1)
-    chosen_full[valid] = res.chosen
     ncand_full = np.zeros(len(valid), int)
     ncand_full[valid] = n_cand
     fps = run.report["video"]["fps"]

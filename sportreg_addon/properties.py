@@ -103,11 +103,11 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         description="Stage 4 penalty per degree of change in posture error between consecutive video frames "
                     "(cost units per degree)")
     save_blend: bpy.props.BoolProperty(
-        name="Save results.blend", default=True,
-        description="Also write results.blend (armatures, bodies, camera) into the output folder")
+        name="Save result.blend", default=True,
+        description="Also write result.blend (armatures, bodies, camera) into the output folder")
     output_dir: bpy.props.StringProperty(
         name="Output", subtype="DIR_PATH", default="//sportreg_results",
-        description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, summary.json)")
+        description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, report.json)")
     # --- Run state (written by the operators)
     job_status: bpy.props.StringProperty(
         name="Status", description="The last run's state and message, as shown in the panel")

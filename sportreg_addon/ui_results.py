@@ -24,7 +24,7 @@ from .adapter import armature_from_skeleton, body_objects, write_postures
 
 log = logging.getLogger(__name__)
 
-FIRST_FRAME = 1  # scene frame of video frame 0 (as results.blend and the loaded video)
+FIRST_FRAME = 1  # scene frame of video frame 0 (as result.blend and the loaded video)
 COLLECTION = "sportreg_results"
 FRAME_ERROR_PROP = "sportreg_posture_error_deg"  # object custom property, keyed per video frame
 BONE_ERROR_PROP = "sportreg_error_deg"  # pose-bone custom property, keyed per video frame

@@ -88,7 +88,7 @@ def registered(clean_scene):
 def test_run_all_from_the_ui_gives_the_batch_figures(ui_run, batch_dir):
     out, result, status, loaded = ui_run
     assert result == {"FINISHED"} and status.startswith("Done: ") and loaded
-    ui, batch = (json.loads((d / "summary.json").read_text()) for d in (out, batch_dir))
+    ui, batch = (json.loads((d / "report.json").read_text()) for d in (out, batch_dir))
     assert ui["status"] == batch["status"] == "ok"
     assert ui["figures"]["stage2"]["n_video_frames"] == N_FRAMES
     assert _figures(ui) == _figures(batch)
@@ -99,7 +99,7 @@ def test_run_all_from_the_ui_gives_the_batch_figures(ui_run, batch_dir):
     # The child reported its progress, stage by stage, up to "done".
     lines = [json.loads(ln) for ln in (out / background_job.PROGRESS_FILE).read_text().splitlines()]
     assert lines[0]["stage"] == "import reference" and lines[-1]["stage"] == "done"
-    assert any(ln["stage"].startswith("stage 3 frame 3/3") for ln in lines)
+    assert any(ln["stage"].startswith("stage 3") and ln["i"] == ln["n"] == 3 for ln in lines)
 
 
 def test_register_and_unregister_twice_leave_nothing_behind(clean_scene):
@@ -220,7 +220,7 @@ def test_stage_1_through_the_modal_driver(registered, tmp_path):
     assert _drive(driver) == {"FINISHED"}, reports
     assert not props.job_running and props.job_progress == 1.0 and props.job_status.startswith("Done: ")
     assert reports == [({"INFO"}, reports[0][1])] and "reference_armature.blend" in reports[0][1]
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((tmp_path / "report.json").read_text())
     assert summary["status"] == "ok" and "stage2" not in summary["figures"]
     assert summary["figures"]["reference"]["n_frames"] == 120
     assert summary["figures"]["reference"]["joints_visible_fraction"] == 1.0
