@@ -1,0 +1,158 @@
+"""Segmentation on hand-made scenes with known truth (real OpenCV, a real mp4 where it matters)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from sportreg.core.errors import InputFileError, ParameterError
+from sportreg.core.segmentation import (SegmentationError, SegmentationParams, background_model, masks_from_files,
+                                        mask_iou, segment_video, skin_mask)
+from sportreg.core.video_io import read_video
+
+H, W = 120, 160
+
+
+def _texture(rng, h=H, w=W):
+    """A smooth random colour texture (a cluttered static background)."""
+    base = rng.uniform(40, 215, size=(h // 8 + 2, w // 8 + 2, 3)).astype(np.float32)
+    return cv2.resize(base, (w, h), interpolation=cv2.INTER_CUBIC).clip(0, 255)
+
+
+def _ellipse_mask(cx, cy, ax=10, ay=22, h=H, w=W):
+    m = np.zeros((h, w), np.uint8)
+    cv2.ellipse(m, (int(cx), int(cy)), (ax, ay), 0, 0, 360, 1, -1)
+    return m > 0
+
+
+def _scene(n=20, blobs=((30, 60, 1.0),), seed=0, noise=2.0, static_blob=None):
+    """Frames of blobs moving right by ``speed`` px per frame over a static texture, and the truth."""
+    rng = np.random.default_rng(seed)
+    bg = _texture(rng)
+    frames, truth = [], []
+    colours = [(200, 40, 40), (40, 40, 200)]
+    for t in range(n):
+        f = bg.copy()
+        tm = np.zeros((H, W), bool)
+        if static_blob is not None:
+            f[static_blob] = (20, 220, 20)
+        for k, (x0, y0, speed) in enumerate(blobs):
+            m = _ellipse_mask(x0 + speed * 4 * t, y0)
+            f[m] = colours[k]
+            tm |= m
+        f = f + noise * rng.standard_normal(f.shape).astype(np.float32)
+        frames.append(np.clip(np.rint(f), 0, 255).astype(np.uint8))
+        truth.append(tm)
+    return np.stack(frames), np.stack(truth), np.clip(np.rint(bg), 0, 255).astype(np.uint8)
+
+
+def test_moving_blob_over_texture_is_found():
+    frames, truth, _ = _scene()
+    res = segment_video(frames)
+    assert res.status == "ok", res.message
+    ious = [mask_iou(m, t) for m, t in zip(res.masks, truth)]
+    assert np.mean(ious) > 0.9 and min(ious) > 0.8
+    assert res.masks.shape == truth.shape and res.n_person_tracks == 1
+
+
+def test_moving_blob_through_an_mp4_file(tmp_path):
+    frames, truth, _ = _scene(n=16)
+    path = tmp_path / "clip.mp4"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (W, H))
+    for f in frames:
+        writer.write(f)
+    writer.release()
+    video, fps = read_video(path)
+    assert video.shape == frames.shape and fps == pytest.approx(30.0)
+    res = segment_video(video)
+    assert res.status == "ok", res.message
+    assert np.mean([mask_iou(m, t) for m, t in zip(res.masks, truth)]) > 0.85
+
+
+def test_two_moving_blobs_are_more_than_one_person():
+    frames, truth, _ = _scene(blobs=((25, 35, 1.0), (25, 88, 0.8)))
+    res = segment_video(frames)
+    assert res.status == "multiple_people", res.message
+    assert res.n_person_tracks == 2
+    assert (res.frame_person_count == 2).sum() >= len(frames) // 2
+    # The masks hold one of them, not both.
+    assert np.mean([mask_iou(m, t) for m, t in zip(res.masks, truth)]) < 0.7
+    with pytest.raises(SegmentationError, match="multiple_people"):
+        res.raise_for_status()
+
+
+def test_static_scene_has_no_person():
+    frames, _, _ = _scene(blobs=())
+    res = segment_video(frames)
+    assert res.status == "no_person", res.message
+    assert res.masks.shape == (len(frames), H, W) and not res.masks.any()
+    assert all("no_person" in f for f in res.frame_flags)
+
+
+def test_static_clutter_against_a_clean_plate_is_dropped():
+    clutter = _ellipse_mask(130, 30, 12, 12)
+    frames, truth, plate = _scene(static_blob=clutter)
+    res = segment_video(frames, clean_plate_bgr=plate)
+    assert res.status == "ok", res.message
+    assert not (res.masks & clutter).any()
+    assert np.mean([mask_iou(m, t) for m, t in zip(res.masks, truth)]) > 0.9
+
+
+def test_moving_camera_is_detected():
+    rng = np.random.default_rng(3)
+    big = np.clip(_texture(rng, H + 40, W + 80), 0, 255).astype(np.uint8)
+    frames = np.stack([big[10:10 + H, 3 * t:3 * t + W] for t in range(20)])  # a pan of 3 px per frame
+    res = segment_video(frames)
+    assert res.status == "moving_camera", res.message
+    assert res.masks is None
+    assert np.nanmax(res.frame_camera_shift_px) > 10
+    with pytest.raises(SegmentationError, match="camera moves"):
+        res.raise_for_status()
+
+
+def test_a_still_camera_is_not_moving():
+    frames, _, _ = _scene()
+    res = segment_video(frames)
+    checked = np.isfinite(res.frame_camera_shift_px)
+    assert checked.sum() >= 5 and np.nanmax(res.frame_camera_shift_px) < 1.0
+
+
+def test_background_median_recovers_the_plate():
+    frames, _, plate = _scene(blobs=((10, 60, 1.5),), noise=0.0)
+    bg = background_model(frames)
+    assert np.abs(bg.astype(int) - plate.astype(int)).max() <= 1
+
+
+def test_skin_model():
+    img = np.array([[[138, 172, 224], [200, 60, 40], [60, 60, 60]]], np.uint8)  # BGR: skin, blue, grey
+    assert skin_mask(img).tolist() == [[True, False, False]]
+
+
+def test_user_masks_from_pngs(tmp_path):
+    _, truth, _ = _scene(n=4)
+    for k, m in enumerate(truth):
+        cv2.imwrite(str(tmp_path / f"mask_{k:03d}.png"), m.astype(np.uint8) * 255)
+    res = masks_from_files(tmp_path, n_frames=4, size_px=(W, H))
+    assert res.status == "ok" and res.source == "user_masks"
+    assert np.array_equal(res.masks, truth)
+    with pytest.raises(ParameterError, match=str(tmp_path)):
+        masks_from_files(tmp_path, n_frames=5)
+    with pytest.raises(ParameterError, match="masks are 160x120 px"):
+        masks_from_files(tmp_path, size_px=(80, 60))
+    with pytest.raises(InputFileError, match="missing.npz"):
+        masks_from_files(tmp_path / "missing.npz")
+
+
+def test_bad_inputs_name_the_parameter():
+    frames, _, _ = _scene(n=3)
+    with pytest.raises(ParameterError, match="frames_bgr"):
+        segment_video(frames.astype(np.float32))
+    with pytest.raises(ParameterError, match="frames_bgr"):
+        segment_video(frames[:1])
+    with pytest.raises(ParameterError, match="clean_plate_bgr"):
+        segment_video(frames, clean_plate_bgr=frames[0, :10])
+    with pytest.raises(ParameterError, match="strong_diff_u8"):
+        SegmentationParams(strong_diff_u8=5, weak_diff_u8=10)
+    with pytest.raises(ParameterError, match="background_method"):
+        SegmentationParams(background_method="mean")
+    with pytest.raises(ParameterError, match="skin_cr_range_u8"):
+        SegmentationParams(skin_cr_range_u8=(200, 100))
