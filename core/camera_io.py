@@ -409,18 +409,30 @@ def estimate_camera(width_px, height_px, params=CameraEstimateParams()):
     return CameraInfo(cam, True, "estimated from the image size", msg)
 
 
-def camera_info(path=None, camera_id=None, image_size_px=None, estimate=CameraEstimateParams()):
+def camera_info(path=None, camera_id=None, image_size_px=None, estimate=CameraEstimateParams(), crop_tolerance_px=0):
     """The camera of ``path`` (estimated=False), or, with no path, one estimated for ``image_size_px``
-    (W, H). With both, the file's image size must match ``image_size_px``."""
+    (W, H). With both, the file's image size must match ``image_size_px``; a video smaller than the
+    calibration by at most ``crop_tolerance_px`` per side is taken as cropped at its right/bottom
+    edge (K unchanged; Pose2Sim's cam01/cam02 videos are 1080 px wide for a 1088 px calibration),
+    which the message says."""
     if path is None:
         if image_size_px is None:
             raise ParameterError("`image_size_px` is needed to estimate a camera when no camera file is given.")
         return estimate_camera(*image_size_px, estimate)
     cam = load_camera(path, camera_id)
+    msg = f"camera read from {path}."
     if image_size_px is not None and (cam.width_px, cam.height_px) != tuple(int(v) for v in image_size_px):
-        raise InputFileError(path, f"the camera is {cam.width_px}x{cam.height_px} px but the video is "
-                                   f"{image_size_px[0]}x{image_size_px[1]} px.")
-    return CameraInfo(cam, False, str(path), f"camera read from {path}.")
+        vw, vh = (int(v) for v in image_size_px)
+        dw, dh = cam.width_px - vw, cam.height_px - vh
+        if not (0 <= dw <= crop_tolerance_px and 0 <= dh <= crop_tolerance_px):
+            raise InputFileError(path, f"the camera is {cam.width_px}x{cam.height_px} px but the video is "
+                                       f"{vw}x{vh} px (`crop_tolerance_px`={crop_tolerance_px}).")
+        cam = PinholeCamera(cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px, cam.rotation, cam.translation_m, vw, vh,
+                            cam.distortion)
+        msg += (f" The calibration is {vw + dw}x{vh + dh} px and the video {vw}x{vh} px: taken as cropped at the "
+                "right/bottom edge, intrinsics unchanged.")
+        log.warning("%s", msg)
+    return CameraInfo(cam, False, str(path), msg)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -32,11 +32,12 @@ parameters are at the working size.
 import logging
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .errors import ParameterError, SportregError
+from .errors import InputFileError, ParameterError, SportregError
 from .video_io import read_masks
 
 log = logging.getLogger(__name__)
@@ -152,35 +153,77 @@ def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None,
     scene without people, from the same camera. ``progress(done, total)`` is called per frame.
     """
     frames = _check_frames(frames_bgr)
-    n, h, w = frames.shape[:3]
-    scale = min(1.0, params.working_height_px / h)
-    size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+    h, w = frames.shape[1:3]
+    size = _working_size(w, h, params)
     plate = None
     if clean_plate_bgr is not None:
         plate = np.asarray(clean_plate_bgr)
         if plate.shape != (h, w, 3) or plate.dtype != np.uint8:
             raise ParameterError(f"`clean_plate_bgr` must be uint8 ({h}, {w}, 3) like the frames, got "
                                  f"{plate.dtype} {plate.shape}.")
-    cv2.setRNGSeed(int(params.seed))
-    timings = {}
     t0 = time.perf_counter()
     small = np.stack([_resize(f, size) for f in frames])
     plate_small = None if plate is None else _resize(plate, size)
-    timings["resize_s"] = time.perf_counter() - t0
+    return _segment_working(small, (w, h), params, plate_small, progress, {"resize_s": time.perf_counter() - t0})
 
+
+def segment_video_file(path, params=SegmentationParams(), clean_plate_bgr=None, max_frames=None, progress=None):
+    """:func:`segment_video` on a video file, read frame by frame and downscaled on the way (a long
+    full-HD video never sits in memory at full size). Masks come back at the video's size."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "video file not found.")
+    if max_frames is not None and int(max_frames) < 2:
+        raise ParameterError(f"`max_frames` must be at least 2, got {max_frames}.")
+    cap = cv2.VideoCapture(str(path))
+    t0 = time.perf_counter()
+    small, full = [], None
+    try:
+        if not cap.isOpened():
+            raise InputFileError(path, "OpenCV cannot open it as a video.")
+        while max_frames is None or len(small) < int(max_frames):
+            ok, frame = cap.read()
+            if not ok:
+                break
+            if full is None:
+                full = (frame.shape[1], frame.shape[0])
+                size = _working_size(*full, params)
+            small.append(_resize(frame, size))
+    finally:
+        cap.release()
+    if len(small) < 2:
+        raise InputFileError(path, f"holds {len(small)} readable frame(s); segmentation needs at least 2.")
+    plate_small = None
+    if clean_plate_bgr is not None:
+        plate = np.asarray(clean_plate_bgr)
+        if plate.shape != (full[1], full[0], 3) or plate.dtype != np.uint8:
+            raise ParameterError(f"`clean_plate_bgr` must be uint8 ({full[1]}, {full[0]}, 3) like {path.name}'s "
+                                 f"frames, got {plate.dtype} {plate.shape}.")
+        plate_small = _resize(plate, size)
+    return _segment_working(np.stack(small), full, params, plate_small, progress,
+                            {"read_resize_s": time.perf_counter() - t0})
+
+
+def _segment_working(small, full_size, params, plate_small, progress, timings):
+    """Steps 1-5 on frames already at the working size; masks scaled to ``full_size`` (W, H)."""
+    n = len(small)
+    size = (small.shape[2], small.shape[1])
+    w, h = full_size
+    cv2.setRNGSeed(int(params.seed))
     t0 = time.perf_counter()
     shifts = camera_motion_px(small, params, plate_small)
     timings["camera_check_s"] = time.perf_counter() - t0
-    checked = np.isfinite(shifts)
-    moved = checked & (shifts > params.camera_max_shift_px)
+    checked = ~np.isnan(shifts)
+    moved = checked & (shifts > params.camera_max_shift_px)  # inf (alignment failed) counts as moved
     flags = [("camera_moved",) if m else () for m in moved]
     if checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum():
-        worst = float(np.nanmax(np.where(np.isinf(shifts), np.nan, shifts))) if np.isfinite(
-            np.where(np.isinf(shifts), np.nan, shifts)).any() else float("inf")
+        finite = shifts[np.isfinite(shifts)]
+        worst = f"largest shift {finite.max():.1f} px" if len(finite) else "no shift measured"
+        failed = int(np.isinf(shifts).sum())
         msg = (f"the camera moves: in {int(moved.sum())} of {int(checked.sum())} checked frames the background "
                f"does not stay within {params.camera_max_shift_px:g} px of the "
-               f"{'clean plate' if plate is not None else 'first frame'} (largest shift {worst:.1f} px, or the "
-               "alignment failed); segmentation needs a stationary camera.")
+               f"{'clean plate' if plate_small is not None else 'first frame'} ({worst}; alignment failed in "
+               f"{failed}); segmentation needs a stationary camera.")
         return SegmentationResult("moving_camera", msg, None, frame_camera_shift_px=shifts, frame_flags=flags,
                                   timings_s=timings)
 
@@ -221,7 +264,7 @@ def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None,
         else:
             m = blobs[f][in_track[f]]["mask"]
             m = refine_mask(small[f], m, params, background)
-            masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if scale < 1 else m
+            masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
         if count[f] > 1:
             flags[f] = flags[f] + ("multiple_people",)
         if progress is not None:
@@ -455,6 +498,12 @@ def _check_frames(frames_bgr):
     if len(frames) < 2:
         raise ParameterError(f"`frames_bgr` needs at least 2 frames to tell what moves, got {len(frames)}.")
     return frames
+
+
+def _working_size(w, h, params):
+    """(W, H) the frames are processed at: downscaled to ``working_height_px`` when taller."""
+    scale = min(1.0, params.working_height_px / h)
+    return max(1, int(round(w * scale))), max(1, int(round(h * scale)))
 
 
 def _resize(img, size):

@@ -9,8 +9,11 @@
    by Blender Workbench over the plate (exact true silhouettes), written as mp4 and read back
    (compression artefacts included). Segmented (a) with a clean plate recorded like the clips (a
    short mp4 of the empty plate with the same noise, its temporal median) and (b)
-   with the background estimated from the clip itself. Mean mask IoU against the truth.
-2. The real Pose2Sim videos: segmentation overlays of 5 frames per camera (``DIR/real/``), and the
+   with the background estimated from the clip itself; two variants of (a) measure the refinement
+   steps (GrabCut added, 2 iterations in a 2 px band; the edge alpha refinement removed). Mean mask
+   IoU against the truth.
+2. The real Pose2Sim videos (streamed from the files): segmentation overlays of 5 frames per camera
+   and the background model (``DIR/real/overlay_camXX.png``), the world axes (``world_axes.png``), and the
    consistency of the imported Qualisys cameras: the performer's teal cap is found in every view
    (largest teal region), triangulated from all views and reprojected (pixel error per view), and
    predicted in each view from the other three (leave-one-out transfer error).
@@ -18,6 +21,7 @@ Prints medians; ``--json`` writes them.
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -86,6 +90,8 @@ def synthetic_cases(args, out):
                              height_px=PLATE_SIZE[1])
         refs[name] = (ref.skeleton, body, post, cam)
     params = SegmentationParams()
+    GRABCUT = dataclasses.replace(params, grabcut_iterations=2, grabcut_band_px=2)
+    NO_EDGE = dataclasses.replace(params, edge_band_px=0)
     rows = []
     for cam_name in args.cams:
         plate = median_plate(cam_name)
@@ -101,9 +107,11 @@ def synthetic_cases(args, out):
             np.savez_compressed(folder / "truth.npz", silhouettes=truth, plate=clean_plate)
             frames, _ = read_video(folder / "video.mp4")
             row = {"case": case, "n_frames": len(frames), "truth_area_fraction": float(truth.mean())}
-            for mode, clean in (("clean_plate", clean_plate), ("estimated_background", None)):
+            for mode, clean, p in (("clean_plate", clean_plate, params), ("estimated_background", None, params),
+                                   ("clean_plate_grabcut", clean_plate, GRABCUT),
+                                   ("clean_plate_no_edge_refinement", clean_plate, NO_EDGE)):
                 t0 = time.perf_counter()
-                res = segment_video(frames, params, clean_plate_bgr=clean)
+                res = segment_video(frames, p, clean_plate_bgr=clean)
                 ms = 1000 * (time.perf_counter() - t0) / len(frames)
                 ious = [mask_iou(m, t) for m, t in zip(res.masks, truth)] if res.masks is not None else [0.0]
                 row[mode] = {"status": res.status, "mean_iou": float(np.mean(ious)),
@@ -115,7 +123,8 @@ def synthetic_cases(args, out):
                     cnt, _ = cv2.findContours(truth[i].astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
                     cv2.drawContours(img, cnt, -1, (0, 0, 255), 1)
                     tiles.append(img)
-                cv2.imwrite(str(folder / f"overlay_{mode}.png"), np.concatenate(tiles, axis=1))
+                if mode in ("clean_plate", "estimated_background"):
+                    cv2.imwrite(str(folder / f"overlay_{mode}.png"), np.concatenate(tiles, axis=1))
             rows.append(row)
             print(f"  {case:18s} clean plate IoU {row['clean_plate']['mean_iou']:.3f} "
                   f"(min {row['clean_plate']['min_iou']:.3f}, {row['clean_plate']['per_frame_ms']:.0f} ms/frame) | "
@@ -124,7 +133,7 @@ def synthetic_cases(args, out):
                   f"{row['estimated_background']['per_frame_ms']:.0f} ms/frame, "
                   f"{row['estimated_background']['status']})", flush=True)
     summary = {}
-    for mode in ("clean_plate", "estimated_background"):
+    for mode in ("clean_plate", "estimated_background", "clean_plate_grabcut", "clean_plate_no_edge_refinement"):
         summary[mode] = {"mean_iou": float(np.mean([r[mode]["mean_iou"] for r in rows])),
                          "median_case_iou": float(np.median([r[mode]["mean_iou"] for r in rows])),
                          "worst_case_iou": float(np.min([r[mode]["mean_iou"] for r in rows])),
@@ -148,24 +157,21 @@ def recorded_clean_plate(plate, path, n_frames=10, noise_sd_u8=2.0, seed=0):
     return np.median(frames, axis=0).astype(np.uint8)
 
 
-def cap_centroids_px(frames, masks=None):
-    """(N, 2) (col, row) centroid of the largest teal region per frame (the performer's cap), NaN if none."""
-    out = np.full((len(frames), 2), np.nan)
-    for i, f in enumerate(frames):
-        hsv = cv2.cvtColor(f, cv2.COLOR_BGR2HSV)
-        m = ((hsv[..., 0] >= 80) & (hsv[..., 0] <= 100) & (hsv[..., 1] >= 120) & (hsv[..., 2] >= 80))
-        n, _, stats, cent = cv2.connectedComponentsWithStats(m.astype(np.uint8))
-        if n > 1:
-            k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-            if stats[k, cv2.CC_STAT_AREA] >= 800:
-                out[i] = cent[k] + 0.5  # pixel centres at i + 0.5
-    return out
+def cap_centroid_px(frame):
+    """(col, row) centroid of the largest teal region of a frame (the performer's cap), NaN if none."""
+    hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+    m = ((hsv[..., 0] >= 80) & (hsv[..., 0] <= 100) & (hsv[..., 1] >= 120) & (hsv[..., 2] >= 80))
+    n, _, stats, cent = cv2.connectedComponentsWithStats(m.astype(np.uint8))
+    if n > 1:
+        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[k, cv2.CC_STAT_AREA] >= 800:
+            return cent[k] + 0.5  # pixel centres at i + 0.5
+    return np.array([np.nan, np.nan])
 
 
 def real_videos(args, out):
-    from sportreg.core.camera import PinholeCamera
-    from sportreg.core.camera_io import fov_deg, load_cameras, triangulate
-    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video
+    from sportreg.core.camera_io import camera_info, fov_deg, load_cameras, triangulate
+    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video_file
     from sportreg.core.video_io import read_video
 
     folder = out / "real"
@@ -173,31 +179,42 @@ def real_videos(args, out):
     cams = load_cameras(P2S / "Calib.qca.txt")
     seg_rows, caps, views = {}, {}, []
     for name in args.cams:
-        frames, fps = read_video(P2S / f"{name}.mp4")
+        path = P2S / f"{name}.mp4"
         t0 = time.perf_counter()
-        res = segment_video(frames, SegmentationParams())
-        ms = 1000 * (time.perf_counter() - t0) / len(frames)
-        pick = np.linspace(0, len(frames) - 1, 5).round().astype(int)
-        tiles = [cv2.resize(overlay(frames[i], res.masks[i]) if res.masks is not None else frames[i], (432, 768),
-                            interpolation=cv2.INTER_AREA) for i in pick]
+        res = segment_video_file(path, SegmentationParams())
+        n = len(res.frame_flags)
+        ms = 1000 * (time.perf_counter() - t0) / n
+        pick = set(np.linspace(0, n - 1, 5).round().astype(int).tolist())
+        tiles, cap_uv = [], []
+        cap = cv2.VideoCapture(str(path))
+        for i in range(n):  # a second pass over the file: overlays and the cap, never all frames in memory
+            ok, frame = cap.read()
+            if not ok:
+                break
+            cap_uv.append(cap_centroid_px(frame))
+            if i in pick:
+                img = overlay(frame, res.masks[i]) if res.masks is not None else frame
+                tiles.append(cv2.resize(img, (432, 768), interpolation=cv2.INTER_AREA))
+            size = (frame.shape[1], frame.shape[0])
+        cap.release()
+        if res.background_bgr is not None:
+            bg = cv2.resize(res.background_bgr, (432, 768), interpolation=cv2.INTER_LINEAR)
+            cv2.putText(bg, "background model", (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 255, 255), 2)
+            tiles.append(bg)
         cv2.imwrite(str(folder / f"overlay_{name}.png"), np.concatenate(tiles, axis=1))
-        fg = res.masks.reshape(len(frames), -1).mean(axis=1) if res.masks is not None else np.zeros(1)
-        seg_rows[name] = {"status": res.status, "message": res.message, "per_frame_ms": ms,
-                          "n_frames": len(frames), "size_px": [frames.shape[2], frames.shape[1]],
-                          "mask_area_fraction_median": float(np.median(fg)),
+        fg = res.masks.reshape(n, -1).mean(axis=1) if res.masks is not None else np.zeros(1)
+        seg_rows[name] = {"status": res.status, "message": res.message, "per_frame_ms": ms, "n_frames": n,
+                          "size_px": list(size), "mask_area_fraction_median": float(np.median(fg)),
                           "n_person_tracks": res.n_person_tracks,
                           "camera_shift_px_max": float(np.nanmax(res.frame_camera_shift_px))}
-        print(f"  {name}: {res.status} ({res.message}) {ms:.0f} ms/frame at {frames.shape[2]}x{frames.shape[1]}",
-              flush=True)
-        cam = cams[name]
-        if (cam.width_px, cam.height_px) != (frames.shape[2], frames.shape[1]):
-            # The video is narrower than the calibration's field of view (1080 vs 1088 px): used as is
-            # (a crop at the right edge keeps K); stated in the output.
-            seg_rows[name]["calibration_size_px"] = [cam.width_px, cam.height_px]
-            cam = PinholeCamera(cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px, cam.rotation, cam.translation_m,
-                                frames.shape[2], frames.shape[1], cam.distortion)
-        views.append(cam)
-        caps[name] = cap_centroids_px(frames)
+        print(f"  {name}: {res.status} ({res.message}) {ms:.0f} ms/frame at {size[0]}x{size[1]} "
+              f"(read, downscale and segment)", flush=True)
+        # Pose2Sim's cam01/cam02 videos are 1080 px wide for a 1088 px calibration: taken as cropped.
+        info = camera_info(P2S / "Calib.qca.txt", name, image_size_px=size, crop_tolerance_px=8)
+        if info.camera.width_px != cams[name].width_px:
+            seg_rows[name]["calibration_size_px"] = [cams[name].width_px, cams[name].height_px]
+        views.append(info.camera)
+        caps[name] = np.array(cap_uv)
     obs = np.stack([caps[n] for n in args.cams], axis=1)  # (N, V, 2)
     errs, loo, zs = [], [], []
     for uv in obs:
@@ -259,7 +276,7 @@ def main(argv=None):
         print("synthetic performers over Pose2Sim median plates:", flush=True)
         figures["synthetic"] = synthetic_cases(args, out)
         s = figures["synthetic"]["overall"]
-        for mode in ("clean_plate", "estimated_background"):
+        for mode in s:
             print(f"  {mode}: mean IoU {s[mode]['mean_iou']:.3f} (median case {s[mode]['median_case_iou']:.3f}, "
                   f"worst {s[mode]['worst_case_iou']:.3f}), {s[mode]['per_frame_ms_median']:.0f} ms/frame median, "
                   f"status ok in {s[mode]['n_ok']} of {len(figures['synthetic']['cases'])}")

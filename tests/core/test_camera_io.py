@@ -221,3 +221,11 @@ def test_estimated_camera_is_flagged():
         CameraEstimateParams(fov_x_deg=0.5)
     with pytest.raises(ParameterError, match="image_size_px"):
         camera_info()
+
+
+def test_a_slightly_cropped_video_is_accepted_when_allowed():
+    info = camera_info(QCA, "cam01", image_size_px=(1080, 1920), crop_tolerance_px=8)
+    assert (info.camera.width_px, info.camera.height_px) == (1080, 1920)
+    assert info.camera.cx_px == load_camera(QCA, "cam01").cx_px and "cropped" in info.message
+    with pytest.raises(InputFileError, match="crop_tolerance_px"):
+        camera_info(QCA, "cam01", image_size_px=(1000, 1920), crop_tolerance_px=8)

@@ -6,7 +6,7 @@ import pytest
 
 from sportreg.core.errors import InputFileError, ParameterError
 from sportreg.core.segmentation import (SegmentationError, SegmentationParams, background_model, masks_from_files,
-                                        mask_iou, segment_video, skin_mask)
+                                        mask_iou, segment_video, segment_video_file, skin_mask)
 from sportreg.core.video_io import read_video
 
 H, W = 120, 160
@@ -66,6 +66,19 @@ def test_moving_blob_through_an_mp4_file(tmp_path):
     res = segment_video(video)
     assert res.status == "ok", res.message
     assert np.mean([mask_iou(m, t) for m, t in zip(res.masks, truth)]) > 0.85
+    # Streamed from the file and processed at half size: masks come back at the video's size.
+    half = segment_video_file(path, SegmentationParams(working_height_px=60), max_frames=12)
+    assert half.status == "ok" and half.masks.shape == (12, H, W)
+    assert np.mean([mask_iou(m, t) for m, t in zip(half.masks, truth[:12])]) > 0.75
+    with pytest.raises(InputFileError, match="nothing.mp4"):
+        segment_video_file(tmp_path / "nothing.mp4")
+
+
+def test_grabcut_refinement_keeps_the_blob():
+    frames, truth, _ = _scene()
+    res = segment_video(frames, SegmentationParams(grabcut_iterations=2, grabcut_band_px=2))
+    assert res.status == "ok", res.message
+    assert np.mean([mask_iou(m, t) for m, t in zip(res.masks, truth)]) > 0.85
 
 
 def test_two_moving_blobs_are_more_than_one_person():
@@ -109,6 +122,15 @@ def test_moving_camera_is_detected():
         res.raise_for_status()
 
 
+def test_unalignable_frames_are_a_moving_camera():
+    rng = np.random.default_rng(4)
+    frames = np.stack([np.clip(_texture(rng), 0, 255).astype(np.uint8) for _ in range(12)])  # a new scene each frame
+    res = segment_video(frames)
+    assert res.status == "moving_camera", res.message
+    shifts = res.frame_camera_shift_px[1:]  # frame 0 is the reference
+    assert np.all(shifts > SegmentationParams().camera_max_shift_px) and "alignment failed in" in res.message
+
+
 def test_a_still_camera_is_not_moving():
     frames, _, _ = _scene()
     res = segment_video(frames)
@@ -120,6 +142,9 @@ def test_background_median_recovers_the_plate():
     frames, _, plate = _scene(blobs=((10, 60, 1.5),), noise=0.0)
     bg = background_model(frames)
     assert np.abs(bg.astype(int) - plate.astype(int)).max() <= 1
+    mog = background_model(frames, SegmentationParams(background_method="mog2"))
+    # MOG2 is rougher where the blob passed (its mixture weights lag): most of the plate, not all.
+    assert np.mean(np.abs(mog.astype(int) - plate.astype(int)).max(axis=2) <= 3) > 0.8
 
 
 def test_skin_model():
