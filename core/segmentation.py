@@ -21,8 +21,15 @@ Steps, per video (``segment_video``):
    flicker are dropped. The performer is the person track of largest total area; more than one
    person track seen together gives status ``multiple_people`` (the masks hold the performer);
    none gives ``no_person`` (empty masks).
-5. GrabCut refinement of the performer's blob, seeded from it (sure foreground inside, probable
-   near the edge, background outside a band), then small holes filled.
+5. Refinement of the performer's blob: pixels near its edge re-decided by their alpha between the
+   local foreground colour and the background (edge pixels mix the two), optionally GrabCut seeded
+   from the blob (sure foreground inside, probable near the edge, background outside a band; off
+   by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled.
+
+Limits: a background estimated from the video holds only where the performer uncovers the scene
+for most of the sampled frames; where he stays (a golf address, a short clip) the median holds
+his colours, and the mask has holes there and a "ghost" where he was. Give a clean plate then.
+Two people who touch in every frame form one blob (one person is reported).
 
 Frames are (row, col) BGR uint8 as OpenCV reads them; masks are (N, H, W) bool at the frames'
 size. Work is done at ``working_height_px`` and the masks scaled back. Pixel sizes in the
@@ -68,8 +75,8 @@ class SegmentationParams:
     skin_cb_range_u8: tuple = (80, 128)  # YCrCb Cb range of skin
     open_radius_px: int = 0  # morphological opening (removes specks)
     close_radius_px: int = 3  # morphological closing (joins thin gaps)
-    group_radius_fraction: float = 0.025  # components closer than this share of the image height are one blob
-    # (a hand the coarse mask detached stays with the body)
+    group_gap_fraction: float = 0.025  # components with a gap below this share of the image height are one
+    # blob (a hand the coarse mask detached stays with the body)
     min_component_area_fraction: float = 0.0005  # components smaller than this share of the image are noise
     min_person_area_fraction: float = 0.004  # a person covers at least this share of the image (median)
     min_track_fraction: float = 0.3  # a person is seen in at least this share of the frames
@@ -109,7 +116,7 @@ class SegmentationParams:
             if getattr(self, name) < 0:
                 raise ParameterError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
         for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
-                     "min_motion", "link_min_iou", "group_radius_fraction", "max_hole_area_fraction",
+                     "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
                      "camera_max_moved_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
@@ -232,11 +239,14 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     timings["background_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    coarse = np.stack([coarse_mask(f, background, params) for f in small])
+    blobs, fg_max = [], 0.0
+    for f in small:  # frame by frame: only the blobs are kept
+        m = coarse_mask(f, background, params)
+        fg_max = max(fg_max, float(m.mean()))
+        blobs.append(_blobs(m, params))
     timings["coarse_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    blobs = [_blobs(m, params) for m in coarse]
     tracks = _link_tracks(blobs, params)
     persons = [tr for tr in tracks if _is_person(tr, blobs, n, size, params)]
     timings["tracks_s"] = time.perf_counter() - t0
@@ -252,7 +262,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
         flags = [fl + ("no_person",) for fl in flags]
         return SegmentationResult("no_person", "no person found: nothing moves and persists against the "
                                   f"background in {n} frames (largest foreground share "
-                                  f"{coarse.reshape(n, -1).mean(axis=1).max():.4f} of the image).", masks,
+                                  f"{fg_max:.4f} of the image).", masks,
                                   background_bgr=background, frame_person_count=count,
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
     performer = max(persons, key=lambda tr: sum(blobs[f][b]["area"] for f, b in tr))
@@ -262,7 +272,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
         if f not in in_track:
             flags[f] = flags[f] + ("no_person",)
         else:
-            m = blobs[f][in_track[f]]["mask"]
+            m = _blob_mask(blobs[f][in_track[f]], size)
             m = refine_mask(small[f], m, params, background)
             masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
         if count[f] > 1:
@@ -538,7 +548,7 @@ def _largest_components(mask, seed):
 
 
 def _blobs(mask, params):
-    """Blobs of one frame: components above the noise size, grouped when closer than ``group_radius_fraction``."""
+    """Blobs of one frame: components above the noise size, grouped across gaps below ``group_gap_fraction``."""
     h, w = mask.shape
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     min_area = params.min_component_area_fraction * h * w
@@ -547,7 +557,7 @@ def _blobs(mask, params):
     clean = big[labels]
     if not clean.any():
         return []
-    radius = int(round(params.group_radius_fraction * h))
+    radius = int(round(params.group_gap_fraction * h / 2))  # both sides grow: gaps up to 2 radius close
     grouped = cv2.dilate(clean.astype(np.uint8), _disk(radius)) if radius else clean.astype(np.uint8)
     g, glabels, gstats, _ = cv2.connectedComponentsWithStats(grouped, connectivity=8)
     out = []
@@ -556,8 +566,28 @@ def _blobs(mask, params):
         m = clean & (glabels == k)
         area = int(np.count_nonzero(m))
         if area:
-            out.append({"mask": m, "area": area, "bbox": (x, y, x + bw, y + bh)})
+            # Cropped to the bounding box: a long video holds many blobs.
+            out.append({"crop": m[y:y + bh, x:x + bw], "area": area, "bbox": (x, y, x + bw, y + bh)})
     return out
+
+
+def _blob_mask(blob, size):
+    """A blob's (H, W) bool mask in a frame of ``size`` (W, H)."""
+    m = np.zeros((size[1], size[0]), bool)
+    x0, y0, x1, y1 = blob["bbox"]
+    m[y0:y1, x0:x1] = blob["crop"]
+    return m
+
+
+def _blob_iou(a, b):
+    """IoU of two blobs' masks, on the union of their bounding boxes."""
+    x0, y0 = min(a["bbox"][0], b["bbox"][0]), min(a["bbox"][1], b["bbox"][1])
+    x1, y1 = max(a["bbox"][2], b["bbox"][2]), max(a["bbox"][3], b["bbox"][3])
+    ma = np.zeros((y1 - y0, x1 - x0), bool)
+    mb = np.zeros_like(ma)
+    ma[a["bbox"][1] - y0:a["bbox"][3] - y0, a["bbox"][0] - x0:a["bbox"][2] - x0] = a["crop"]
+    mb[b["bbox"][1] - y0:b["bbox"][3] - y0, b["bbox"][0] - x0:b["bbox"][2] - x0] = b["crop"]
+    return mask_iou(ma, mb)
 
 
 def _bbox_iou(a, b):
@@ -572,7 +602,7 @@ def _bbox_iou(a, b):
 def _link_tracks(blobs, params):
     """Tracks: space-time components of blobs whose bounding boxes overlap in consecutive frames
     (a body that splits and joins again stays one track). Each track is a list of (frame, blob
-    index) with one blob per frame: the largest of the component in that frame."""
+    index), one blob per frame (merged pieces are appended to ``blobs``)."""
     index = [(f, j) for f, fb in enumerate(blobs) for j in range(len(fb))]
     ids = {fj: k for k, fj in enumerate(index)}
     parent = list(range(len(index)))
@@ -590,15 +620,48 @@ def _link_tracks(blobs, params):
                     parent[root(ids[(f - 1, i)])] = root(ids[(f, j)])
     comps = {}
     for k, (f, j) in enumerate(index):
-        per_frame = comps.setdefault(root(k), {})
-        if f not in per_frame or blobs[f][j]["area"] > blobs[f][per_frame[f]]["area"]:
-            per_frame[f] = j
-    return [sorted(per_frame.items()) for per_frame in comps.values()]
+        comps.setdefault(root(k), {}).setdefault(f, []).append(j)
+    tracks = []
+    for per_frame in comps.values():
+        track, prev = [], None
+        for f, js in sorted(per_frame.items()):
+            js = sorted(js, key=lambda j: -blobs[f][j]["area"])
+            # The largest blob, plus pieces that were body in the previous frame (a body the coarse
+            # mask split here); other pieces of the component (ghosts, flicker) stay out.
+            keep = [js[0]] + [j for j in js[1:] if prev is not None and _covered_share(blobs[f][j], prev) >= 0.3]
+            if len(keep) > 1:
+                blobs[f].append(_merge_blobs([blobs[f][j] for j in keep]))
+                keep = [len(blobs[f]) - 1]
+            track.append((f, keep[0]))
+            prev = blobs[f][keep[0]]
+        tracks.append(track)
+    return tracks
+
+
+def _covered_share(blob, other):
+    """Share of ``blob``'s pixels inside ``other``'s mask."""
+    x0, y0 = max(blob["bbox"][0], other["bbox"][0]), max(blob["bbox"][1], other["bbox"][1])
+    x1, y1 = min(blob["bbox"][2], other["bbox"][2]), min(blob["bbox"][3], other["bbox"][3])
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    a = blob["crop"][y0 - blob["bbox"][1]:y1 - blob["bbox"][1], x0 - blob["bbox"][0]:x1 - blob["bbox"][0]]
+    b = other["crop"][y0 - other["bbox"][1]:y1 - other["bbox"][1], x0 - other["bbox"][0]:x1 - other["bbox"][0]]
+    return np.count_nonzero(a & b) / max(blob["area"], 1)
+
+
+def _merge_blobs(parts):
+    x0, y0 = min(b["bbox"][0] for b in parts), min(b["bbox"][1] for b in parts)
+    x1, y1 = max(b["bbox"][2] for b in parts), max(b["bbox"][3] for b in parts)
+    crop = np.zeros((y1 - y0, x1 - x0), bool)
+    for b in parts:
+        bx0, by0, bx1, by1 = b["bbox"]
+        crop[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] |= b["crop"]
+    return {"crop": crop, "area": int(sum(b["area"] for b in parts)), "bbox": (x0, y0, x1, y1)}
 
 
 def _track_motion(track, blobs):
     """Median 1 - IoU of the blob masks of consecutive frames in a track (0 for a static blob)."""
-    changes = [1.0 - mask_iou(blobs[f0][b0]["mask"], blobs[f1][b1]["mask"])
+    changes = [1.0 - _blob_iou(blobs[f0][b0], blobs[f1][b1])
                for (f0, b0), (f1, b1) in zip(track[:-1], track[1:])]
     return float(np.median(changes)) if changes else 0.0
 
