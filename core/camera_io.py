@@ -14,7 +14,8 @@ Formats read by :func:`load_camera` / :func:`load_cameras`:
   ``matrix`` (3x3 K, integer pixel centres), ``distortions`` (k1, k2, p1, p2[, k3]), ``rotation``
   (a Rodrigues vector or a 3x3 matrix, world to camera), ``translation`` (metres), ``size``
   (width, height px). A file may hold several cameras, one per top-level table/object
-  (``[cam_01]``...); ``camera_id`` picks one by its key or its ``name``.
+  (``[cam_01]``...) or under ``"cameras"`` (an object, or a list of objects with ``"id"``);
+  ``camera_id`` picks one by its key or its ``name``.
 
 Pixel coordinates are (col, row) with pixel centres at i + 0.5 (``core.camera``); OpenCV K
 matrices are shifted by half a pixel on import and back on export. Images are (row, col).
@@ -145,6 +146,10 @@ def _cameras_from_mapping(data, path):
         raise InputFileError(path, "holds no camera description (expected an object/table).")
     if "camera" in data and isinstance(data["camera"], dict):
         data = data["camera"]
+    elif isinstance(data.get("cameras"), list):  # [{"id": ..., ...}, ...]
+        data = {str(c.get("id", k)): c for k, c in enumerate(data["cameras"]) if isinstance(c, dict)}
+    elif isinstance(data.get("cameras"), dict):  # {"cameras": {id: camera, ...}}
+        data = data["cameras"]
     if _looks_like_camera(data):
         name = data["name"] if isinstance(data.get("name"), str) else path.stem
         return {name: _camera_from_entry(data, path, name)}, {}

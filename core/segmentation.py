@@ -7,6 +7,8 @@ Steps, per video (``segment_video``):
    (RANSAC). A frame whose transform moves the image corners by more than
    ``camera_max_shift_px``, or whose alignment fails (too few inliers), has a moved camera; too
    many such frames give status ``moving_camera`` and no masks (a background model cannot hold).
+   A reference image whose features cluster in a small part of it (a plain backdrop: they sit
+   on the performer) cannot show camera motion; the check is skipped then.
 2. Background: the user's clean plate, else the per-pixel temporal median of sampled frames
    (or OpenCV's MOG2 background image). Each frame's overall gain against it is compensated (phones
    change exposure).
@@ -92,6 +94,8 @@ class SegmentationParams:
     camera_max_shift_px: float = 2.0  # largest image-corner displacement of a still camera
     camera_min_inliers: int = 20  # fewer inlier features: the alignment failed
     camera_max_moved_fraction: float = 0.15  # more checked frames with a moved camera: status moving_camera
+    camera_min_feature_cells: float = 0.35  # share of an 8x8 grid over the reference image that must hold
+    # features; fewer: a plain backdrop whose only features are on the performer, the check is skipped
     seed: int = 0  # OpenCV's RNG seed (GrabCut's GMM initialisation)
 
     def __post_init__(self):
@@ -117,7 +121,7 @@ class SegmentationParams:
                 raise ParameterError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
         for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
                      "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
-                     "camera_max_moved_fraction"):
+                     "camera_max_moved_fraction", "camera_min_feature_cells"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
         if not self.camera_max_shift_px > 0:
@@ -461,6 +465,13 @@ def camera_motion_px(frames_bgr, params=SegmentationParams(), reference_bgr=None
         out[0] = 0.0
     if pts is None or len(pts) < params.camera_min_inliers:
         log.info("camera check: only %d features in the reference image; skipped", 0 if pts is None else len(pts))
+        return out
+    xy = pts.reshape(-1, 2)
+    cells = len(set(zip((xy[:, 0] * 8 // w).astype(int), (xy[:, 1] * 8 // h).astype(int)))) / 64.0
+    if cells < params.camera_min_feature_cells:
+        # Features clustered on a plain backdrop sit on the performer: their motion is not the camera's.
+        log.info("camera check: features cover %.2f of the reference image (< %.2f); skipped", cells,
+                 params.camera_min_feature_cells)
         return out
     corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], np.float64)
     for i in idx:

@@ -8,9 +8,33 @@ import numpy as np
 from .errors import InputFileError
 
 
-def read_video(path, max_frames=None):
-    """All frames (N, H, W, 3) uint8 BGR and the frame rate (frames per second) of a video file."""
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def read_image_sequence(path, max_frames=None):
+    """Frames (N, H, W, 3) uint8 BGR of a folder of images, in file name order."""
     path = Path(path)
+    files = sorted(f for f in path.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise InputFileError(path, f"no image ({', '.join(IMAGE_SUFFIXES)}) in the folder.")
+    frames = []
+    for f in files[:max_frames]:
+        img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+        if img is None:
+            raise InputFileError(f, "not a readable image.")
+        if frames and img.shape != frames[0].shape:
+            raise InputFileError(f, f"is {img.shape[1]}x{img.shape[0]} px, the sequence's first image "
+                                    f"{frames[0].shape[1]}x{frames[0].shape[0]} px.")
+        frames.append(img)
+    return np.stack(frames)
+
+
+def read_video(path, max_frames=None):
+    """All frames (N, H, W, 3) uint8 BGR and the frame rate (frames per second) of a video file, or of a
+    folder of images (an image sequence; its frame rate is unknown: 0)."""
+    path = Path(path)
+    if path.is_dir():
+        return read_image_sequence(path, max_frames), 0.0
     if not path.is_file():
         raise InputFileError(path, "video file not found.")
     cap = cv2.VideoCapture(str(path))
@@ -61,3 +85,16 @@ def read_masks(path):
                 raise InputFileError(path, f"`{key}` must be (N, H, W), got {masks.shape}.")
             return masks
     raise InputFileError(path, f"no `silhouettes` or `masks` array (found: {', '.join(data.files)}).")
+
+
+def read_clean_plate(path):
+    """(H, W, 3) uint8 BGR image of the scene without people: an image file, or the per-pixel median of a
+    video (or image sequence) of the empty scene."""
+    path = Path(path)
+    if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES:
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise InputFileError(path, "not a readable image.")
+        return img
+    frames, _ = read_video(path, max_frames=60)
+    return np.median(frames, axis=0).astype(np.uint8)
