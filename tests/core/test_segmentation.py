@@ -181,3 +181,22 @@ def test_bad_inputs_name_the_parameter():
         SegmentationParams(background_method="mean")
     with pytest.raises(ParameterError, match="skin_cr_range_u8"):
         SegmentationParams(skin_cr_range_u8=(200, 100))
+
+
+def test_plain_backdrop_is_not_a_moving_camera():
+    """On a flat backdrop the only features are on the performer: their motion is not the camera's."""
+    frames, truth = [], []
+    for t in range(16):
+        f = np.full((H, W, 3), (190, 195, 198), np.uint8)
+        m = _ellipse_mask(40 + 5 * t, 60)
+        f[m] = (40, 40, 200)
+        f[_ellipse_mask(40 + 5 * t, 30, ax=5, ay=6)] = (60, 120, 200)  # a head: corners that move
+        frames.append(f)
+        truth.append(m | _ellipse_mask(40 + 5 * t, 30, ax=5, ay=6))
+    res = segment_video(np.stack(frames))
+    assert res.status == "ok", res.message
+    assert np.all(np.isnan(res.frame_camera_shift_px[1:]))  # the check was skipped
+    assert np.mean([mask_iou(m, t) for m, t in zip(res.masks, truth)]) > 0.9
+    # The same performer over texture is checked (and found still).
+    textured = segment_video(_scene()[0])
+    assert np.isfinite(textured.frame_camera_shift_px).sum() >= 5
