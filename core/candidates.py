@@ -6,9 +6,11 @@ put on the viewing ray through the projection of the end that the node's BP esti
 at the segment's length from the joint: one of the ray's two intersections with that sphere.
 
 * First candidate: every segment takes the intersection whose depth order (far end nearer or
-  farther than the joint) is the one it has in the initial (reference) posture. The ray goes
-  through the projection of the segment end of BP's best-fitting estimate (the paper: the mean of
-  the samples' projections, which here lost much of the fit).
+  farther than the joint) is the one it has in BP's best-fitting estimate, so the first candidate
+  is that estimate, connected (``depth_order="reference"``: the initial posture's order, as the
+  paper words it; the flips below cover the other orders either way). The rays go through the
+  projections of the estimate's segment ends (the paper: the mean of the samples' projections,
+  which here lost much of the fit).
 * Flips: the other intersection for n segments, n = 1, 2, ..., descendants re-solved on their own
   rays, so every candidate has exactly the same joint projections and bone lengths. Segments are
   tried in order of the BP particles' weight on the flipped depth order. Candidates outside the
@@ -22,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ParameterError
 from .raster import rasterize_mask
 from .rotations import min_rotation_matrix
 from .silhouette import silhouette_distance
@@ -56,8 +59,12 @@ def segment_ends(tree):
     return ends
 
 
-def _depth(camera, x):
-    return (camera.rotation @ x + camera.translation_m)[2]
+def _order(camera, joint, end):
+    """+1 where ``end`` is the far intersection of its viewing ray with the sphere about ``joint`` (the segment
+    points away along the ray), -1 the near one. (..., 3) -> (...). Under perspective this is not the same
+    as comparing camera depths of the two points, which mislabels segments seen across the view."""
+    ray = end - camera.center_world_m
+    return np.where(np.einsum("...i,...i->...", end - joint, ray) > 0, 1, -1)
 
 
 def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
@@ -93,7 +100,7 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
             sign = signs[k]
             if sign == 0:  # depth order of the initial posture
                 end0 = tree.x0[k] + tree.r0[k] @ ends[k]
-                sign = 1 if _depth(camera, end0) > _depth(camera, tree.x0[k]) else -1
+                sign = int(_order(camera, tree.x0[k], end0))
             t = far if sign > 0 else near
         q = origin + t * d
         direction = q - joint[k]
@@ -103,34 +110,50 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
     return rot, joint, flippable
 
 
-def depth_signs(tree, camera, ends=None):
-    """Per BP node: +1 when its segment's far end is farther from the camera than its joint in the tree's
-    initial posture, -1 when nearer, 0 for nodes without a segment."""
+def depth_signs(tree, camera, ends=None, rotations=None, joints=None):
+    """Per BP node: +1 when its segment points away from the camera along the viewing ray through its far
+    end (that end is the ray's far intersection with the sphere about the joint), -1 towards it, 0 for
+    nodes without a segment; in the tree's initial posture, or at node world ``rotations``
+    and ``joints`` when given."""
     ends = segment_ends(tree) if ends is None else ends
+    rot = tree.r0 if rotations is None else rotations
+    x = tree.x0 if joints is None else joints
     signs = np.zeros(len(tree.nodes), dtype=int)
     for k, e in enumerate(ends):
         if e is not None:
-            end0 = tree.x0[k] + tree.r0[k] @ e
-            signs[k] = 1 if _depth(camera, end0) > _depth(camera, tree.x0[k]) else -1
+            signs[k] = int(_order(camera, x[k], x[k] + rot[k] @ e))
     return signs
 
 
-def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_flips=2, distance_params=None):
-    """The first candidate and up to ``n_candidates`` - 1 flipped ones (see the module docstring)."""
+def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_flips=2, distance_params=None,
+                    depth_order="estimate"):
+    """The first candidate and up to ``n_candidates`` - 1 flipped ones (see the module docstring).
+
+    ``depth_order``: "estimate" (default) gives every segment of the first candidate the depth order it has
+    in BP's estimate, so the first candidate is that estimate itself (connected, in 3D); "reference" gives
+    it the initial (reference) posture's order, as the paper does. Measured on 3 performer cases x 8 frames
+    (stage-2 starts): rebuilding the estimate from its projections with the reference's order cost 1-2 deg.
+    """
+    if depth_order not in ("estimate", "reference"):
+        raise ParameterError(f"`depth_order` must be 'estimate' or 'reference', got {depth_order!r}.")
     ends = segment_ends(tree)
-    est_r, est_x = bp.estimate_rotations, bp.estimate_positions
+    # BP's estimate as a connected posture (its node positions are particles, only nearly connected).
+    fk = forward_kinematics(tree.skeleton, bp.estimate)
+    est_r = fk.rotation_matrices[0, list(tree.nodes)]
+    est_x = fk.joint_xyz_m[0, list(tree.nodes)]
     # Each segment's far end goes where BP's best-fitting estimate projects it. The paper uses the mean of
     # the pose samples' projections; measured here, that mean lost much of the estimate's silhouette fit.
     target_uv = np.zeros((len(tree.nodes), 2))
     for k, e in enumerate(ends):
         if e is not None:
             target_uv[k] = camera.project(est_x[k] + est_r[k] @ e)[0]
-    base_signs = depth_signs(tree, camera, ends)
+    base_signs = (depth_signs(tree, camera, ends, est_r, est_x) if depth_order == "estimate" else
+                  depth_signs(tree, camera, ends))
     segs = tuple(k for k, e in enumerate(ends) if e is not None)
     prob = []
     for k in segs:
         far = np.einsum("pij,j->pi", bp.rotations[k], ends[k]) + bp.positions[k]
-        sign = np.sign([_depth(camera, f) - _depth(camera, x) for f, x in zip(far, bp.positions[k])])
+        sign = _order(camera, bp.positions[k], far)
         prob.append(float(bp.weights[k][sign != base_signs[k]].sum()))
     prob = np.array(prob)
     order = [segs[i] for i in np.argsort(-prob, kind="stable")]

@@ -90,3 +90,17 @@ def test_observation_of_the_wrong_size_is_refused(frame):
     sk, body, cam, obs, init, params, res, tree = frame
     with pytest.raises(ParameterError, match="observed"):
         run_bp(sk, body, init, obs[:-1], cam, params)
+
+
+def test_first_candidate_is_bp_estimate_connected(frame):
+    # The first candidate keeps every segment's depth order of BP's estimate, so rebuilding it from its
+    # projections must give the estimate back (a wrong near/far convention moves segments seen across the view).
+    sk, body, cam, obs, init, params, res, tree = frame
+    cs = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=2)
+    a = forward_kinematics(sk, res.estimate).joint_xyz_m[0]
+    b = forward_kinematics(sk, cs.postures[0]).joint_xyz_m[0]
+    np.testing.assert_allclose(b, a, atol=1e-6)
+    ref_first = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=2, depth_order="reference")
+    assert ref_first.flipped[0] == ()
+    with pytest.raises(ParameterError, match="depth_order"):
+        make_candidates(tree, res, obs, cam, cmu_default_limits(sk), depth_order="sideways")
