@@ -21,7 +21,7 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   parent estimate's prediction x_p + R_p o_c, half from the node's own belief, plus noise of
   ``position_noise_fraction`` sigma (0 by default: with noise, parts fitted the silhouette apart
   from each other and the connected candidates lost that fit). The root: its belief plus noise.
-* A weak Gaussian prior (``prior_deg``) on each node's turn, relative to its parent, away from
+* A Gaussian prior (``prior_deg``) on each node's turn, relative to its parent, away from
   the initial posture: our addition; without it unobserved parts (feet seen end-on, twists,
   depth) drift with the proposal noise.
 * The current estimate stays among the particles of the next proposal (so d_S of the estimate
@@ -57,8 +57,10 @@ class BPParams:
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
     limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
-    similarity_scale: float = 0.005
-    prior_deg: float = 25.0
+    # 0.02 and 10 deg over 0.005 and 25 deg: stage-2 starts of 3 performer cases x 8 frames, best candidate
+    # 6.6 vs 8.0 deg (the starts: 6.5); synthetic protocol (30 golf images, +-20 deg starts) 17.3 vs 16.7.
+    similarity_scale: float = 0.02
+    prior_deg: float = 10.0
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
     # axis across the segment and the ray, the segment itself): in-image swing is what the silhouette
