@@ -67,12 +67,14 @@ def _order(camera, joint, end):
     return np.where(np.einsum("...i,...i->...", end - joint, ray) > 0, 1, -1)
 
 
-def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
+def assemble(tree, est_r, est_x, camera, signs, target_uv=None, return_flip_angles=False):
     """Node world rotations, joint positions, and which segments had two intersections, for one sign
-    choice per segment node (+1: the far intersection, -1: the near one; 0: the initial posture's order)."""
+    choice per segment node (+1: the far intersection, -1: the near one; 0: the initial posture's order).
+    With ``return_flip_angles`` also the angle in degrees between each segment's two solutions."""
     ends = segment_ends(tree)
     n = len(tree.nodes)
     flippable = np.zeros(n, dtype=bool)
+    flip_deg = np.zeros(n)
     rot = np.array(est_r)
     joint = np.array(est_x)
     origin = camera.center_world_m
@@ -97,6 +99,8 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
         else:
             flippable[k] = True
             near, far = -b - np.sqrt(disc), -b + np.sqrt(disc)
+            u, v = origin + near * d - joint[k], origin + far * d - joint[k]
+            flip_deg[k] = np.degrees(np.arccos(np.clip(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)), -1, 1)))
             sign = signs[k]
             if sign == 0:  # depth order of the initial posture
                 end0 = tree.x0[k] + tree.r0[k] @ ends[k]
@@ -107,7 +111,7 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None):
         direction /= np.linalg.norm(direction)
         current = rot[k] @ ends[k]
         rot[k] = min_rotation_matrix(current / np.linalg.norm(current), direction) @ rot[k]
-    return rot, joint, flippable
+    return (rot, joint, flippable, flip_deg) if return_flip_angles else (rot, joint, flippable)
 
 
 def depth_signs(tree, camera, ends=None, rotations=None, joints=None):
@@ -126,13 +130,15 @@ def depth_signs(tree, camera, ends=None, rotations=None, joints=None):
 
 
 def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_flips=2, distance_params=None,
-                    depth_order="estimate"):
+                    depth_order="estimate", min_flip_deg=10.0):
     """The first candidate and up to ``n_candidates`` - 1 flipped ones (see the module docstring).
 
     ``depth_order``: "estimate" (default) gives every segment of the first candidate the depth order it has
     in BP's estimate, so the first candidate is that estimate itself (connected, in 3D); "reference" gives
     it the initial (reference) posture's order, as the paper does. Measured on 3 performer cases x 8 frames
     (stage-2 starts): rebuilding the estimate from its projections with the reference's order cost 1-2 deg.
+    ``min_flip_deg``: segments whose two solutions are closer than this (seen nearly across the view) are not
+    flipped: such a flip is within the 2D error and would spend a candidate on a near-duplicate.
     """
     if depth_order not in ("estimate", "reference"):
         raise ParameterError(f"`depth_order` must be 'estimate' or 'reference', got {depth_order!r}.")
@@ -156,7 +162,8 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
         sign = _order(camera, bp.positions[k], far)
         prob.append(float(bp.weights[k][sign != base_signs[k]].sum()))
     prob = np.array(prob)
-    order = [segs[i] for i in np.argsort(-prob, kind="stable")]
+    _, _, _, flip_deg = assemble(tree, est_r, est_x, camera, base_signs, target_uv, return_flip_angles=True)
+    order = [segs[i] for i in np.argsort(-prob, kind="stable") if flip_deg[segs[i]] >= min_flip_deg]
     combos = [()]
     for n_flip in range(1, max_flips + 1):
         combos += sorted(itertools.combinations(order, n_flip),

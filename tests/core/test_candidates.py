@@ -104,3 +104,22 @@ def test_first_candidate_is_bp_estimate_connected(frame):
     assert ref_first.flipped[0] == ()
     with pytest.raises(ParameterError, match="depth_order"):
         make_candidates(tree, res, obs, cam, cmu_default_limits(sk), depth_order="sideways")
+
+
+def test_flips_change_a_segment_by_at_least_min_flip_deg(frame):
+    sk, body, cam, obs, init, params, res, tree = frame
+    ends = segment_ends(tree)
+    cs = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=12, min_flip_deg=10.0)
+
+    def seg_dirs(p):
+        fk = forward_kinematics(sk, p)
+        r = fk.rotation_matrices[0, list(tree.nodes)]
+        return {k: r[k] @ ends[k] / np.linalg.norm(ends[k]) for k in cs.segment_nodes}
+    first = seg_dirs(cs.postures[0])
+    assert len(cs.postures) > 1
+    for p, combo in zip(cs.postures[1:], cs.flipped[1:]):
+        d = seg_dirs(p)
+        turned = max(np.degrees(np.arccos(np.clip(d[k] @ first[k], -1, 1))) for k in combo)
+        assert turned >= 10.0 - 1e-6
+    few = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=12, min_flip_deg=179.0)
+    assert few.flipped == [()]
