@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_temporal import STILL_MM_PER_FRAME, reference_speed_mm  # noqa: E402
 from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
 CASES = ({"seed": 1, "yaw_deg": 15.0, "camera_azimuth_deg": 0.0},
@@ -43,6 +44,7 @@ def main(argv=None):
     sk, reference = ref.skeleton, ref.postures
     body = mpfb2_body(sk, SHARED_DATA / "mpfb2", decimate_to_triangles=3500)
     figures = {}
+    speed = reference_speed_mm(sk, reference)
     for spec in CASES[:args.cases]:
         params = PerformerCaseParams(n_video_frames=args.video_frames, width_px=160, height_px=120,
                                      translation_m=(0.2, 0.1, 0.0), **spec)
@@ -51,6 +53,8 @@ def main(argv=None):
                             AlignmentParams(k=1.5, yaw_offsets_deg=(-30, -15, 0, 15, 30, 45)))
         res = register(sk, body, reference, case.silhouettes, case.camera, stage2)
         c_err = np.abs(res.correspondence - case.correspondence)
+        # Golf's address and finish stand still: there C cannot be observed (see bench_temporal).
+        moving = speed[case.correspondence] >= STILL_MM_PER_FRAME
         vs_truth = posture_error_deg(sk, case.performer, res.performer)
         # Baseline: stage 2's posture T_t'(B_C(t')), the start that stage 3 refines.
         start = posture_error_deg(sk, case.performer, stage2.transformed_postures(sk, reference))
@@ -60,7 +64,9 @@ def main(argv=None):
                                   for c in cs.postures])) for i, cs in enumerate(res.candidates)]
         name = f"seed{spec['seed']}_azimuth{int(spec['camera_azimuth_deg'])}"
         figures[name] = {
-            "mean_abs_error_frames": float(c_err.mean()), "stage2_mean_abs_error_frames":
+            "mean_abs_error_frames": float(c_err.mean()),
+            "moving_mean_abs_error_frames": float(c_err[moving].mean()) if moving.any() else float("nan"),
+            "n_moving_frames": int(moving.sum()), "stage2_mean_abs_error_frames":
                 float(np.abs(stage2.correspondence - case.correspondence).mean()),
             "recovered_posture_error_deg": float(np.mean(vs_truth.mean_deg)),
             "stage2_start_posture_error_deg": float(np.mean(start.mean_deg)),
@@ -72,18 +78,20 @@ def main(argv=None):
             "stage4_s": res.timings_s["stage4"]}
         f = figures[name]
         print(f"{name}: (a) |C - C_true| {f['mean_abs_error_frames']:.2f} frames (stage 2: "
-              f"{f['stage2_mean_abs_error_frames']:.2f}); (b) posture vs truth {f['recovered_posture_error_deg']:.1f} deg "
+              f"{f['stage2_mean_abs_error_frames']:.2f}; {f['moving_mean_abs_error_frames']:.2f} on the "
+              f"{f['n_moving_frames']} frames where the reference moves); (b) posture vs truth {f['recovered_posture_error_deg']:.1f} deg "
               f"(stage-2 start {f['stage2_start_posture_error_deg']:.1f}, ratio "
               f"{f['recovered_posture_error_deg'] / f['stage2_start_posture_error_deg']:.2f});"
               f" (c) eps correlation {f['error_curve_correlation']:.2f}; (d) nearest chosen "
               f"{100 * f['chosen_is_nearest_fraction']:.0f}%; stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
               f"{f['stage4_s']:.1f} s")
-    keys = ("mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
+    keys = ("mean_abs_error_frames", "moving_mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
             "stage2_start_posture_error_deg", "error_curve_correlation", "chosen_is_nearest_fraction",
             "stage3_s")
     figures["overall"] = {k: float(np.mean([v[k] for v in figures.values()])) for k in keys}
     o = figures["overall"]
-    print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0); (b) {o['recovered_posture_error_deg']:.1f} "
+    print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0; "
+          f"{o['moving_mean_abs_error_frames']:.2f} where the reference moves); (b) {o['recovered_posture_error_deg']:.1f} "
           f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9); (d) "
           f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%)")
     if args.json:
