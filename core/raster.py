@@ -47,13 +47,16 @@ def _covered(uv, depth, tris, width, height, need_depth):
     sel = np.nonzero(ok)[0]
     # Sort each kept triangle's vertices by row: top (a), middle (b), bottom (c). Pairwise
     # minimum/maximum instead of reductions over a length-3 axis, which are slow in numpy.
-    xs = np.stack([x0[sel], x1[sel], x2[sel]], axis=1)
-    ys = np.stack([y0[sel], y1[sel], y2[sel]], axis=1)
-    order = np.argsort(ys, axis=1, kind="stable")
-    xs = np.take_along_axis(xs, order, axis=1)
-    ys = np.take_along_axis(ys, order, axis=1)
-    xa, xb, xc = xs[:, 0], xs[:, 1], xs[:, 2]
-    ya, yb, yc = ys[:, 0], ys[:, 1], ys[:, 2]
+    # A three-element sorting network with strict comparisons: the stable order, without argsort.
+    xa, xb, xc = x0[sel], x1[sel], x2[sel]
+    ya, yb, yc = y0[sel], y1[sel], y2[sel]
+    for first, second in ((0, 1), (1, 2), (0, 1)):
+        xs, ys = [xa, xb, xc], [ya, yb, yc]
+        swap = ys[first] > ys[second]
+        ys[first], ys[second] = np.where(swap, ys[second], ys[first]), np.where(swap, ys[first], ys[second])
+        xs[first], xs[second] = np.where(swap, xs[second], xs[first]), np.where(swap, xs[first], xs[second])
+        xa, xb, xc = xs
+        ya, yb, yc = ys
     j0 = np.maximum(np.ceil(ya - 0.5), 0)
     j1 = np.minimum(np.floor(yc - 0.5), height - 1)
     keep = (j1 >= j0) & (np.maximum(np.maximum(xa, xb), xc) > 0.5) & (np.minimum(np.minimum(xa, xb), xc)
