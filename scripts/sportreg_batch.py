@@ -1,4 +1,4 @@
-"""Headless batch: ``python scripts/sportreg_batch.py --reference R --out DIR [--masks M --camera C ...]``.
+"""Headless batch: ``python scripts/sportreg_batch.py --reference R --out DIR [--video V] [--masks M] [--camera C]``.
 
 Runs with the bpy module, or in a real Blender as
 ``blender -b --python scripts/sportreg_batch.py -- --reference R --out DIR``.
@@ -25,14 +25,25 @@ def parse_args(argv):
     p.add_argument("--reference", required=True, help="reference motion: .bvh, .fbx, .glb/.gltf or .blend")
     p.add_argument("--reference-armature", default=None, help="armature name in a .blend reference")
     p.add_argument("--out", required=True, help="output folder (created if needed)")
-    p.add_argument("--masks", default=None, help="performer's body regions: .npz (silhouettes) or a PNG folder")
-    p.add_argument("--camera", default=None, help="camera JSON (a performer case's case.json works)")
-    p.add_argument("--camera-id", default=None, help="camera id in a multi-camera file (JSON: key under \"cameras\")")
-    p.add_argument("--video", default=None, help="performer's video (overlays and Blender background)")
+    p.add_argument("--masks", default=None,
+                   help="performer's body regions: .npz (silhouettes) or a PNG folder; without it the video is "
+                        "segmented")
+    p.add_argument("--camera", default=None,
+                   help="the video's camera: .qca/.qca.txt (Qualisys), .json or .toml (OpenCV K, distortion, R, t; "
+                        "a performer case's case.json works) or a .blend; without it, estimated from the video")
+    p.add_argument("--camera-id", default=None,
+                   help="camera in a multi-camera file: Qualisys serial, JSON/TOML key or name, or the camera "
+                        "object's name in a .blend (default: its active camera)")
+    p.add_argument("--video", default=None,
+                   help="performer's video (mp4/mov, or a folder of images): segmented when --masks is not given")
+    p.add_argument("--clean-plate", default=None,
+                   help="image (or video) of the scene without people, from the same camera: the background for "
+                        "segmentation")
     p.add_argument("--truth", default=None, help="performer case folder: compare the results with its truth")
     p.add_argument("--config", default=None,
                    help="TOML file of solver settings: top-level job settings and [alignment], [registration], "
-                        "[registration.bp], [camera] tables (field names of the parameter dataclasses)")
+                        "[registration.bp], [segmentation], [camera_estimate], [camera] tables (field names of the "
+                        "parameter dataclasses)")
     p.add_argument("--bvh-scale", type=float, default=None,
                    help="metres per BVH unit (default: guessed from the skeleton's height)")
     p.add_argument("--k", type=float, default=None, help="window factor k (w = ceil(k L / L')); default 1.5")
@@ -42,7 +53,7 @@ def parse_args(argv):
     p.add_argument("--image-size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"),
                    help="default camera image size, pixels")
     p.add_argument("--stages", type=int, choices=(2, 4), default=4,
-                   help="with masks: stop after stage 2 (temporal correspondence) or run stages 3-4 too")
+                   help="with masks or a video: stop after stage 2 (temporal correspondence) or run stages 3-4 too")
     p.add_argument("--max-video-frames", type=int, default=None, help="use only the first N video frames")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="processes for stage 3 (frames are independent; the result does not depend on it)")
@@ -96,7 +107,7 @@ def build_job(args):
         alignment=AlignmentParams(k=1.5), registration=RegistrationParams(n_workers=max(args.workers, 1)),
         last_stage=args.stages, max_video_frames=args.max_video_frames, save_blend=not args.no_blend,
         camera_id=args.camera_id, reference_armature=args.reference_armature, use_cache=not args.no_cache,
-        export_comparison=not args.no_export)
+        export_comparison=not args.no_export, clean_plate_path=args.clean_plate)
     if args.config:
         settings = _config(args.config)
         for fixed in ("reference_path", "output_dir"):

@@ -48,17 +48,18 @@ def job_from_settings(settings):
     return RegistrationJob(
         reference_path=s["reference_path"], output_dir=s["output_dir"],
         masks_path=s["masks_path"] if last_stage >= 2 else None,
-        camera_path=s["camera_path"], video_path=s["video_path"], truth_dir=s["truth_dir"],
+        camera_path=s["camera_path"], camera_id=s["camera_id"] or None, video_path=s["video_path"],
+        clean_plate_path=s["clean_plate_path"] or None, truth_dir=s["truth_dir"],
         bvh_scale_m_per_unit=s["bvh_scale_m_per_unit"],
         alignment=AlignmentParams(k=float(s["k"]), initial_yaw_deg=float(s["initial_yaw_deg"] or 0.0)),
-        registration=registration, last_stage=max(last_stage, 2),
+        registration=registration, last_stage=last_stage,
         max_video_frames=s["max_video_frames"], save_blend=bool(s["save_blend"]))
 
 
 def settings_keys():
-    return ("reference_path", "output_dir", "masks_path", "camera_path", "video_path", "truth_dir",
-            "bvh_scale_m_per_unit", "k", "initial_yaw_deg", "last_stage", "max_video_frames", "n_candidates",
-            "smoothness_per_deg", "save_blend")
+    return ("reference_path", "output_dir", "masks_path", "camera_path", "camera_id", "video_path", "clean_plate_path",
+            "truth_dir", "bvh_scale_m_per_unit", "k", "initial_yaw_deg", "last_stage", "max_video_frames",
+            "n_candidates", "smoothness_per_deg", "save_blend")
 
 
 class BackgroundJob:

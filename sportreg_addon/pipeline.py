@@ -1,15 +1,21 @@
 """The one pipeline behind both the add-on operators and the headless batch.
 
-Stages: reference import; the camera (stage 1: given as JSON, or a default framing of the reference);
-forward kinematics and the joint-limit check; with the performer's body regions S' (masks; segmentation
-of raw video is a later stage): stage 2, the temporal correspondence C and rigid transform T
-(``core.alignment``), then stages 3-4, posture candidates per video frame and the refinement DP
-(``core.registration``). Then what the user gets back: ``report.json``, CSV tables, PNG plots,
+Stages: reference import; the camera (stage 1: a .qca / .json / .toml file or a camera in a .blend;
+without one, estimated from the video's size, or a default framing of the reference when there is no
+video); forward kinematics and the joint-limit check; the performer's body regions S' (the user's masks,
+or the video segmented by ``core.segmentation``); stage 2, the temporal correspondence C and rigid
+transform T (``core.alignment``), then stages 3-4, posture candidates per video frame and the refinement
+DP (``core.registration``). Then what the user gets back: ``report.json``, CSV tables, PNG plots,
 ``result.blend``, ``comparison.fbx`` / ``comparison.glb``.
 
 * Progress: ``progress(stage, i, n)``, called with ``eta_s=`` (seconds left in the stage, or None)
   when the callback accepts that keyword.
-* Cache: stage 2's result and stage 3's candidates (one entry per video frame) are kept in
+* Camera distortion: the video's frames, and the user's masks (taken to be masks of the video as filmed),
+  are undistorted first; every stage then uses the camera without distortion.
+* Segmentation: ``multiple_people`` is a warning (the largest person is used), ``no_person`` and
+  ``moving_camera`` fail naming the video. The masks go to ``masks.npz``, a look at them to
+  ``segmentation_overlay.png``.
+* Cache: the segmentation, stage 2's result and stage 3's candidates (one entry per video frame) are kept in
   ``<output>/cache`` under keys of their inputs and parameters (``core.stage_cache``): a rerun reuses them,
   a changed stage-3 parameter keeps stage 2, an interrupted run resumes at the next unfinished frame.
   Stage 4 (about a second) is recomputed every run.
@@ -21,7 +27,6 @@ of raw video is a later stage): stage 2, the temporal correspondence C and rigid
 
 import hashlib
 import inspect
-import json
 import logging
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -33,7 +38,8 @@ import numpy as np
 from ..core.alignment import AlignmentParams, AlignmentResult, align_time
 from ..core.atomic_io import atomic_savez, atomic_write_image, atomic_write_json, atomic_write_text
 from ..core.body_model import mannequin
-from ..core.camera import PinholeCamera, load_camera_json, look_at_camera
+from ..core.camera import look_at_camera
+from ..core.camera_io import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
 from ..core.candidates import CandidateSet
 from ..core.errors import InputFileError, ParameterError, SportregError
 from ..core.joint_limits import cmu_default_limits
@@ -43,12 +49,14 @@ from ..core.plots import draw_bones, error_bgr, error_curve, heading_views, skel
 from ..core.posture_error import posture_error_deg
 from ..core.raster import rasterize_mask
 from ..core.registration import RegistrationParams, register
+from ..core.segmentation import SegmentationError, SegmentationParams, SegmentationResult, segment_video
+from ..core.segmentation import overlay as mask_overlay
 from ..core.report import per_bone_csv, per_bone_summary, per_frame_csv, per_frame_per_bone_csv, versions
 from ..core.silhouette import region_edges
 from ..core.skeleton import PostureSequence, forward_kinematics
 from ..core.stage_cache import StageCache, file_digest, stage_key
-from ..core.video_io import read_masks, read_video
-from .adapter import load_reference
+from ..core.video_io import read_clean_plate, read_masks, read_video
+from .adapter import camera_from_blend, load_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 
 log = logging.getLogger(__name__)
@@ -79,18 +87,23 @@ class DefaultCameraParams:
 class RegistrationJob:
     reference_path: str
     output_dir: str
-    masks_path: str | None = None  # the performer's body regions S' (.npz or a folder of PNGs)
-    camera_path: str | None = None  # JSON camera (a performer case's case.json works)
-    video_path: str | None = None  # the performer's video, for overlays and the Blender background
+    masks_path: str | None = None  # the performer's body regions S' (.npz or a folder of PNGs); None: segment
+    camera_path: str | None = None  # .qca(.txt) / .json / .toml camera file or a .blend; None: estimated
+    video_path: str | None = None  # the performer's video (a file, or a folder of images)
     truth_dir: str | None = None  # a performer case folder: compare the results with its truth
     bvh_scale_m_per_unit: float | None = None
-    camera: DefaultCameraParams = field(default_factory=DefaultCameraParams)
+    camera: DefaultCameraParams = field(default_factory=DefaultCameraParams)  # no camera and no video
+    camera_estimate: CameraEstimateParams = field(default_factory=CameraEstimateParams)  # no camera, a video
+    camera_crop_tolerance_px: int = 0  # a video this much smaller than the calibration is taken as cropped
+    segmentation: SegmentationParams = field(default_factory=SegmentationParams)
+    clean_plate_path: str | None = None  # an image (or a video) of the scene without people, for segmentation
     alignment: AlignmentParams = field(default_factory=AlignmentParams)
     registration: RegistrationParams = field(default_factory=RegistrationParams)
-    last_stage: int = 4  # 2: stop after the temporal correspondence; 4: candidates and the refinement DP too
+    last_stage: int = 4  # 1: reference and camera only; 2: stop after the temporal correspondence; 4: all
     max_video_frames: int | None = None  # use only the first N frames of the masks (a quick preview)
     save_blend: bool = True
-    camera_id: str | None = None  # which camera of a multi-camera file (JSON: key of its "cameras" object)
+    camera_id: str | None = None  # which camera of a multi-camera file (.qca serial, JSON/TOML key or name,
+    # the camera object's name in a .blend)
     reference_armature: str | None = None  # armature name in a .blend reference (default: the animated one)
     use_cache: bool = True  # reuse finished stages from <output_dir>/cache
     export_comparison: bool = True  # comparison.fbx and comparison.glb (needs stages 3-4)
@@ -98,12 +111,14 @@ class RegistrationJob:
     plot_frames: int = 5  # video frames shown in registration_frames.png
 
     def __post_init__(self):
-        if self.last_stage not in (2, 4):
-            raise ParameterError(f"`last_stage` must be 2 or 4, got {self.last_stage}.")
+        if self.last_stage not in (1, 2, 4):
+            raise ParameterError(f"`last_stage` must be 1, 2 or 4, got {self.last_stage}.")
         if self.max_video_frames is not None and self.max_video_frames < 1:
             raise ParameterError(f"`max_video_frames` must be >= 1, got {self.max_video_frames}.")
         if self.min_mask_area_px < 0:
             raise ParameterError(f"`min_mask_area_px` must be >= 0, got {self.min_mask_area_px}.")
+        if self.camera_crop_tolerance_px < 0:
+            raise ParameterError(f"`camera_crop_tolerance_px` must be >= 0, got {self.camera_crop_tolerance_px}.")
 
 
 @dataclass
@@ -123,28 +138,24 @@ def _default_camera(joint_xyz_m, params):
                           height_px=params.height_px)
 
 
-def _load_camera(path, camera_id):
-    """The JSON camera; with ``camera_id``, the entry of that id under "cameras" (an object or a list of
-    objects with "id")."""
-    if camera_id is None:
-        return load_camera_json(path)
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(path, "camera file not found.")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise InputFileError(path, f"not readable JSON ({exc}).") from None
-    cams = data.get("cameras") if isinstance(data, dict) else None
-    if isinstance(cams, list):
-        cams = {str(c.get("id")): c for c in cams if isinstance(c, dict)}
-    if not isinstance(cams, dict) or str(camera_id) not in cams:
-        have = ", ".join(sorted(map(str, cams))) if isinstance(cams, dict) and cams else "none"
-        raise InputFileError(path, f"no camera with id '{camera_id}' (cameras in the file: {have}).")
-    try:
-        return PinholeCamera.from_dict(cams[str(camera_id)], source=str(path))
-    except ParameterError as exc:
-        raise InputFileError(path, f"camera '{camera_id}': {str(exc).split(': ', 1)[-1]}") from None
+def _load_camera(job, video, fk):
+    """(CameraInfo, message): the camera file's (.blend through the adapter), else one estimated for the
+    video's size, else the default framing of the reference."""
+    size = None if video is None else (video[0].shape[2], video[0].shape[1])
+    if job.camera_path and Path(job.camera_path).suffix.lower() == ".blend":
+        cam = camera_from_blend(job.camera_path, job.camera_id)
+        if size is not None and (cam.width_px, cam.height_px) != size:
+            raise InputFileError(job.camera_path, f"the camera is {cam.width_px}x{cam.height_px} px (its scene's "
+                                                  f"resolution) but the video is {size[0]}x{size[1]} px.")
+        return CameraInfo(cam, False, str(job.camera_path), f"camera read from {job.camera_path}.")
+    if job.camera_path:
+        return camera_info(job.camera_path, job.camera_id, size, crop_tolerance_px=job.camera_crop_tolerance_px)
+    if size is not None:
+        return camera_info(None, image_size_px=size, estimate=job.camera_estimate)
+    cam = _default_camera(fk.joint_xyz_m, job.camera)
+    return CameraInfo(cam, True, "default framing of the reference",
+                      f"no camera and no video: a camera {job.camera.distance_m:g} m in front of the reference, "
+                      f"horizontal field of view {job.camera.fov_x_deg:g} deg.")
 
 
 def _accepts_eta(callback):
@@ -190,7 +201,7 @@ class _Run:
         self.progress = _Progress(progress)
         self.cache = StageCache(self.out, job.use_cache)
         self.stage = "start"
-        self.report = {"inputs": {}, "cache": {}, "video": {}, "frames": {}}
+        self.report = {"inputs": {}, "cache": {}, "video": {}, "frames": {}, "warnings": []}
         self.t_start = time.perf_counter()
 
     def begin(self, stage, i=0, n=1):
@@ -205,6 +216,11 @@ class _Run:
 
     def wrote(self, key, path):
         self.result.outputs[key] = str(path)
+
+    def warn(self, message):
+        """A warning the run goes on after; listed under "warnings" in the report."""
+        log.warning("%s", message)
+        self.report["warnings"].append(message)
 
 
 def run_job(job, progress=None):
@@ -271,9 +287,10 @@ def _input_entry(path, **extra):
 
 def _run_stages(run):
     job, result = run.job, run.result
-    if job.masks_path and not job.camera_path:
-        raise ParameterError("`camera_path` is needed with `masks_path`: stage 2 compares renders with the "
-                             "masks through the video's camera.")
+    if job.masks_path and not job.camera_path and not job.video_path:
+        raise ParameterError("`camera_path` is needed with `masks_path` and no `video_path`: stage 2 compares "
+                             "renders with the masks through the video's camera (estimated from the video's "
+                             "size when only the video is given).")
     run.begin("import reference")
     if not Path(job.reference_path).is_file():
         raise InputFileError(job.reference_path, "reference file not found.")
@@ -292,21 +309,34 @@ def _run_stages(run):
         "scale_m_per_unit": ref.scale_m_per_unit,
         "joint_frames_within_limits_fraction": None if violation is None else float((violation <= 1e-6).mean()),
         "max_limit_violation_deg": None if violation is None else float(violation.max())}
-    run.begin("camera")
-    if job.camera_path:
-        run.report["inputs"]["camera"] = _input_entry(job.camera_path, camera_id=job.camera_id)
-        camera = _load_camera(job.camera_path, job.camera_id)
-    else:
-        camera = _default_camera(fk.joint_xyz_m, job.camera)
     video = None
     if job.video_path:
         run.begin("read video")
         run.report["inputs"]["video"] = _input_entry(job.video_path)
         video = run.timed("read video", read_video, job.video_path)
         run.report["video"] = {"n_frames_in_input": len(video[0]), "fps": video[1] if video[1] > 0 else None}
+    run.begin("camera")
+    if job.camera_path:
+        run.report["inputs"]["camera"] = _input_entry(job.camera_path, camera_id=job.camera_id)
+    info = _load_camera(job, video, fk)
+    camera = info.camera
+    run.report["camera"] = {"source": info.source, "estimated": info.estimated, "message": info.message,
+                            "distortion": list(camera.distortion), "undistorted": bool(camera.has_distortion)}
+    run.report["camera_estimated"] = info.estimated
+    if info.estimated and (job.masks_path or job.video_path):
+        run.warn(info.message)
+    if camera.has_distortion:
+        run.begin("undistort")
+        if video is not None:
+            frames, camera = run.timed("undistort", undistort_frames, video[0], camera)
+            video = (frames, video[1])
+        else:
+            _, camera = undistort_frames(np.zeros((1, camera.height_px, camera.width_px), np.uint8), camera)
+        run.report["camera"]["message"] += (" The frames (and given masks) are undistorted; overlays show "
+                                            "undistorted frames, result.blend the video as filmed.")
     run.begin("reference outputs")
     _write_reference(run, ref, fk, camera)
-    if not job.masks_path:
+    if job.last_stage < 2 or not (job.masks_path or job.video_path):
         if job.save_blend:
             _outputs(run, ref, camera, video, None)
         result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
@@ -316,7 +346,7 @@ def _run_stages(run):
     if not cmu:
         raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
                              "for its body model.")
-    masks, valid = _read_masks(run, camera, video, ref)
+    masks, valid = _read_masks(run, camera, video, ref, info)
     stage2 = _stage2(run, ref, camera, masks, valid, video)
     reg = None
     if job.last_stage >= 4:
@@ -329,36 +359,98 @@ def _run_stages(run):
     run.begin("done", 1, 1)
 
 
-def _read_masks(run, camera, video, ref):
+def _segment(run, video, camera, info):
+    """The performer's masks of the whole video (cached), or SegmentationError naming the video."""
     job = run.job
-    run.begin("read masks")
-    run.report["inputs"]["masks"] = _input_entry(job.masks_path)
-    masks = read_masks(job.masks_path)
+    run.begin("segmentation", 0, len(video[0]))
+    plate = None
+    if job.clean_plate_path:
+        run.report["inputs"]["clean_plate"] = _input_entry(job.clean_plate_path)
+        plate = read_clean_plate(job.clean_plate_path)
+        if plate.shape != video[0].shape[1:]:
+            raise InputFileError(job.clean_plate_path, f"the clean plate is {plate.shape[1]}x{plate.shape[0]} px "
+                                                       f"but the video ({job.video_path}) is "
+                                                       f"{video[0].shape[2]}x{video[0].shape[1]}.")
+        if info.camera.has_distortion:
+            plate, _ = undistort_frames(plate, info.camera)
+    key = stage_key("segmentation", run.report["inputs"]["video"]["sha256"],
+                    run.report["inputs"].get("clean_plate", {}).get("sha256"),
+                    info.camera.to_dict() if info.camera.has_distortion else None, job.segmentation)
+    res = run.cache.load("segmentation", key, [SegmentationResult])
+    if res is not None:
+        run.report["cache"]["segmentation"] = "reused"
+        run.result.history.append({"stage": "segmentation", "seconds": 0.0, "cached": True})
+    else:
+        res = run.timed("segmentation", segment_video, video[0], job.segmentation, plate,
+                        lambda i, n: run.progress("segmentation", i, n))
+        run.cache.save("segmentation", key, res)
+        run.report["cache"]["segmentation"] = "computed"
+    flagged = {}
+    for f, flags in enumerate(res.frame_flags):
+        for fl in flags:
+            flagged.setdefault(fl, []).append(f)
+    shifts = res.frame_camera_shift_px if res.frame_camera_shift_px is not None else np.zeros(0)
+    n_checked = int(np.isfinite(shifts).sum()) - (0 if plate is not None or not len(shifts) else 1)  # not frame 0
+    run.report["segmentation"] = {
+        "source": res.source, "status": res.status, "message": res.message, "n_person_tracks": res.n_person_tracks,
+        "frames_flagged": flagged, "camera_checked_frames": max(n_checked, 0),
+        "clean_plate": job.clean_plate_path, "timings_s": res.timings_s, "person_tracks": res.history}
+    if res.status in ("no_person", "moving_camera"):
+        raise SegmentationError(f"{job.video_path}: segmentation failed ({res.status}): {res.message}")
+    if res.status == "multiple_people":
+        run.warn(f"{job.video_path}: {res.message}")
+    npz = run.out / "masks.npz"
+    atomic_savez(npz, silhouettes=res.masks)
+    run.wrote("masks", npz)
+    picks = np.unique(np.linspace(0, len(res.masks) - 1, min(8, len(res.masks))).round().astype(int))
+    tiles = [mask_overlay(video[0][f], res.masks[f]) for f in picks]
+    png = run.out / "segmentation_overlay.png"
+    atomic_write_image(png, contact_sheet(tiles, 4, [f"video {f}" + (f" {' '.join(res.frame_flags[f])}"
+                                                                     if res.frame_flags[f] else "") for f in picks]))
+    run.wrote("segmentation_overlay", png)
+    return res.masks
+
+
+def _read_masks(run, camera, video, ref, info):
+    job = run.job
+    if job.masks_path:
+        run.begin("read masks")
+        run.report["inputs"]["masks"] = _input_entry(job.masks_path)
+        masks = read_masks(job.masks_path)
+        if info.camera.has_distortion and masks.shape[1:] == (info.camera.height_px, info.camera.width_px):
+            und, _ = undistort_frames(masks.astype(np.uint8) * 255, info.camera)
+            masks = und > 127
+        run.report["segmentation"] = {"source": "user_masks", "status": "ok",
+                                      "message": f"{len(masks)} masks read from {job.masks_path}."}
+    else:
+        masks = _segment(run, video, camera, info)
+    mask_file = job.masks_path or job.video_path
     n_all = len(masks)
     if video is not None and len(video[0]) != n_all:
-        raise InputFileError(job.masks_path, f"{n_all} masks but the video ({job.video_path}) has {len(video[0])} "
+        raise InputFileError(mask_file, f"{n_all} masks but the video ({job.video_path}) has {len(video[0])} "
                                              "frames: give one mask per video frame.")
     if video is not None and video[0].shape[1:3] != masks.shape[1:]:
         raise InputFileError(job.video_path, f"frames are {video[0].shape[2]}x{video[0].shape[1]} px but the masks "
-                                             f"({job.masks_path}) are {masks.shape[2]}x{masks.shape[1]}.")
+                                             f"({mask_file}) are {masks.shape[2]}x{masks.shape[1]}.")
     if job.max_video_frames is not None and job.max_video_frames < n_all:
         masks = masks[:job.max_video_frames]
     if masks.shape[1:] != (camera.height_px, camera.width_px):
-        raise ParameterError(f"{job.masks_path}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
+        raise ParameterError(f"{mask_file}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
                              f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
     area = masks.reshape(len(masks), -1).sum(axis=1)
     valid = area >= max(job.min_mask_area_px, 1)
     if not valid.any():
-        raise InputFileError(job.masks_path, f"no mask holds a body region (all {len(masks)} frames have fewer than "
+        raise InputFileError(mask_file, f"no mask holds a body region (all {len(masks)} frames have fewer than "
                                              f"{max(job.min_mask_area_px, 1)} pixels).")
     if len(masks) - valid.sum() > 0:
-        log.warning("%s: %d frames with an empty mask are skipped: %s", job.masks_path, int((~valid).sum()),
+        log.warning("%s: %d frames with an empty mask are skipped: %s", mask_file, int((~valid).sum()),
                     np.nonzero(~valid)[0].tolist())
     video_fps = video[1] if video is not None and video[1] > 0 else None
     ref_fps = ref.postures.fps
     note = None
     if video_fps is None:
-        note = "video frame rate unknown (no video given): the result timeline uses the reference's rate."
+        note = ("video frame rate unknown (no video, or an image sequence): the result timeline uses the "
+                "reference's rate.")
     elif abs(video_fps - ref_fps) > 1e-3 * ref_fps:
         note = (f"the video runs at {video_fps:.3f} fps and the reference at {ref_fps:.3f} fps: C maps video frames "
                 "to reference frames whatever the rates; the result timeline runs at the video's rate.")
@@ -625,7 +717,8 @@ def _outputs(run, ref, camera, video, staged):
     run.begin("result.blend")
     rs = ResultScene(ref.skeleton, mannequin(ref.skeleton) if "LeftUpLeg" in ref.skeleton.joint_names else None,
                      ref.postures, matched if matched is not None else ref.postures, camera=camera,
-                     video_path=job.video_path, video_fps=run.report["video"].get("fps"))
+                     video_path=job.video_path if job.video_path and Path(job.video_path).is_file() else None,
+                     video_fps=run.report["video"].get("fps"))
     if reg is not None:
         rs.performer = reg["performer"]
         rs.alternatives = _alternatives(reg["result"], valid)

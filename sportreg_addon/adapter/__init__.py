@@ -7,11 +7,12 @@ Everything that converts between Blender data (armatures, actions, cameras) and
 from .armature import (armature_from_skeleton, joint_heads_world, postures_from_armature,
                        skeleton_from_armature, write_postures)
 from .body import body_objects
-from .camera import camera_from_blender, camera_to_blender
+from .camera import camera_from_blend, camera_from_blender, camera_to_blender
 from .reference_io import export_armatures, export_reference, import_reference, load_reference
 
 __all__ = [
     "armature_from_skeleton", "body_objects", "joint_heads_world", "postures_from_armature", "skeleton_from_armature",
-    "write_postures", "camera_from_blender", "camera_to_blender", "export_armatures", "export_reference",
+    "write_postures", "camera_from_blend", "camera_from_blender", "camera_to_blender", "export_armatures",
+    "export_reference",
     "import_reference", "load_reference",
 ]

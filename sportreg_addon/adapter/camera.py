@@ -8,11 +8,14 @@ Blender's camera looks down its local -Z with +Y up; OpenCV's looks down +Z
 with +Y down, hence the diag(1, -1, -1) between the two.
 """
 
+from pathlib import Path
+
+import bpy
 import numpy as np
 from mathutils import Matrix
 
 from ...core.camera import PinholeCamera
-from ...core.errors import ParameterError
+from ...core.errors import InputFileError, ParameterError
 
 _FLIP = np.diag([1.0, -1.0, -1.0])
 
@@ -82,3 +85,54 @@ def camera_to_blender(camera, cam_ob, scene, sensor_width_mm=36.0):
     c2w[:3, 3] = camera.center_world_m
     cam_ob.matrix_world = Matrix(c2w.tolist())
     return cam_ob
+
+
+def camera_from_blend(path, camera_name=None):
+    """PinholeCamera of a camera object in a .blend file, with the resolution of the scene that holds it.
+
+    ``camera_name``: the camera object's name; without it the active camera of the file's first scene
+    (or its only camera). The file is linked for the reading and unlinked again: nothing stays in the
+    current file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "camera file not found.")
+    before = set(bpy.data.libraries)
+    try:
+        with bpy.data.libraries.load(str(path), link=True) as (src, dst):
+            dst.scenes = list(src.scenes)
+    except (OSError, RuntimeError) as exc:
+        raise InputFileError(path, f"Blender cannot read it ({str(exc).strip().splitlines()[-1]}).") from None
+    libs = [lib for lib in bpy.data.libraries if lib not in before]
+    try:
+        scenes = [sc for sc in dst.scenes if sc is not None]
+        cams = {}
+        for sc in scenes:
+            for ob in sc.objects:
+                if ob.type == "CAMERA":
+                    cams.setdefault(ob.name, (ob, sc))
+        if not cams:
+            raise InputFileError(path, "holds no camera object.")
+        if camera_name is None:
+            active = scenes[0].camera if scenes and scenes[0].camera is not None else None
+            if active is None and len(cams) > 1:
+                raise InputFileError(path, f"holds {len(cams)} cameras ({', '.join(sorted(cams))}) and no active "
+                                           "one; give the camera's object name as `camera_id`.")
+            camera_name = active.name if active is not None else next(iter(cams))
+        if camera_name not in cams:
+            raise InputFileError(path, f"no camera object `camera_id`={camera_name!r}; it holds "
+                                       f"{', '.join(sorted(cams))}.")
+        ob, sc = cams[camera_name]
+        # A linked object's world matrix is evaluated only in a view layer (parents, constraints).
+        coll = bpy.context.scene.collection
+        coll.objects.link(ob)
+        try:
+            bpy.context.view_layer.update()
+            return camera_from_blender(ob, sc)
+        except ParameterError as exc:
+            raise InputFileError(path, f"camera '{camera_name}': {exc}") from None
+        finally:
+            coll.objects.unlink(ob)
+    finally:
+        for lib in libs:
+            bpy.data.libraries.remove(lib)
