@@ -9,9 +9,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..core.camera import load_camera_json, look_at_camera
+from ..core.atomic_io import atomic_savez
+from ..core.camera import look_at_camera
+from ..core.camera_io import load_camera, undistort_frames
 from ..core.errors import InputFileError, SportregError
-from ..core.video_io import read_masks
+from ..core.segmentation import SegmentationParams, segment_video
+from ..core.video_io import read_clean_plate, read_masks, read_video
 from . import ui_results
 from .adapter import camera_from_blender, camera_to_blender, export_reference, load_reference
 from .background_job import BackgroundJob
@@ -128,7 +131,8 @@ class SPORTREG_OT_load_video(bpy.types.Operator):
 
 
 class SPORTREG_OT_load_camera(bpy.types.Operator):
-    """Set the camera (created if none is picked) and the scene resolution from the JSON camera file"""
+    """Set the camera (created if none is picked) and the scene resolution from the camera file (.qca, JSON,
+    TOML); lens distortion is dropped here (the run undistorts the video)"""
 
     bl_idname = "sportreg.load_camera"
     bl_label = "Camera from File"
@@ -137,11 +141,14 @@ class SPORTREG_OT_load_camera(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         return _need(cls, _props(context).camera_path,
-                     "Choose a camera file (JSON, or a performer case's case.json) first")
+                     "Choose a camera file (.qca, JSON or TOML, or a performer case's case.json) first")
 
     def execute(self, context):
+        props = _props(context)
         try:
-            camera = load_camera_json(_path(_props(context).camera_path))
+            camera = load_camera(_path(props.camera_path), props.camera_id or None)
+            if camera.has_distortion:  # a Blender camera has no lens distortion
+                _, camera = undistort_frames(np.zeros((1, camera.height_px, camera.width_px), np.uint8), camera)
             cam_ob = _ensure_camera(context)
             camera_to_blender(camera, cam_ob, context.scene)
         except SportregError as exc:
@@ -211,44 +218,76 @@ class SPORTREG_OT_preview_mask(bpy.types.Operator):
         except SportregError as exc:
             return _fail(self, exc)
         i = int(np.clip(scene.frame_current - ui_results.FIRST_FRAME, 0, len(masks) - 1))
-        mask = masks[i]
-        h, w = mask.shape
-        img = bpy.data.images.get("sportreg_mask_preview")
-        if img is not None and tuple(img.size) != (w, h):
-            bpy.data.images.remove(img)
-            img = None
-        if img is None:
-            img = bpy.data.images.new("sportreg_mask_preview", w, h, alpha=True)
-        rgba = np.zeros((h, w, 4), np.float32)
-        rgba[mask] = (1.0, 0.2, 0.8, 0.6)
-        img.pixels.foreach_set(rgba[::-1].ravel())  # Blender images are bottom row first
-        img.update()
-        cam = props.camera_object.data
-        cam.show_background_images = True
-        bg = next((b for b in cam.background_images if b.source == "IMAGE" and b.image == img), None)
-        if bg is None:
-            bg = cam.background_images.new()
-            bg.source, bg.image = "IMAGE", img
-        bg.display_depth = "FRONT"
-        bg.alpha = 0.6
-        self.report({"INFO"}, f"Mask of video frame {i}: {int(mask.sum())} px of {mask.size}")
+        _show_mask(props, masks[i])
+        self.report({"INFO"}, f"Mask of video frame {i}: {int(masks[i].sum())} px of {masks[i].size}")
         return {"FINISHED"}
 
 
+def _show_mask(props, mask):
+    """``mask`` tinted over the camera view (an image in front of the camera's background)."""
+    h, w = mask.shape
+    img = bpy.data.images.get("sportreg_mask_preview")
+    if img is not None and tuple(img.size) != (w, h):
+        bpy.data.images.remove(img)
+        img = None
+    if img is None:
+        img = bpy.data.images.new("sportreg_mask_preview", w, h, alpha=True)
+    rgba = np.zeros((h, w, 4), np.float32)
+    rgba[mask] = (1.0, 0.2, 0.8, 0.6)
+    img.pixels.foreach_set(rgba[::-1].ravel())  # Blender images are bottom row first
+    img.update()
+    cam = props.camera_object.data
+    cam.show_background_images = True
+    bg = next((b for b in cam.background_images if b.source == "IMAGE" and b.image == img), None)
+    if bg is None:
+        bg = cam.background_images.new()
+        bg.source, bg.image = "IMAGE", img
+    bg.display_depth = "FRONT"
+    bg.alpha = 0.6
+
+
 class SPORTREG_OT_segment_video(bpy.types.Operator):
-    """Segment the performer in the video (the masks for stages 2-4)"""
+    """Segment the performer in the video frames of the scene's frame range (stationary camera); the masks
+    (empty outside the range) become the masks file, the current frame's mask is shown"""
 
     bl_idname = "sportreg.segment_video"
     bl_label = "Segment Video"
+    bl_options = {"REGISTER"}
 
     @classmethod
     def poll(cls, context):
-        cls.poll_message_set("Segmentation of raw video is not available yet: give the performer's masks "
-                             "(.npz or a folder of PNGs)")
-        return False
+        props = _props(context)
+        return (_need(cls, props.video_path, "Choose the performer's video file first")
+                and _need(cls, props.camera_object is not None,
+                          "Load the video (or pick the camera) first: the mask is shown in the camera's view"))
 
     def execute(self, context):
-        return {"CANCELLED"}
+        props, scene = _props(context), context.scene
+        video_path = _path(props.video_path)
+        try:
+            frames, _ = read_video(video_path)
+            first = int(np.clip(scene.frame_start - ui_results.FIRST_FRAME, 0, len(frames) - 1))
+            last = int(np.clip(scene.frame_end - ui_results.FIRST_FRAME, first, len(frames) - 1))
+            plate = read_clean_plate(_path(props.clean_plate_path)) if props.clean_plate_path else None
+            res = segment_video(frames[first:last + 1], SegmentationParams(), plate)
+        except SportregError as exc:
+            return _fail(self, exc)
+        if res.status in ("no_person", "moving_camera"):  # multiple_people: the largest person, with a warning
+            return _fail(self, InputFileError(video_path, f"segmentation failed ({res.status}): {res.message}"))
+        masks = np.zeros(frames.shape[:3], bool)
+        masks[first:last + 1] = res.masks
+        out = Path(_output_dir(props))
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            atomic_savez(out / "segmented_masks.npz", silhouettes=masks)
+        except (OSError, SportregError) as exc:
+            return _fail(self, exc)
+        props.masks_path, props.mask_source = str(out / "segmented_masks.npz"), "MASKS"
+        i = int(np.clip(scene.frame_current - ui_results.FIRST_FRAME, 0, len(masks) - 1))
+        _show_mask(props, masks[i])
+        level = {"WARNING"} if res.status != "ok" else {"INFO"}
+        self.report(level, f"Segmented video frames {first}-{last}: {res.message} Masks: {props.masks_path}")
+        return {"FINISHED"}
 
 
 # --- Run ----------------------------------------------------------------------------------------
@@ -282,8 +321,11 @@ def job_settings(context, last_stage):
             out.mkdir(parents=True, exist_ok=True)
             camera = str(out / "camera.json")
             Path(camera).write_text(json.dumps(camera_from_blender(props.camera_object, scene).to_dict(), indent=2))
-    return {"reference_path": reference, "output_dir": str(out), "masks_path": _path(props.masks_path) or None,
-            "camera_path": camera, "video_path": _path(props.video_path) or None,
+    masks = _path(props.masks_path) or None if props.mask_source == "MASKS" else None
+    return {"reference_path": reference, "output_dir": str(out), "masks_path": masks, "camera_path": camera,
+            "camera_id": (props.camera_id or None) if camera == _path(props.camera_path) else None,
+            "video_path": _path(props.video_path) or None,
+            "clean_plate_path": _path(props.clean_plate_path) or None,
             "truth_dir": _path(props.truth_dir) or None, "bvh_scale_m_per_unit": props.bvh_scale_m_per_unit or None,
             "k": props.window_factor_k, "initial_yaw_deg": props.initial_yaw_deg, "last_stage": last_stage,
             "max_video_frames": props.max_video_frames or None, "n_candidates": props.n_candidates,
@@ -375,10 +417,14 @@ class _RunStages:
                       "A registration job is running: wait for it or cancel it (Esc)")
                 and _need(cls, props.reference_path or props.reference_armature is not None,
                           "Choose the reference motion (file or armature) first")
-                and _need(cls, cls.last_stage < 2 or props.masks_path,
-                          "Stages 2-4 need the performer's masks: choose the masks file first")
-                and _need(cls, cls.last_stage < 2 or camera,
-                          "Stages 2-4 need the video's camera: choose a camera file or pick a camera"))
+                and _need(cls, cls.last_stage < 2 or props.mask_source != "MASKS" or props.masks_path,
+                          "Stages 2-4 need the performer's masks: choose the masks file first (or segment the "
+                          "video)")
+                and _need(cls, cls.last_stage < 2 or props.mask_source != "SEGMENT" or props.video_path,
+                          "Segmenting needs the performer's video: choose the video file first")
+                and _need(cls, cls.last_stage < 2 or camera or props.video_path,
+                          "Stages 2-4 need the video's camera: choose a camera file or pick a camera (with a "
+                          "video and no camera, one is estimated)"))
 
     def execute(self, context):
         try:

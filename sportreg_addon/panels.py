@@ -43,6 +43,7 @@ class SPORTREG_PT_setup(_SportregPanel, bpy.types.Panel):
         if props.video_summary:
             box.label(text=props.video_summary)
         box.prop(props, "camera_path")
+        box.prop(props, "camera_id")
         row = box.row(align=True)
         row.operator("sportreg.load_camera", icon="IMPORT")
         row.operator("sportreg.create_camera", icon="ADD")
@@ -50,7 +51,9 @@ class SPORTREG_PT_setup(_SportregPanel, bpy.types.Panel):
         box.prop(props, "camera_source", expand=True)
         box = layout.box()
         box.label(text="Performer's Body Regions", icon="MOD_MASK")
+        box.prop(props, "mask_source", expand=True)
         box.prop(props, "masks_path")
+        box.prop(props, "clean_plate_path")
         row = box.row(align=True)
         row.operator("sportreg.preview_mask", icon="HIDE_OFF")
         row.operator("sportreg.segment_video", icon="MOD_MASK")

@@ -53,8 +53,12 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
                                           "size in pixels)")
     camera_path: bpy.props.StringProperty(
         name="Camera File", subtype="FILE_PATH",
-        description="A JSON camera (focal lengths and principal point in pixels, OpenCV extrinsics in metres) "
-                    "or a performer case's case.json")
+        description="A camera file: Qualisys .qca, or JSON/TOML with OpenCV K and distortion (pixels) and R, t "
+                    "(metres), or a performer case's case.json")
+    camera_id: bpy.props.StringProperty(
+        name="Camera Id",
+        description="Which camera of a multi-camera file (Qualisys serial, JSON/TOML key or name); empty when the "
+                    "file holds one")
     camera_object: bpy.props.PointerProperty(
         name="Camera", type=bpy.types.Object, poll=_is_camera,
         description="The camera that filmed the performer; its lens in millimetres and the scene resolution in "
@@ -67,6 +71,16 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         default="FILE",
         description="Which camera the registration uses: the calibration file or the Blender camera object")
     # --- Set up: the performer's body regions
+    mask_source: bpy.props.EnumProperty(
+        name="Body Regions",
+        items=(("MASKS", "Masks File", "The performer's masks from a file (.npz or a folder of PNGs)"),
+               ("SEGMENT", "Segment the Video", "The run segments the video itself (stationary camera)")),
+        default="MASKS",
+        description="Where stages 2-4 take the performer's silhouettes from: a masks file or the video segmented")
+    clean_plate_path: bpy.props.StringProperty(
+        name="Clean Plate", subtype="FILE_PATH",
+        description="Optional image (or video) of the scene without people, from the same camera, used as the "
+                    "background when the video is segmented")
     masks_path: bpy.props.StringProperty(
         name="Masks", subtype="FILE_PATH",
         description="The performer's silhouette per video frame: an .npz with 'silhouettes' (frames, rows, "

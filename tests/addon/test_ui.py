@@ -131,9 +131,9 @@ def test_every_property_has_a_sentence_description_with_units(registered):
         assert any(u in desc for u in ("degree", "metre", "count", "no unit", "frames")), (name, desc)
 
 
-def test_set_up_operators_on_the_sample(registered):
+def test_set_up_operators_on_the_sample(registered, tmp_path):
     scene = registered
-    props = _set_up(scene, "/nonexistent")
+    props = _set_up(scene, tmp_path)
     assert bpy.ops.sportreg.import_reference() == {"FINISHED"}
     assert props.reference_armature.type == "ARMATURE"
     assert bpy.ops.sportreg.load_video() == {"FINISHED"}
@@ -155,8 +155,27 @@ def test_set_up_operators_on_the_sample(registered):
     img = bpy.data.images["sportreg_mask_preview"]
     shown = np.array(img.pixels[:]).reshape(240, 320, 4)[::-1, :, 3] > 0
     assert np.array_equal(shown, read_masks(CASE / "truth.npz")[4])
-    with pytest.raises(RuntimeError, match="Segmentation of raw video is not available yet"):
-        bpy.ops.sportreg.segment_video()
+    # Segmentation of the scene's frame range (the sample's flat backdrop as the clean plate) becomes the masks.
+    frames, _ = read_video(CASE / "video.mp4")
+    border = np.concatenate([frames[0][:, :4].reshape(-1, 3), frames[0][:, -4:].reshape(-1, 3)])
+    cv2.imwrite(str(tmp_path / "plate.png"), np.tile(np.median(border, axis=0).astype(np.uint8), (240, 320, 1)))
+    props.clean_plate_path = str(tmp_path / "plate.png")
+    scene.frame_start, scene.frame_end = 3, 12
+    assert bpy.ops.sportreg.segment_video() == {"FINISHED"}
+    assert props.masks_path == str(tmp_path / "segmented_masks.npz") and props.mask_source == "MASKS"
+    segmented, truth = read_masks(props.masks_path), read_masks(CASE / "truth.npz")
+    assert segmented.shape == truth.shape and not segmented[:2].any() and not segmented[12:].any()
+    iou = (segmented[4] & truth[4]).sum() / (segmented[4] | truth[4]).sum()
+    assert iou > 0.85
+    shown = np.array(img.pixels[:]).reshape(240, 320, 4)[::-1, :, 3] > 0
+    assert np.array_equal(shown, segmented[4])
+    # Run with "Segment the Video": the background job gets the video and no masks.
+    props.mask_source = "SEGMENT"
+    settings = operators.job_settings(bpy.context, 2)
+    assert settings["masks_path"] is None and settings["video_path"] == str(CASE / "video.mp4")
+    job = background_job.job_from_settings(settings)
+    assert job.masks_path is None and job.clean_plate_path == str(tmp_path / "plate.png")
+    props.mask_source = "MASKS"
     assert bpy.ops.sportreg.create_camera() == {"FINISHED"}
     new_cam = props.camera_object
     assert new_cam != cam and props.camera_source == "OBJECT"
@@ -245,7 +264,7 @@ def test_cancel_stops_the_background_job(registered, tmp_path):
     with pytest.raises(RuntimeError, match="No registration job is running"):
         bpy.ops.sportreg.cancel_run()
     lines = [json.loads(ln) for ln in (tmp_path / background_job.PROGRESS_FILE).read_text().splitlines()]
-    assert [ln["stage"] for ln in lines[:2]] == ["import reference", "reference outputs"]
+    assert [ln["stage"] for ln in lines[:4]] == ["import reference", "read video", "camera", "reference outputs"]
     assert all(a["i"] <= b["i"] for a, b in zip(lines, lines[1:]))
 
 
@@ -295,8 +314,13 @@ def test_inspect_errors_colours_and_worst_frames(registered, ui_run):
     assert posture_error_deg(res.skeleton, res.reference.select(reg["correspondence"]), shown).mean_deg.max() < 0.01
     scene.sportreg.comparison_offset_m = 1.0
     assert ref.location.x == pytest.approx(1.0)
-    with pytest.raises(RuntimeError, match="holds no candidate postures"):
-        bpy.ops.sportreg.set_candidate(candidate=0)
+    # registration.npz holds every frame's candidates: the chosen one is there, one past the last is not.
+    f = scene.frame_current
+    chosen = int(reg["chosen_candidate"][f - 1])
+    assert bpy.ops.sportreg.set_candidate(candidate=chosen) == {"FINISHED"}
+    assert ui_results.frame_errors(perf, f)[0] == pytest.approx(reg["frame_error_deg"][f - 1], abs=1e-4)
+    with pytest.raises(RuntimeError, match=f"has no candidate {ui_results.n_candidates(perf, f)}"):
+        bpy.ops.sportreg.set_candidate(candidate=ui_results.n_candidates(perf, f))
 
 
 def test_switching_to_another_candidate(registered, ui_run, tmp_path):
@@ -310,7 +334,8 @@ def test_switching_to_another_candidate(registered, ui_run, tmp_path):
     roots, rots = np.full((n, 3, 3), np.nan), np.full((n, 3, j, 4), np.nan)
     roots[:, 0], rots[:, 0] = res.performer.root_translation_m, res.performer.local_rotations_wxyz
     roots[:, 1], rots[:, 1] = res.matched_reference.root_translation_m, res.matched_reference.local_rotations_wxyz
-    np.savez(out / "registration.npz", **reg, candidate_root_translation_m=roots, candidate_local_rotations_wxyz=rots)
+    reg.update(candidate_root_translation_m=roots, candidate_local_rotations_wxyz=rots)  # replaces the run's own
+    np.savez(out / "registration.npz", **reg)
     scene = registered
     _load(scene, (out,))
     perf = scene.sportreg.performer_armature
