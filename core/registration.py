@@ -99,8 +99,7 @@ def _stage3_frame(skeleton, body, start, mask, camera, params, limits, i):
     return make_candidates(tree, bp, mask, camera, limits, params.n_candidates)
 
 
-def _one_thread_per_worker():
-    cv2.setNumThreads(1)  # the workers already use the cores; OpenCV's own threads would only contend
+def _worker_init():
     # Ctrl-C reaches the whole process group: the main process reports it, a worker just ends.
     signal.signal(signal.SIGINT, lambda *_: os._exit(130))
 
@@ -132,15 +131,23 @@ def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progre
         for i in todo:
             finished(i, _stage3_frame(skeleton, body, starts.select([i]), masks[i], camera, params, limits, i))
         return cand_sets
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
-                             initializer=_one_thread_per_worker) as pool:
-        futures = {pool.submit(_stage3_frame, skeleton, body, starts.select([i]), masks[i], camera, params, limits,
-                               i): i for i in todo}
-        try:
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+    # OpenCV goes single-threaded in this process before the fork and the workers inherit that: a worker
+    # calling cv2.setNumThreads itself waited forever on the thread pool it had not inherited (seen in the
+    # suite), and the workers already use the cores.
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_worker_init) as pool:
+            futures = {pool.submit(_stage3_frame, skeleton, body, starts.select([i]), masks[i], camera, params,
+                                   limits, i): i for i in todo}
+            try:
+                for fut in as_completed(futures):
+                    finished(futures[fut], fut.result())
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    finally:
+        cv2.setNumThreads(cv_threads)
     return cand_sets
