@@ -16,7 +16,8 @@ from ..core.errors import InputFileError, SportregError
 from ..core.segmentation import SegmentationParams, segment_video
 from ..core.video_io import read_clean_plate, read_masks, read_video
 from . import ui_results
-from .adapter import camera_from_blender, camera_to_blender, export_reference, load_reference
+from .adapter import (FIRST_FRAME, camera_from_blender, camera_to_blender, export_reference, load_reference,
+                      set_scene_fps, set_video_background)
 from .background_job import BackgroundJob
 
 log = logging.getLogger(__name__)
@@ -73,13 +74,6 @@ class SPORTREG_OT_import_reference(bpy.types.Operator):
         return {"FINISHED"}
 
 
-def _scene_fps(fps):
-    """(fps, fps_base) with fps / fps_base = ``fps`` frames per second (29.97: 30 and 1.001)."""
-    nominal = max(1, int(round(fps)))
-    base = nominal / fps
-    return nominal, (1.001 if abs(base - 1.001) < 1e-4 else 1.0 if abs(base - 1.0) < 1e-6 else base)
-
-
 def _ensure_camera(context):
     props = _props(context)
     cam_ob = props.camera_object
@@ -114,17 +108,13 @@ class SPORTREG_OT_load_video(bpy.types.Operator):
             return _fail(self, InputFileError(path, f"Blender cannot open it as a video ({exc})."))
         if clip.frame_duration < 1 or clip.fps <= 0:
             return _fail(self, InputFileError(path, "Blender reads no frames or no frame rate from it."))
-        scene.render.fps, scene.render.fps_base = _scene_fps(clip.fps)
-        scene.frame_start = ui_results.FIRST_FRAME
-        scene.frame_end = ui_results.FIRST_FRAME + clip.frame_duration - 1
+        set_scene_fps(scene, clip.fps)
+        scene.frame_start = FIRST_FRAME
+        scene.frame_end = FIRST_FRAME + clip.frame_duration - 1
         if props.camera_object is None:  # a camera from a file sets the resolution; otherwise the video does
             scene.render.resolution_x, scene.render.resolution_y = clip.size
             scene.render.resolution_percentage = 100
-        cam = _ensure_camera(context).data
-        cam.show_background_images = True
-        bg = next((b for b in cam.background_images if b.source == "MOVIE_CLIP"), None) or cam.background_images.new()
-        bg.source = "MOVIE_CLIP"
-        bg.clip = clip
+        set_video_background(_ensure_camera(context), clip)
         props.video_summary = f"{clip.frame_duration} frames, {clip.fps:.3f} fps, {clip.size[0]}x{clip.size[1]} px"
         self.report({"INFO"}, f"Video: {props.video_summary}")
         return {"FINISHED"}
@@ -217,7 +207,7 @@ class SPORTREG_OT_preview_mask(bpy.types.Operator):
             masks = read_masks(_path(props.masks_path))
         except SportregError as exc:
             return _fail(self, exc)
-        i = int(np.clip(scene.frame_current - ui_results.FIRST_FRAME, 0, len(masks) - 1))
+        i = int(np.clip(scene.frame_current - FIRST_FRAME, 0, len(masks) - 1))
         _show_mask(props, masks[i])
         self.report({"INFO"}, f"Mask of video frame {i}: {int(masks[i].sum())} px of {masks[i].size}")
         return {"FINISHED"}
@@ -266,8 +256,8 @@ class SPORTREG_OT_segment_video(bpy.types.Operator):
         video_path = _path(props.video_path)
         try:
             frames, _ = read_video(video_path)
-            first = int(np.clip(scene.frame_start - ui_results.FIRST_FRAME, 0, len(frames) - 1))
-            last = int(np.clip(scene.frame_end - ui_results.FIRST_FRAME, first, len(frames) - 1))
+            first = int(np.clip(scene.frame_start - FIRST_FRAME, 0, len(frames) - 1))
+            last = int(np.clip(scene.frame_end - FIRST_FRAME, first, len(frames) - 1))
             plate = read_clean_plate(_path(props.clean_plate_path)) if props.clean_plate_path else None
             res = segment_video(frames[first:last + 1], SegmentationParams(), plate)
         except SportregError as exc:
@@ -283,7 +273,7 @@ class SPORTREG_OT_segment_video(bpy.types.Operator):
         except (OSError, SportregError) as exc:
             return _fail(self, exc)
         props.masks_path, props.mask_source = str(out / "segmented_masks.npz"), "MASKS"
-        i = int(np.clip(scene.frame_current - ui_results.FIRST_FRAME, 0, len(masks) - 1))
+        i = int(np.clip(scene.frame_current - FIRST_FRAME, 0, len(masks) - 1))
         _show_mask(props, masks[i])
         level = {"WARNING"} if res.status != "ok" else {"INFO"}
         self.report(level, f"Segmented video frames {first}-{last}: {res.message} Masks: {props.masks_path}")
@@ -626,7 +616,7 @@ class SPORTREG_OT_export_comparison(bpy.types.Operator):
         try:
             for ob, tag in ((props.performer_armature, "performer"), (props.matched_reference_armature, "reference")):
                 path = base.with_name(f"{base.stem}_{tag}{base.suffix}")
-                export_reference(ob, path, ui_results.FIRST_FRAME, ui_results.FIRST_FRAME + n - 1)
+                export_reference(ob, path, FIRST_FRAME, FIRST_FRAME + n - 1)
                 written.append(str(path))
         except SportregError as exc:
             return _fail(self, exc)

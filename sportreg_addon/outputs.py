@@ -16,12 +16,10 @@ from bpy_extras import anim_utils
 
 from ..core.atomic_io import atomic_output, commit_output
 from ..core.plots import error_bgr
-from .adapter import (armature_from_skeleton, body_objects, camera_to_blender, export_armatures,
-                      write_postures)
+from .adapter import (FIRST_FRAME, armature_from_skeleton, body_objects, camera_to_blender, export_armatures,
+                      set_scene_fps, set_video_background, write_postures)
 
 log = logging.getLogger(__name__)
-
-FIRST_FRAME = 1
 
 
 @dataclass
@@ -39,12 +37,6 @@ class ResultScene:
     camera: object = None
     video_path: str | None = None
     video_fps: float | None = None
-
-
-def _set_fps(scene, fps):
-    whole = max(int(round(fps)), 1)
-    scene.render.fps = whole
-    scene.render.fps_base = whole / fps
 
 
 def _collection(name, parent):
@@ -140,13 +132,8 @@ def build_result_scene(rs, scene=None):
         scene.camera = cam_ob
         objects["camera"] = cam_ob
         if rs.video_path:
-            clip = bpy.data.movieclips.load(str(Path(rs.video_path).resolve()))
-            clip.frame_start = FIRST_FRAME
-            cam_ob.data.show_background_images = True
-            bg = cam_ob.data.background_images.new()
-            bg.source = "MOVIE_CLIP"
-            bg.clip = clip
-    _set_fps(scene, rs.video_fps or rs.reference_motion.fps)
+            set_video_background(cam_ob, bpy.data.movieclips.load(str(Path(rs.video_path).resolve())))
+    set_scene_fps(scene, rs.video_fps or rs.reference_motion.fps)
     scene.frame_start = FIRST_FRAME
     scene.frame_end = FIRST_FRAME + n_video - 1
     scene.frame_set(FIRST_FRAME)

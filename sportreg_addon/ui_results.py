@@ -20,11 +20,10 @@ from ..core.body_model import mannequin
 from ..core.errors import InputFileError
 from ..core.posture_error import posture_error_deg
 from ..core.skeleton import PostureSequence, Skeleton
-from .adapter import armature_from_skeleton, body_objects, write_postures
+from .adapter import FIRST_FRAME, armature_from_skeleton, body_objects, write_postures
 
 log = logging.getLogger(__name__)
 
-FIRST_FRAME = 1  # scene frame of video frame 0 (as result.blend and the loaded video)
 COLLECTION = "sportreg_results"
 FRAME_ERROR_PROP = "sportreg_posture_error_deg"  # object custom property, keyed per video frame
 BONE_ERROR_PROP = "sportreg_error_deg"  # pose-bone custom property, keyed per video frame

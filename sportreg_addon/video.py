@@ -36,7 +36,7 @@ import numpy as np
 from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
 from ..core.raster import NEAR_M
 from ..core.skeleton import forward_kinematics
-from .adapter import armature_from_skeleton, body_objects, camera_to_blender, write_postures
+from .adapter import armature_from_skeleton, body_objects, camera_to_blender, set_scene_fps, write_postures
 
 log = logging.getLogger(__name__)
 
@@ -245,7 +245,7 @@ class _PerformerScene:
         r.dither_intensity = 0.0
         r.use_compositing = False
         r.use_sequencer = False
-        r.fps, r.fps_base = max(1, int(round(params.fps))), max(1, int(round(params.fps))) / params.fps
+        set_scene_fps(scene, params.fps)
         r.image_settings.file_format = "TIFF"
         r.image_settings.color_mode = "RGBA"
         r.image_settings.color_depth = "8"

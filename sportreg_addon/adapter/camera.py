@@ -136,3 +136,25 @@ def camera_from_blend(path, camera_name=None):
     finally:
         for lib in libs:
             bpy.data.libraries.remove(lib)
+
+
+FIRST_FRAME = 1  # scene frame of video frame 0, in result.blend and in the UI
+
+
+def set_scene_fps(scene, fps):
+    """The scene's frame rate to ``fps`` frames per second exactly (render.fps / render.fps_base)."""
+    whole = max(int(round(fps)), 1)
+    scene.render.fps = whole
+    scene.render.fps_base = whole / fps
+
+
+def set_video_background(cam_ob, clip):
+    """``clip`` (a MovieClip) as the camera's background, from video frame 0 at ``FIRST_FRAME``; reuses the
+    camera's movie background when it has one."""
+    clip.frame_start = FIRST_FRAME
+    cam = cam_ob.data
+    cam.show_background_images = True
+    bg = next((b for b in cam.background_images if b.source == "MOVIE_CLIP"), None) or cam.background_images.new()
+    bg.source = "MOVIE_CLIP"
+    bg.clip = clip
+    return bg
