@@ -36,27 +36,23 @@ import bpy
 import numpy as np
 
 from ..core.alignment import AlignmentParams, AlignmentResult, align_time
-from ..core.atomic_io import atomic_savez, atomic_write_image, atomic_write_json, atomic_write_text
+from ..core.atomic_io import atomic_savez, atomic_write_json, atomic_write_text
 from ..core.body_model import mannequin
 from ..core.camera import look_at_camera
 from ..core.camera_io import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
 from ..core.candidates import CandidateSet
 from ..core.errors import InputFileError, ParameterError, SportregError
 from ..core.joint_limits import cmu_default_limits
-from ..core.overlay import contact_sheet, draw_skeleton
 from ..core.performer_case import load_truth
-from ..core.plots import draw_bones, error_bgr, error_curve, heading_views, skeleton_tile
 from ..core.posture_error import posture_error_deg
-from ..core.raster import rasterize_mask
 from ..core.registration import RegistrationParams, register
 from ..core.segmentation import SegmentationError, SegmentationParams, SegmentationResult, segment_video
-from ..core.segmentation import overlay as mask_overlay
 from ..core.report import per_bone_csv, per_bone_summary, per_frame_csv, per_frame_per_bone_csv, versions
-from ..core.silhouette import region_edges
 from ..core.skeleton import PostureSequence, forward_kinematics
 from ..core.stage_cache import StageCache, file_digest, stage_key
 from ..core.video_io import read_clean_plate, read_masks, read_video
 from .adapter import camera_from_blend, load_reference
+from .figures import alignment_overlay, plots, segmentation_overlay, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 
 log = logging.getLogger(__name__)
@@ -335,7 +331,7 @@ def _run_stages(run):
         run.report["camera"]["message"] += (" The frames (and given masks) are undistorted; overlays show "
                                             "undistorted frames, result.blend the video as filmed.")
     run.begin("reference outputs")
-    _write_reference(run, ref, fk, camera)
+    write_reference(run, ref, fk, camera)
     if job.last_stage < 2 or not (job.masks_path or job.video_path):
         if job.save_blend:
             _outputs(run, ref, camera, video, None)
@@ -402,12 +398,7 @@ def _segment(run, video, camera, info):
     npz = run.out / "masks.npz"
     atomic_savez(npz, silhouettes=res.masks)
     run.wrote("masks", npz)
-    picks = np.unique(np.linspace(0, len(res.masks) - 1, min(8, len(res.masks))).round().astype(int))
-    tiles = [mask_overlay(video[0][f], res.masks[f]) for f in picks]
-    png = run.out / "segmentation_overlay.png"
-    atomic_write_image(png, contact_sheet(tiles, 4, [f"video {f}" + (f" {' '.join(res.frame_flags[f])}"
-                                                                     if res.frame_flags[f] else "") for f in picks]))
-    run.wrote("segmentation_overlay", png)
+    segmentation_overlay(run, video[0], res)
     return res.masks
 
 
@@ -504,7 +495,7 @@ def _stage2(run, ref, camera, masks, valid, video):
                        max_abs_correspondence_error_frames=int(err.max()))
     run.result.figures["stage2"] = fig
     run.report["frames"]["stage2_correspondence"] = full_c.tolist()
-    _alignment_overlay(run, ref, body, camera, masks, valid, res, video)
+    alignment_overlay(run, ref, body, camera, masks, valid, res, video)
     return res
 
 
@@ -611,94 +602,11 @@ def _stages34(run, ref, camera, masks, valid, stage2):
     return {"result": res, "correspondence": full_c, "eps": eps, "per_bone": per_bone, "performer": performer}
 
 
-def _write_reference(run, ref, fk, camera):
-    uv, depth = camera.project(fk.joint_xyz_m)
-    npz = run.out / "reference.npz"
-    atomic_savez(
-        npz, joint_names=np.array(ref.skeleton.joint_names), parent_indices=ref.skeleton.parent_indices,
-        rest_offsets_m=ref.skeleton.rest_offsets_m, rest_rotations_wxyz=ref.skeleton.rest_rotations_wxyz,
-        rest_tail_offsets_m=ref.skeleton.rest_tail_offsets_m, root_translation_m=ref.postures.root_translation_m,
-        local_rotations_wxyz=ref.postures.local_rotations_wxyz, fps=ref.postures.fps,
-        frame_joint_xyz_m=fk.joint_xyz_m, frame_joint_colrow_px=uv, frame_joint_depth_m=depth,
-        camera_K=camera.K, camera_R=camera.rotation, camera_t_m=camera.translation_m,
-        camera_size_px=np.array([camera.width_px, camera.height_px]))
-    run.wrote("reference_arrays", npz)
-    picks = np.linspace(0, ref.postures.n_frames - 1, min(8, ref.postures.n_frames)).round().astype(int)
-    blank = np.full((camera.height_px, camera.width_px, 3), 40, np.uint8)
-    tiles = [draw_skeleton(blank, uv[f], ref.skeleton.parent_indices) for f in picks]
-    png = run.out / "reference_skeleton.png"
-    atomic_write_image(png, contact_sheet(tiles, 4, [f"frame {f + ref.postures.start_frame}" for f in picks]))
-    run.wrote("reference_overlay", png)
-    run.result.figures["reference"]["joints_visible_fraction"] = float(camera.in_image(uv).mean())
-
-
-def _background(masks, video):
-    if video is not None:
-        return video[0][:len(masks)]
-    return np.repeat((masks[..., None] * 120).astype(np.uint8), 3, axis=-1)
-
-
-def _alignment_overlay(run, ref, body, camera, masks, valid, res, video):
-    """Aligned reference silhouette outlines (red) over the video or the masks, 8 registered frames."""
-    frames = _background(masks, video)
-    moved = forward_kinematics(ref.skeleton, res.transformed_postures(ref.skeleton, ref.postures))
-    vi = np.nonzero(valid)[0]
-    picks = np.unique(np.linspace(0, len(vi) - 1, min(8, len(vi))).round().astype(int))
-    tiles = []
-    for k in picks:
-        tile = frames[vi[k]].copy()
-        edge = region_edges(rasterize_mask(body.posed_vertices(moved, k), body.triangles, camera))
-        tile[edge] = (0, 0, 255)
-        tiles.append(tile)
-    png = run.out / "alignment_overlay.png"
-    atomic_write_image(png, contact_sheet(tiles, 4, [f"video {vi[k]} -> ref {res.correspondence[k]}" for k in picks]))
-    run.wrote("alignment_overlay", png)
-
-
 def _matched_reference(ref, stage2, valid, correspondence):
     """T_t'(B_C(t')) over all video frames, with C the refined correspondence (T of stage 2)."""
     vi = np.nonzero(valid)[0]
     moved = replace(stage2, correspondence=np.asarray(correspondence)[vi])
     return _hold_frames(moved.transformed_postures(ref.skeleton, ref.postures), valid)
-
-
-def _plots(run, ref, camera, masks, valid, reg, matched):
-    """error_curve.png (Fig. 4) and registration_frames.png (Fig. 5: overlay, front, side)."""
-    names = ref.skeleton.joint_names
-    eps, per_bone = reg["eps"], reg["per_bone"]
-    worst = list(run.report["per_bone_summary"])[:3]
-    img = error_curve(eps, [(f"{b}", per_bone[:, names.index(b)]) for b in worst],
-                      skipped=np.nonzero(~valid)[0].tolist(), fps=run.report["video"]["fps"],
-                      title="posture error d_B per video frame, and the 3 worst bones")
-    png = run.out / "error_curve.png"
-    atomic_write_image(png, img)
-    run.wrote("error_curve_plot", png)
-
-    perf = reg["performer"]
-    frames = _background(masks, run.video)
-    vi = np.nonzero(valid)[0]
-    picks = vi[np.unique(np.linspace(0, len(vi) - 1, min(run.job.plot_frames, len(vi))).round().astype(int))]
-    fk_perf = forward_kinematics(ref.skeleton, perf)
-    fk_ref = forward_kinematics(ref.skeleton, matched)
-    uv, _ = camera.project(fk_perf.joint_xyz_m)
-    li, ri = names.index("LeftUpLeg"), names.index("RightUpLeg")
-    parents = ref.skeleton.parent_indices
-    size = (camera.width_px, camera.height_px)
-    row1, row2, row3 = [], [], []
-    for f in picks:
-        colors = error_bgr(per_bone[f])
-        tile = frames[f].copy()
-        tile[region_edges(masks[f])] = (255, 255, 0)
-        row1.append(draw_bones(tile, uv[f], parents, colors))
-        ref_front, ref_side = heading_views(fk_ref, f, li, ri)
-        perf_front, perf_side = heading_views(fk_perf, f, li, ri)
-        row2.append(skeleton_tile(ref_front, perf_front, parents, colors, size, f"front, video {f}"))
-        row3.append(skeleton_tile(ref_side, perf_side, parents, colors, size, f"side, d_B {eps[f]:.1f} deg"))
-    labels = [f"video {f} -> ref {reg['correspondence'][f]}" for f in picks] + [""] * (2 * len(picks))
-    sheet = contact_sheet(row1 + row2 + row3, len(picks), labels)  # rows 2-3 carry their own labels
-    png = run.out / "registration_frames.png"
-    atomic_write_image(png, sheet)
-    run.wrote("registration_frames_plot", png)
 
 
 def _outputs(run, ref, camera, video, staged):
@@ -711,7 +619,7 @@ def _outputs(run, ref, camera, video, staged):
         matched = _matched_reference(ref, stage2, valid, corr)
         if reg is not None:
             run.begin("plots")
-            run.timed("plots", _plots, run, ref, camera, masks, valid, reg, matched)
+            run.timed("plots", plots, run, ref, camera, masks, valid, reg, matched)
     if not job.save_blend and not (job.export_comparison and reg is not None):
         return
     run.begin("result.blend")
