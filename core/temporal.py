@@ -18,6 +18,13 @@ s reference frames, with r = L / L' the mean step. Where the reference holds sti
 a small penalty makes the path advance evenly there and changes nothing where the
 silhouettes tell frames apart.
 
+``curvature_penalty`` (0 by default) adds lambda_c * ((s - s_prev) / r)^2 for each change of step
+between consecutive video frames (the path's acceleration; the first step is free). A time warp of
+a human motion is smooth: where the reference holds still at the start or end of a run of frames,
+the L1 step penalty lets the path take mean steps and then make up the rest in a few long ones
+(every split into steps on one side of r costs the same), while this term spreads the frames evenly
+between the observed ends. The DP state becomes (t, last step): O(L' L w^2).
+
 Ties: among equal predecessors the later reference frame (smallest i) wins, and
 with an open end the later final frame wins; so of all least-cost paths the one
 returned is the largest when compared from its last frame backwards.
@@ -69,7 +76,8 @@ def reachable_band(n_video, n_ref, w, repeats, open_begin, open_end):
     return np.maximum(lo, 0), hi
 
 
-def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0):
+def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0,
+                      curvature_penalty=0.0):
     """Least-cost monotone path through ``cost`` (n_video, n_ref); see the module docstring."""
     t_start = time.perf_counter()
     d = np.asarray(cost, dtype=float)
@@ -96,6 +104,8 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
             f"frames, fewer than the {n_ref - 1} needed; raise `k` to at least {k_min:.3g} (k >= 1 always works).")
     if step_penalty < 0:
         raise ParameterError(f"`step_penalty` must be >= 0, got {step_penalty}.")
+    if curvature_penalty < 0:
+        raise ParameterError(f"`curvature_penalty` must be >= 0, got {curvature_penalty}.")
     size = w + (2 if repeats else 1)
     shift = 0 if repeats else 1  # predecessors end at t (repeats) or t - 1
     # Penalty of the predecessor at offset o = t - t_prev (o = shift .. shift + size - 1).
@@ -103,8 +113,12 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
     offsets = np.arange(shift, shift + size)
     penalty = step_penalty * np.abs(offsets - mean_step) / max(mean_step, 1e-9)
     lo, hi = reachable_band(n_video, n_ref, w, repeats, open_begin, open_end)
+    first = d[0] if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
+    if curvature_penalty > 0:
+        path, t_dp = _curvature_dp(d, first, lo, hi, offsets, penalty, curvature_penalty, mean_step, open_end)
+        return _result(d, path, w, t_start, t_dp)
     acc = np.full((n_video, n_ref), np.inf)
-    acc[0] = d[0] if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
+    acc[0] = first
     for tv in range(1, n_video):
         a, b = lo[tv], hi[tv] + 1
         # Predecessors of t in [a, b) lie in [a - shift - size + 1, b - shift): take that slice of the
@@ -126,9 +140,7 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
     t_dp = time.perf_counter()
     last = acc[-1] if open_end else np.where(np.arange(n_ref) == n_ref - 1, acc[-1, -1], np.inf)
     if not np.isfinite(last.min()):
-        return TemporalResult("no_path", "every admissible path has infinite cost", np.full(n_video, -1),
-                              np.full(n_video, np.inf), np.inf, np.inf, w,
-                              {"dp": t_dp - t_start, "backtrack": 0.0})
+        return _no_path(n_video, w, t_start, t_dp)
     path = np.empty(n_video, dtype=int)
     path[-1] = int(np.flatnonzero(last == last.min())[-1])
     for tv in range(n_video - 1, 0, -1):
@@ -139,8 +151,66 @@ def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repea
         if step_penalty:
             window_vals = window_vals + penalty[t - np.arange(lo, hi + 1) - shift]
         path[tv - 1] = hi - int(np.argmin(window_vals[::-1]))  # the last minimum: the later frame
+    return _result(d, path, w, t_start, t_dp)
+
+
+def _no_path(n_video, w, t_start, t_dp):
+    return TemporalResult("no_path", "every admissible path has infinite cost", np.full(n_video, -1),
+                          np.full(n_video, np.inf), np.inf, np.inf, w, {"dp": t_dp - t_start, "backtrack": 0.0})
+
+
+def _result(d, path, w, t_start, t_dp):
+    n_video, n_ref = d.shape
+    if path is None:
+        return _no_path(n_video, w, t_start, t_dp)
     frame_cost = d[np.arange(n_video), path]
     total = float(frame_cost.sum())
     timings = {"dp": t_dp - t_start, "backtrack": time.perf_counter() - t_dp}
     return TemporalResult("ok", f"{n_video} video frames matched to {n_ref} reference frames (w = {w})", path,
                           frame_cost, total, total / n_video, w, timings)
+
+
+def _curvature_dp(d, first, lo, hi, offsets, step_cost, curvature, mean_step, open_end):
+    """The DP over states (t, index j of the step into t); returns (path or None, time after the forward pass).
+
+    B[p, j] = min over k of acc(p, k) + curvature ((o_j - o_k) / r)^2 is the best way to leave p by step o_j;
+    a state is reached from p = t - o_j. Ties take the smallest step (the later predecessor frame), as the
+    plain DP does.
+    """
+    n_video, n_ref = d.shape
+    n_steps = len(offsets)
+    turn = curvature * ((offsets[:, None] - offsets[None, :]) / max(mean_step, 1e-9)) ** 2  # (j, k)
+    back = np.zeros((n_video, n_ref, n_steps), dtype=np.int32)  # k of the predecessor state
+    acc = np.full((n_ref, n_steps), np.inf)
+    for tv in range(1, n_video):
+        if tv == 1:
+            leave = np.repeat(first[:, None], n_steps, axis=1)  # the first step has no predecessor step
+        else:
+            a0, b0 = lo[tv - 1], hi[tv - 1] + 1
+            options = acc[a0:b0, None, :] + turn[None]  # (p, j, k)
+            k_best = np.argmin(options, axis=2)
+            back[tv, a0:b0] = k_best
+            leave = np.full((n_ref, n_steps), np.inf)
+            leave[a0:b0] = np.take_along_axis(options, k_best[..., None], axis=2)[..., 0]
+        new = np.full((n_ref, n_steps), np.inf)
+        a, b = lo[tv], hi[tv] + 1
+        for j, o in enumerate(offsets):
+            src_a, src_b = a - o, b - o
+            cut = max(-src_a, 0)  # targets whose predecessor would be before frame 0
+            if src_a + cut < src_b:
+                new[a + cut:b, j] = d[tv, a + cut:b] + leave[src_a + cut:src_b, j] + step_cost[j]
+        acc = new
+    t_dp = time.perf_counter()
+    last = acc if open_end else np.where(np.arange(n_ref)[:, None] == n_ref - 1, acc, np.inf)
+    if not np.isfinite(last.min()):
+        return None, t_dp
+    # The later final frame, then the smallest step into it.
+    t = int(np.flatnonzero(last.min(axis=1) == last.min())[-1])
+    j = int(np.argmin(last[t]))
+    path = np.empty(n_video, dtype=int)
+    path[-1] = t
+    for tv in range(n_video - 1, 0, -1):
+        p = t - int(offsets[j])
+        path[tv - 1] = p
+        j, t = (int(back[tv, p, j]) if tv > 1 else 0), p
+    return path, t_dp

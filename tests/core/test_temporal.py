@@ -7,7 +7,7 @@ from sportreg.core.errors import ParameterError
 from sportreg.core.temporal import correspondence_dp, window_size
 
 
-def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_penalty=0.0):
+def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_penalty=0.0, curvature_penalty=0.0):
     """Every admissible path, by enumeration; ties as documented (largest from the last frame backwards)."""
     n_video, n_ref = cost.shape
     w = window_size(n_ref, n_video, k)
@@ -22,6 +22,7 @@ def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_p
                 continue
             total = cost[np.arange(n_video), path].sum()
             total += step_penalty * np.abs(np.diff(path) - mean_step).sum() / mean_step
+            total += curvature_penalty * ((np.diff(path, n=2) / mean_step) ** 2).sum()
             key = (-total, tuple(path[::-1]))
             if best is None or key > best[0]:
                 best = (key, path)
@@ -56,6 +57,38 @@ def test_dp_with_step_penalty_equals_enumeration():
     # On a flat cost (a reference that holds still) the penalty makes the path even.
     res = correspondence_dp(np.zeros((5, 13)), 2.0, step_penalty=0.01)
     np.testing.assert_array_equal(res.correspondence, [0, 3, 6, 9, 12])
+
+
+def test_dp_with_curvature_penalty_equals_enumeration():
+    rng = np.random.default_rng(8)
+    for n_video, n_ref, k in ((4, 9, 1.0), (5, 8, 2.0), (3, 7, 1.5), (5, 12, 1.0), (2, 6, 1.0)):
+        for trial in range(8):
+            cost = rng.random((n_video, n_ref)) * (0.1 if trial % 2 else 1.0)
+            cost[rng.random(cost.shape) < 0.1] = np.inf
+            for ob, oe in ((False, False), (True, False), (False, True), (True, True)):
+                for step in (0.0, 0.05):
+                    res = correspondence_dp(cost, k, ob, oe, step_penalty=step, curvature_penalty=0.3)
+                    path, total = brute_force(cost, k, ob, oe, step_penalty=step, curvature_penalty=0.3)
+                    if not np.isfinite(total):
+                        assert res.status == "no_path"
+                        continue
+                    np.testing.assert_array_equal(res.correspondence, path)
+    with_repeats = rng.random((6, 4))
+    res = correspondence_dp(with_repeats, 1.0, curvature_penalty=0.3)
+    np.testing.assert_array_equal(res.correspondence,
+                                  brute_force(with_repeats, 1.0, repeats=True, curvature_penalty=0.3)[0])
+    # A reference still at its start (frames 0-8 look the same) and observed from video frame 4 on, at 6
+    # frames per video frame: the L1 step penalty takes mean steps, then short ones, then jumps to 6 (steps 3 3
+    # 1 1 6 6); the curvature term eases into the motion (1 1 2 4 6 6), as a smooth time warp does.
+    cost = np.ones((7, 21))
+    cost[np.arange(4, 7), [8, 14, 20]] = 0.0
+    cost[:4, :9] = 0.5
+    plain = correspondence_dp(cost, 2.0, step_penalty=0.02)
+    smooth = correspondence_dp(cost, 2.0, step_penalty=0.02, curvature_penalty=0.3)
+    np.testing.assert_array_equal(plain.correspondence, [0, 3, 6, 7, 8, 14, 20])
+    np.testing.assert_array_equal(smooth.correspondence, [0, 1, 2, 4, 8, 14, 20])
+    with pytest.raises(ParameterError, match="curvature_penalty"):
+        correspondence_dp(cost, 2.0, curvature_penalty=-1.0)
 
 
 def test_dp_with_repeats_equals_enumeration():
