@@ -22,6 +22,11 @@ C(0) = 0 and C(L') = L unless ``open_begin`` / ``open_end``, and repeats (i = -1
 the video has more frames than the reference or ``allow_repeats`` asks. +inf in ``eps_deg``
 marks a candidate that does not exist or a pair not evaluated; such states are never used.
 
+``stage2_pull_deg_per_frame`` (mu, 0 by default: eq. 9-13 exactly; needs ``stage2_correspondence``) adds
+mu |t - C2(t')| to each state's cost. Where the reference holds still, d_c is flat in t up to the
+candidates' noise and the plain DP's C wanders; stage 2's path there is its smooth warp prior (its
+curvature penalty), and the pull keeps C on it unless the posture errors tell frames apart.
+
 Modes: exact (``stage2_correspondence=None``: every reachable t) or banded (only
 |t - C2(t')| <= ``band_half_width``). The default half width, ``max(2 w, 8)`` reference frames,
 is from measurement (see ``default_band_half_width``).
@@ -70,13 +75,14 @@ class RefinementResult:
     frame_error_deg: np.ndarray  # (n_video,) eps_t' = eps(t', C(t'), l(t')) along the path
     e_f_deg: float  # eq. 9: total_cost_deg / L'
     e_d_deg: float  # eq. 2: mean of frame_error_deg
-    total_cost_deg: float  # posture_cost_deg + lambda * smoothness_deg2
+    total_cost_deg: float  # posture_cost_deg + lambda * smoothness_deg2 + stage2_pull_deg
     posture_cost_deg: float  # sum of d_c along the path
     smoothness_deg2: float  # sum of d_s along the path (unweighted)
     window: int
     reference_range: np.ndarray  # (n_video, 2) first and last reference frame considered per video frame
     method: str
     timings_s: dict = field(default_factory=dict)
+    stage2_pull_deg: float = 0.0  # sum of mu |C(t') - C2(t')| along the path (part of total_cost_deg)
 
 
 def default_band_half_width(window):
@@ -96,7 +102,7 @@ def default_band_half_width(window):
     return max(2 * int(window), 8)
 
 
-def _check_inputs(eps_deg, smoothness_per_deg, stage2_correspondence, band_half_width, method):
+def _check_inputs(eps_deg, smoothness_per_deg, stage2_correspondence, band_half_width, method, pull):
     eps = np.asarray(eps_deg, dtype=float)
     if eps.ndim != 3 or min(eps.shape) < 1:
         raise ParameterError("`eps_deg` must be a non-empty (n_video, n_ref, n_candidates) array, "
@@ -127,6 +133,10 @@ def _check_inputs(eps_deg, smoothness_per_deg, stage2_correspondence, band_half_
                                  f"got {band_half_width}.")
     elif band_half_width is not None:
         raise ParameterError("`band_half_width` needs `stage2_correspondence` (the band's centre).")
+    if not (np.isfinite(pull) and pull >= 0):
+        raise ParameterError(f"`stage2_pull_deg_per_frame` must be finite and >= 0, got {pull}.")
+    if pull > 0 and c2 is None:
+        raise ParameterError("`stage2_pull_deg_per_frame` needs `stage2_correspondence` (the path it pulls to).")
     return eps, c2
 
 
@@ -239,7 +249,8 @@ def _failed(status, message, n_video, w, lo, hi, method, timings):
 
 
 def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=2.0, open_begin=False, open_end=False, allow_repeats=None,
-                  stage2_correspondence=None, band_half_width=None, method="auto", progress=None):
+                  stage2_correspondence=None, band_half_width=None, method="auto", progress=None,
+                  stage2_pull_deg_per_frame=0.0):
     """Least-cost (C, l) through ``eps_deg`` (n_video, n_ref, n_cand), eq. 9-13; see the module docstring.
 
     ``smoothness_per_deg`` (lambda, 1/deg): 0.05 makes a 4.5 deg jump of eps between video frames cost
@@ -250,7 +261,8 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=2.0, open_begin=False, ope
     is called once per video frame.
     """
     t_start = time.perf_counter()
-    eps, c2 = _check_inputs(eps_deg, smoothness_per_deg, stage2_correspondence, band_half_width, method)
+    eps, c2 = _check_inputs(eps_deg, smoothness_per_deg, stage2_correspondence, band_half_width, method,
+                            stage2_pull_deg_per_frame)
     lam = float(smoothness_per_deg)
     n_video, n_ref, n_cand = eps.shape
     repeats = (n_video > n_ref) if allow_repeats is None else bool(allow_repeats)
@@ -280,7 +292,12 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=2.0, open_begin=False, ope
                        method, {"dp": time.perf_counter() - t_start})
     size = w + (2 if repeats else 1)
     shift = 0 if repeats else 1  # predecessors of t end at t (repeats) or t - 1
-    acc = [eps[0, lo[0]:hi[0] + 1]]  # acc[tv][t - lo[tv], l] = D(tv, t, l); a closed begin has lo = hi = 0
+    mu = float(stage2_pull_deg_per_frame)
+
+    def pull(tv, a, b):  # (b - a, 1): mu |t - C2(t')| for t in [a, b)
+        return (mu * np.abs(np.arange(a, b) - c2[tv]))[:, None] if mu > 0 else 0.0
+
+    acc = [eps[0, lo[0]:hi[0] + 1] + pull(0, lo[0], hi[0] + 1)]  # acc[tv][t - lo[tv], l] = D(tv, t, l)
     n_envelope = 0
     for tv in range(1, n_video):
         a, b = lo[tv], hi[tv] + 1
@@ -291,7 +308,7 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=2.0, open_begin=False, ope
         use_envelope = method == "envelope" or (method == "auto" and lam > 0 and work >= AUTO_ENVELOPE_WORK)
         n_envelope += use_envelope
         inner = _min_envelope if use_envelope else _min_naive
-        acc.append(eps[tv, a:b] + inner(prev_cost, prev_eps, safe[tv, a:b], lam, size))
+        acc.append(eps[tv, a:b] + pull(tv, a, b) + inner(prev_cost, prev_eps, safe[tv, a:b], lam, size))
         if progress is not None:
             progress(tv, n_video - 1)
     t_dp = time.perf_counter()
@@ -316,11 +333,13 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=2.0, open_begin=False, ope
         path[tv - 1] = s_lo + row
     frame_err = eps[np.arange(n_video), path, cand]
     posture, smooth = float(frame_err.sum()), float((np.diff(frame_err) ** 2).sum())
-    total = posture + lam * smooth
+    pulled = float(mu * np.abs(path - c2).sum()) if mu > 0 else 0.0
+    total = posture + lam * smooth + pulled
     timings["backtrack"] = time.perf_counter() - t_dp
     status = "degenerate" if n_video == 1 else "ok"
     message = (f"{n_video} video frames matched to {n_ref} reference frames and {n_cand} candidates (w = {w}, "
                + (f"band +-{half}" if c2 is not None else "exact") + f", {method})")
     logger.debug("refinement %s in %.3f s", message, timings["dp"] + timings["backtrack"])
     return RefinementResult(status, message, cand, path, frame_err, total / max(n_video - 1, 1),
-                            posture / n_video, total, posture, smooth, w, np.stack([lo, hi], 1), method, timings)
+                            posture / n_video, total, posture, smooth, w, np.stack([lo, hi], 1), method, timings,
+                            pulled)

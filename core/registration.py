@@ -34,6 +34,9 @@ class RegistrationParams:
     bp: BPParams = field(default_factory=BPParams)
     n_candidates: int = 8
     smoothness_per_deg: float = 0.05
+    # refinement's mu: over 0, mean |C - C_true| 1.26 -> 1.13 frames on bench_registration's 3 golf cases
+    # (0.1-1.0 all give 1.13); the frames it changes are where the reference holds still.
+    stage2_pull_deg_per_frame: float = 0.2
     k: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
     open_end: bool = False  # the video may end inside the reference motion (as stage 2)
@@ -80,7 +83,7 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
                                    np.repeat(cand.local_rotations_wxyz, len(ts), axis=0), reference.fps)
             eps[i, ts, l] = posture_error_deg(skeleton, reference.select(ts), perf).mean_deg
     dp = refinement_dp(eps, params.smoothness_per_deg, params.k, open_end=params.open_end, stage2_correspondence=c2,
-                       band_half_width=half)
+                       band_half_width=half, stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
     t4 = time.perf_counter()
     chosen = dp.candidate
     performer = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m

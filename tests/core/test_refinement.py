@@ -9,7 +9,7 @@ from sportreg.core.refinement import (_min_envelope, _min_naive, default_band_ha
 from sportreg.core.temporal import window_size
 
 
-def brute_force(eps, lam, k, open_begin=False, open_end=False, repeats=False, c2=None, half_width=0):
+def brute_force(eps, lam, k, open_begin=False, open_end=False, repeats=False, c2=None, half_width=0, mu=0.0):
     """Every admissible (path, candidate sequence) by enumeration, ties as documented.
 
     Returns (path, candidates, total) or None when every sequence has infinite cost.
@@ -29,7 +29,7 @@ def brute_force(eps, lam, k, open_begin=False, open_end=False, repeats=False, c2
                 e = eps[np.arange(n_video), path, list(cands)]
                 if not np.isfinite(e).all():
                     continue
-                total = e.sum() + lam * (np.diff(e) ** 2).sum()
+                total = e.sum() + lam * (np.diff(e) ** 2).sum() + (mu * np.abs(path - c2).sum() if mu else 0.0)
                 # Least cost first, then the largest from the last frame backwards, states ordered by (t, -l).
                 key = (-total, tuple(zip(path[::-1], -np.array(cands[::-1]))))
                 if best is None or key > best[0]:
@@ -84,6 +84,37 @@ def test_banded_mode_equals_enumeration_inside_the_band(method):
                                         method=method)
                     assert_matches_oracle(res, brute_force(eps, 0.5, k, ob, oe, c2=c2, half_width=half_width), 0.5)
                     assert np.all(np.abs(res.correspondence - c2)[res.correspondence >= 0] <= half_width)
+
+
+@pytest.mark.parametrize("method", ["naive", "envelope"])
+def test_stage2_pull_equals_enumeration(method):
+    rng = np.random.default_rng(21)
+    for n_video, n_ref, k in ((3, 6, 1.0), (4, 8, 1.5), (4, 7, 1.0)):
+        w = window_size(n_ref, n_video, k)
+        for trial in range(6):
+            eps = random_eps(rng, (n_video, n_ref, 2), integer=trial % 2 == 0, missing=trial % 3 == 0)
+            c2 = np.round(np.linspace(0, n_ref - 1, n_video) + rng.integers(-1, 2, n_video)).clip(0, n_ref - 1)
+            c2[0], c2[-1] = 0, n_ref - 1
+            for mu in (0.3, 2.0):
+                res = refinement_dp(eps, 0.5, k, stage2_correspondence=c2, band_half_width=2 * w, method=method,
+                                    stage2_pull_deg_per_frame=mu)
+                oracle = brute_force(eps, 0.5, k, c2=c2.astype(int), half_width=2 * w, mu=mu)
+                if oracle is None:
+                    assert res.status in ("no_path", "no_candidate")
+                    continue
+                np.testing.assert_array_equal(res.correspondence, oracle[0])
+                np.testing.assert_array_equal(res.candidate, oracle[1])
+                assert res.total_cost_deg == pytest.approx(oracle[2])
+                assert res.stage2_pull_deg == pytest.approx(mu * np.abs(oracle[0] - c2).sum())
+    # A flat posture error (a reference holding still): without the pull C takes the later frames (the tie
+    # rule), with it C stays on stage 2's path.
+    flat = np.ones((4, 9, 2))
+    c2 = np.array([0, 2, 5, 8])
+    assert refinement_dp(flat, 0.5, 1.0, stage2_correspondence=c2).correspondence.tolist() != c2.tolist()
+    assert refinement_dp(flat, 0.5, 1.0, stage2_correspondence=c2,
+                         stage2_pull_deg_per_frame=0.1).correspondence.tolist() == c2.tolist()
+    with pytest.raises(ParameterError, match="stage2_pull_deg_per_frame"):
+        refinement_dp(flat, 0.5, 1.0, stage2_pull_deg_per_frame=0.1)
 
 
 def test_repeats_equal_enumeration():
