@@ -39,7 +39,7 @@ def reference_speed_mm(skeleton, reference):
     return np.maximum(np.concatenate([[step[0]], step]), np.concatenate([step, [step[-1]]]))
 
 
-def accuracy(skeleton, reference, body, k, n_video, step_penalty):
+def accuracy(skeleton, reference, body, k, n_video, step_penalty, curvature_penalty):
     from sportreg.core.alignment import AlignmentParams, align_time
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.posture_error import posture_error_deg
@@ -53,6 +53,7 @@ def accuracy(skeleton, reference, body, k, n_video, step_penalty):
             case = make_performer_case(skeleton, reference, params, body=body)
             res = align_time(skeleton, body, reference, case.silhouettes, case.camera,
                              AlignmentParams(k=k, initial_yaw_deg=0.0, step_penalty=step_penalty,
+                                             curvature_penalty=curvature_penalty,
                                              yaw_offsets_deg=(0.0, 15.0, 30.0, 45.0, 60.0)))
             err = np.abs(res.correspondence - case.correspondence)
             moving = speed[case.correspondence] >= STILL_MM_PER_FRAME
@@ -115,6 +116,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--k", type=float, default=1.5, help="DP window factor")
     p.add_argument("--step-penalty", type=float, default=0.02, help="DP step penalty (0 = eq. 6)")
+    p.add_argument("--curvature-penalty", type=float, default=0.3, help="DP curvature penalty (0 = eq. 6)")
     p.add_argument("--video-frames", type=int, default=40)
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--skip-tai-chi", action="store_true")
@@ -129,10 +131,11 @@ def main(argv=None):
     moving = reference_speed_mm(skeleton, reference) >= STILL_MM_PER_FRAME
     print(f"   {int((~moving).sum())} of {len(moving)} reference frames move less than {STILL_MM_PER_FRAME} mm/frame")
     figures = {}
-    for penalty in (0.0, args.step_penalty):
-        label = "paper_eq6" if penalty == 0 else "step_penalty"
-        print(f"  step_penalty = {penalty} ({'eq. 6 exactly' if penalty == 0 else 'default'})")
-        cases, overall = accuracy(skeleton, reference, body, args.k, args.video_frames, penalty)
+    runs = (("paper_eq6", 0.0, 0.0, "eq. 6 exactly"), ("step_penalty", args.step_penalty, 0.0, "step penalty only"),
+            ("default", args.step_penalty, args.curvature_penalty, "the default: step and curvature penalties"))
+    for label, penalty, curvature, what in runs:
+        print(f"  step_penalty = {penalty}, curvature_penalty = {curvature} ({what})")
+        cases, overall = accuracy(skeleton, reference, body, args.k, args.video_frames, penalty, curvature)
         print(f"   overall: mean |C - C_true| {overall['mean_abs_error_frames']:.2f} frames on all frames, "
               f"{overall['moving_mean_abs_error_frames']:.2f} where the reference moves (target <= 1.0); "
               f"matched-posture error {overall['matched_posture_error_deg']:.2f} deg")
@@ -143,7 +146,7 @@ def main(argv=None):
         print(f"   ours {speed['dp_ms']:.2f} ms; dtaidistance distance_fast {speed['dtaidistance_distance_ms']:.2f} ms "
               f"(ratio {speed['ratio_vs_dtaidistance_distance']:.2f}), warping_paths_fast + best_path "
               f"{speed['dtaidistance_path_ms']:.2f} ms (ratio {speed['ratio_vs_dtaidistance_path']:.2f}); target <= 2")
-    figures["overall"] = figures["step_penalty"]["overall"]
+    figures["overall"] = figures["default"]["overall"]
     figures["dp_speed"] = speed
     if not args.skip_tai_chi:
         print("3. whole stage at tai chi scale: L = 2250, L' = 338, 160x120, 5 yaws")
