@@ -28,6 +28,11 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   cannot be lost by resampling noise).
 * Annealing: rotation noise, position noise, sigma and a decrease geometrically from their
   start to their end value over the iterations.
+* After the iterations, ``polish`` (``core.polish``, our addition) descends from the estimate on the
+  same unary energy, node by node, with shrinking steps: the estimate's fit is otherwise limited by
+  the particle spacing. Measured (best candidate, 20 + 20 protocol images at 160x120): golf 17.2 ->
+  16.2 deg, baseball 18.0 -> 17.0; stage-2 starts of 3 performer cases x 15 frames 6.27 -> 5.97 deg;
+  +0.45 s per frame. ``polish=None`` turns it off.
 Initialisation from the reference posture at C(t') with T_t' (``initial``), so errors do not
 accumulate over time. Deterministic for a seed.
 """
@@ -38,6 +43,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
+from .polish import PolishParams, polish
 from .raster import rasterize_mask
 from .rotations import matrix_to_quat, quat_to_matrix, rotvec_to_quat
 from .silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
@@ -69,6 +75,9 @@ class BPParams:
     segment_noise_factors: tuple = (1.5, 1.0, 0.1)
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
+    # (4, 2, 1) deg: 16.25 / 17.27 deg, +0.33 s; (8, 4, 2, 1, 0.5) x 3 sweeps: 15.95 / 17.05, +0.85 s (same images).
+    polish: PolishParams | None = field(default_factory=lambda: PolishParams(
+        steps_deg=(8.0, 4.0, 2.0, 1.0), root_steps_m=(0.04, 0.02, 0.01, 0.005)))
     seed: int = 0
 
     def __post_init__(self):
@@ -98,6 +107,7 @@ class BPResult:
     estimate_rotations: np.ndarray = None  # (K, 3, 3) node world rotations of ``estimate``
     estimate_positions: np.ndarray = None  # (K, 3) node joint positions of ``estimate``, m
     start_distance: float = None  # d_S of the initial posture
+    final_distance: float = None  # d_S of ``estimate`` (after the descent when ``polish`` is on)
 
 
 class BodyTree:
@@ -239,7 +249,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
         return BPResult("empty_observation", "the observed body region is empty; kept the initial posture",
                         tree.nodes, tree.parents, [np.repeat(r[None], n_p, axis=0) for r in tree.r0],
                         [np.repeat(x[None], n_p, axis=0) for x in tree.x0], ones, initial, np.zeros(n_nodes),
-                        [start_distance], np.array(tree.r0), np.array(tree.x0), start_distance), tree
+                        [start_distance], np.array(tree.r0), np.array(tree.x0), start_distance, start_distance), tree
     rot = [np.repeat(tree.r0[k][None], n_p, axis=0) for k in range(n_nodes)]
     pos = [np.repeat(tree.x0[k][None], n_p, axis=0) for k in range(n_nodes)]
     w = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
@@ -318,11 +328,18 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
     # The estimate is the iteration's whose silhouette fitted best (messages can trade fit for consistency).
     estimate = tree.posture(best_r, best_x)
+    final = min(history)
+    note = ""
+    if params.polish is not None and np.all(np.isfinite(history)):
+        estimate, _, final = polish(tree, estimate, observed, camera, params, params.polish)
+        fk = forward_kinematics(skeleton, estimate)
+        best_r, best_x = fk.rotation_matrices[0, list(tree.nodes)], fk.joint_xyz_m[0, list(tree.nodes)]
+        note = f" ({min(history):.3f} before the descent)"
     status = ("failed" if not np.all(np.isfinite(history)) else
-              "ok" if min(history) < start_distance else "no_improvement")
+              "ok" if final < start_distance else "no_improvement")
     return BPResult(status, f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes; d_S "
-                    f"{start_distance:.3f} -> {min(history):.3f}", tree.nodes, tree.parents, rot, pos, w, estimate,
-                    spread, history, best_r, best_x, start_distance), tree
+                    f"{start_distance:.3f} -> {final:.3f}{note}", tree.nodes, tree.parents, rot, pos, w, estimate,
+                    spread, history, best_r, best_x, start_distance, final), tree
 
 
 def sum_product_update(k, log_local, psis, beliefs, messages):

@@ -2,7 +2,8 @@
 
 Per case and overall: (a) mean |C - C_true| in reference frames; (b) recovered vs true performer posture,
 d_B mean and per bone; (c) correlation of the computed posture-error curve eps_t' with the true one;
-(d) share of frames whose chosen candidate is the one nearest the truth; the wall time of each stage.
+(d) share of frames whose chosen candidate is the one nearest the truth (and, since candidates can differ by a
+fraction of a degree, the share within 1 deg of it); the wall time of each stage.
 Targets: (a) <= 1.0, (b) <= 8 deg, (c) >= 0.9, (d) >= 0.9.
 """
 
@@ -60,8 +61,11 @@ def main(argv=None):
         start = posture_error_deg(sk, case.performer, stage2.transformed_postures(sk, reference))
         true_eps = case.true_error.mean_deg
         corr = float(np.corrcoef(res.frame_error_deg, true_eps)[0, 1]) if np.std(true_eps) > 0 else float("nan")
-        nearest = [int(np.argmin([posture_error_deg(sk, case.performer.select([i]), c).mean_deg[0]
-                                  for c in cs.postures])) for i, cs in enumerate(res.candidates)]
+        to_truth = [np.array([posture_error_deg(sk, case.performer.select([i]), c).mean_deg[0] for c in cs.postures])
+                    for i, cs in enumerate(res.candidates)]
+        nearest = [int(np.argmin(e)) for e in to_truth]
+        # How much farther from the truth the chosen candidate is than the nearest one (0 when it is the nearest).
+        gap = np.array([e[c] - e.min() for e, c in zip(to_truth, res.chosen)])
         name = f"seed{spec['seed']}_azimuth{int(spec['camera_azimuth_deg'])}"
         figures[name] = {
             "mean_abs_error_frames": float(c_err.mean()),
@@ -74,6 +78,8 @@ def main(argv=None):
                                              for j, n in enumerate(sk.joint_names) if vs_truth.scored[j]},
             "error_curve_correlation": corr,
             "chosen_is_nearest_fraction": float(np.mean(np.array(nearest) == res.chosen)),
+            "chosen_within_1deg_of_nearest_fraction": float(np.mean(gap < 1.0)),
+            "chosen_minus_nearest_mean_deg": float(gap.mean()),
             "stage2_s": stage2.timings_s["total"], "stage3_s": res.timings_s["stage3"],
             "stage4_s": res.timings_s["stage4"]}
         f = figures[name]
@@ -83,17 +89,20 @@ def main(argv=None):
               f"(stage-2 start {f['stage2_start_posture_error_deg']:.1f}, ratio "
               f"{f['recovered_posture_error_deg'] / f['stage2_start_posture_error_deg']:.2f});"
               f" (c) eps correlation {f['error_curve_correlation']:.2f}; (d) nearest chosen "
-              f"{100 * f['chosen_is_nearest_fraction']:.0f}%; stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
+              f"{100 * f['chosen_is_nearest_fraction']:.0f}% (within 1 deg of it {100 * f['chosen_within_1deg_of_nearest_fraction']:.0f}%, "
+              f"{f['chosen_minus_nearest_mean_deg']:.2f} deg farther on average); stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
               f"{f['stage4_s']:.1f} s")
     keys = ("mean_abs_error_frames", "moving_mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
             "stage2_start_posture_error_deg", "error_curve_correlation", "chosen_is_nearest_fraction",
+            "chosen_within_1deg_of_nearest_fraction", "chosen_minus_nearest_mean_deg",
             "stage3_s")
     figures["overall"] = {k: float(np.mean([v[k] for v in figures.values()])) for k in keys}
     o = figures["overall"]
     print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0; "
           f"{o['moving_mean_abs_error_frames']:.2f} where the reference moves); (b) {o['recovered_posture_error_deg']:.1f} "
           f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9); (d) "
-          f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%)")
+          f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%; within 1 deg of the nearest "
+          f"{100 * o['chosen_within_1deg_of_nearest_fraction']:.0f}%)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
     return figures
