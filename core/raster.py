@@ -19,37 +19,47 @@ from .errors import ParameterError
 NEAR_M = 1e-3
 
 
-def project_points(vertices_world_m, camera):
-    """(..., 3) -> ((..., 2) (col, row) px, (...) depth m). Distortion is ignored: renders are pinhole."""
-    x = np.asarray(vertices_world_m, dtype=float)
-    xc = x @ camera.rotation.T + camera.translation_m
+def _project_flat(vertices_world_m, camera):
+    """(V, 3) -> (col (V,), row (V,), depth (V,)) as separate contiguous arrays; same arithmetic as
+    ``project_points``."""
+    xc = np.asarray(vertices_world_m, dtype=float) @ camera.rotation.T + camera.translation_m
     depth = xc[..., 2]
     safe = np.where(depth > NEAR_M, depth, 1.0)
-    uv = np.stack([camera.fx_px * xc[..., 0] / safe + camera.cx_px,
-                   camera.fy_px * xc[..., 1] / safe + camera.cy_px], axis=-1)
-    return uv, depth
+    return camera.fx_px * xc[..., 0] / safe + camera.cx_px, camera.fy_px * xc[..., 1] / safe + camera.cy_px, depth
 
 
-def _covered(uv, depth, tris, width, height, need_depth):
+def project_points(vertices_world_m, camera):
+    """(..., 3) -> ((..., 2) (col, row) px, (...) depth m). Distortion is ignored: renders are pinhole."""
+    u, v, depth = _project_flat(vertices_world_m, camera)
+    return np.stack([u, v], axis=-1), depth
+
+
+def _covered(u, v, depth, tris_t, width, height, need_depth):
     """Covered pixel centres of front-facing triangles.
 
-    ``uv`` (V, 2), ``depth`` (V,), ``tris`` (T, 3). Returns (triangle index, flat pixel index[, inverse depth])
-    for every covered (triangle, pixel) pair. Work is proportional to the rows and pixels covered: each
-    (triangle, pixel row) pair gets the span of centres between the triangle's edges on that row.
+    ``u``, ``v``, ``depth`` (V,) vertex columns, rows and depths; ``tris_t`` (3, T) triangle vertex indices,
+    transposed (each corner's row contiguous: the gathers below are the hot part). Returns (triangle
+    index, flat pixel index[, inverse depth]) for every covered (triangle, pixel) pair. Work is
+    proportional to the rows and pixels covered: each (triangle, pixel row) pair gets the span of
+    centres between the triangle's edges on that row.
     """
-    tris = np.asarray(tris)
-    x0, x1, x2 = uv[tris[:, 0], 0], uv[tris[:, 1], 0], uv[tris[:, 2], 0]
-    y0, y1, y2 = uv[tris[:, 0], 1], uv[tris[:, 1], 1], uv[tris[:, 2], 1]
+    tris_t = np.asarray(tris_t)
+    xs, ys, ds = u[tris_t], v[tris_t], depth[tris_t]  # (3, T)
+    x0, x1, x2 = xs
+    y0, y1, y2 = ys
     area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
     # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
-    d = depth[tris]
-    ok = (area < 0) & (d[:, 0] > NEAR_M) & (d[:, 1] > NEAR_M) & (d[:, 2] > NEAR_M) & np.isfinite(area)
+    ok = (area < 0) & (ds[0] > NEAR_M) & (ds[1] > NEAR_M) & (ds[2] > NEAR_M) & np.isfinite(area)
+    # Rows and columns the triangle spans, from its extreme corners (min/max are exact, so these are the
+    # values the sorted corners below give); dropping the triangles without a row here, in one pass.
+    y_lo, y_hi = np.minimum(np.minimum(y0, y1), y2), np.maximum(np.maximum(y0, y1), y2)
+    ok &= ((np.minimum(np.floor(y_hi - 0.5), height - 1) >= np.maximum(np.ceil(y_lo - 0.5), 0))
+           & (np.maximum(np.maximum(x0, x1), x2) > 0.5) & (np.minimum(np.minimum(x0, x1), x2) < width - 0.5))
     sel = np.nonzero(ok)[0]
     # Sort each kept triangle's vertices by row: top (a), middle (b), bottom (c). Pairwise
     # minimum/maximum instead of reductions over a length-3 axis, which are slow in numpy.
     # A three-element sorting network with strict comparisons: the stable order, without argsort.
-    xa, xb, xc = x0[sel], x1[sel], x2[sel]
-    ya, yb, yc = y0[sel], y1[sel], y2[sel]
+    (xa, xb, xc), (ya, yb, yc) = xs[:, sel], ys[:, sel]
     for first, second in ((0, 1), (1, 2), (0, 1)):
         xs, ys = [xa, xb, xc], [ya, yb, yc]
         swap = ys[first] > ys[second]
@@ -59,12 +69,9 @@ def _covered(uv, depth, tris, width, height, need_depth):
         ya, yb, yc = ys
     j0 = np.maximum(np.ceil(ya - 0.5), 0)
     j1 = np.minimum(np.floor(yc - 0.5), height - 1)
-    keep = (j1 >= j0) & (np.maximum(np.maximum(xa, xb), xc) > 0.5) & (np.minimum(np.minimum(xa, xb), xc)
-                                                                       < width - 0.5)
-    sel, xa, xb, xc, ya, yb, yc, j0, j1 = (v[keep] for v in (sel, xa, xb, xc, ya, yb, yc, j0, j1))
     n_rows = (j1 - j0 + 1).astype(np.int64)
     empty = (np.empty(0, np.int64), np.empty(0, np.int64)) + ((np.empty(0),) if need_depth else ())
-    if n_rows.sum() == 0:
+    if len(sel) == 0:
         return empty
     with np.errstate(divide="ignore", invalid="ignore"):
         s_ac = (xc - xa) / (yc - ya)  # a row exists, so yc > ya
@@ -95,13 +102,14 @@ def _covered(uv, depth, tris, width, height, need_depth):
         return tri_px, pix
     # Perspective-correct depth: barycentric weights (edge function of the opposite edge / area)
     # interpolate inverse depth linearly in the image.
-    q = uv[tris[tri_px]]
+    corners = tris_t[:, tri_px]
+    qx, qy = u[corners], v[corners]
     cx, cy = col + 0.5, row[span] + 0.5
     w = np.empty((total, 3))
     for k in range(3):
-        s, e = q[:, (k + 1) % 3], q[:, (k + 2) % 3]
-        w[:, k] = ((e[:, 0] - s[:, 0]) * (cy - s[:, 1]) - (e[:, 1] - s[:, 1]) * (cx - s[:, 0])) / area[tri_px]
-    inv_depth = (w / depth[tris[tri_px]]).sum(axis=1)
+        s, e = (k + 1) % 3, (k + 2) % 3
+        w[:, k] = ((qx[e] - qx[s]) * (cy - qy[s]) - (qy[e] - qy[s]) * (cx - qx[s])) / area[tri_px]
+    inv_depth = (w / depth[corners].T).sum(axis=1)
     return tri_px, pix, inv_depth
 
 
@@ -117,12 +125,22 @@ def _check(vertices_world_m, triangles, camera):
 
 def rasterize_mask(vertices_world_m, triangles, camera):
     """(H, W) bool silhouette: pixels whose centre a front-facing triangle covers."""
+    return mask_from_pixels(covered_pixels(vertices_world_m, triangles, camera), camera)
+
+
+def covered_pixels(vertices_world_m, triangles, camera):
+    """Flat indices (row * width + col) of the pixel centres that front-facing triangles cover, with
+    repeats: a mask is the union of these over any split of the triangles."""
     v, t = _check(vertices_world_m, triangles, camera)
+    u, r, depth = _project_flat(v, camera)
+    return _covered(u, r, depth, t.T, camera.width_px, camera.height_px, need_depth=False)[1]
+
+
+def mask_from_pixels(pixels, camera):
+    """(H, W) bool mask of flat pixel indices (``covered_pixels``)."""
     w, h = camera.width_px, camera.height_px
-    uv, depth = project_points(v, camera)
-    _, pix = _covered(uv, depth, t, w, h, need_depth=False)
     mask = np.zeros(h * w, dtype=bool)
-    mask[pix] = True
+    mask[pixels] = True
     return mask.reshape(h, w)
 
 
@@ -131,8 +149,8 @@ def rasterize_labels(vertices_world_m, triangles, triangle_labels, camera):
     v, t = _check(vertices_world_m, triangles, camera)
     labels_in = np.asarray(triangle_labels)
     w, h = camera.width_px, camera.height_px
-    uv, depth = project_points(v, camera)
-    tri, pix, inv_depth = _covered(uv, depth, t, w, h, need_depth=True)
+    u, r, depth = _project_flat(v, camera)
+    tri, pix, inv_depth = _covered(u, r, depth, t.T, w, h, need_depth=True)
     labels = np.full(h * w, -1, dtype=np.int32)
     depth_map = np.full(h * w, np.inf)
     if len(pix):
@@ -164,6 +182,18 @@ class NumpyRenderer:
         return rasterize_labels(posed_vertices_m, self.body.triangles, self.body.triangle_part, camera)[0]
 
 
+def project_part_samples(part_vertices_local_m, rotations, translations_m, camera):
+    """A part's local vertices at N poses ((N, 3, 3) rotations, (N, 3) m translations), projected:
+    (col, row, depth), each (N, V)."""
+    rot = np.asarray(rotations, dtype=float)
+    trans = np.asarray(translations_m, dtype=float)
+    n = len(rot)
+    if rot.shape != (n, 3, 3) or trans.shape != (n, 3):
+        raise ParameterError("`rotations` must be (N, 3, 3) and `translations_m` (N, 3).")
+    verts = part_vertices_local_m @ rot.transpose(0, 2, 1) + trans[:, None]  # (N, Vp, 3)
+    return _project_flat(verts, camera)
+
+
 def rasterize_part_samples(base_mask, part_vertices_local_m, part_triangles, rotations, translations_m, camera,
                            window=None):
     """Silhouettes of one part at N poses, each composed with ``base_mask`` (all other parts).
@@ -172,20 +202,21 @@ def rasterize_part_samples(base_mask, part_vertices_local_m, part_triangles, rot
     ``window`` = (row0, row1, col0, col1) restricts the output to that image window (the part
     must project inside it for the result to be complete). Returns (N, rows, cols) bool.
     """
-    rot = np.asarray(rotations, dtype=float)
-    trans = np.asarray(translations_m, dtype=float)
-    n = len(rot)
-    if rot.shape != (n, 3, 3) or trans.shape != (n, 3):
-        raise ParameterError("`rotations` must be (N, 3, 3) and `translations_m` (N, 3).")
+    projected = project_part_samples(part_vertices_local_m, rotations, translations_m, camera)
+    return compose_part_samples(base_mask, projected, part_triangles, camera, window)
+
+
+def compose_part_samples(base_mask, projected, part_triangles, camera, window=None):
+    """``rasterize_part_samples`` from the samples' projection (``project_part_samples``)."""
+    u, r, depth = projected
+    n, n_v = u.shape
     h, w = camera.height_px, camera.width_px
     r0, r1, c0, c1 = (0, h, 0, w) if window is None else window
     wh, ww = r1 - r0, c1 - c0
-    verts = part_vertices_local_m @ rot.transpose(0, 2, 1) + trans[:, None]  # (N, Vp, 3)
-    n_v = verts.shape[1]
-    uv, depth = project_points(verts.reshape(-1, 3), camera)
-    uv = uv - [c0, r0]  # rasterise directly into the window
-    tris = (np.asarray(part_triangles)[None] + (np.arange(n) * n_v)[:, None, None]).reshape(-1, 3)
-    tri, pix = _covered(uv, depth, tris, ww, wh, need_depth=False)
+    tris_t = (np.asarray(part_triangles).T[:, None] + (np.arange(n) * n_v)[None, :, None]).reshape(3, -1)
+    # Rasterise directly into the window.
+    tri, pix = _covered((u - c0).reshape(-1), (r - r0).reshape(-1), depth.reshape(-1), tris_t, ww, wh,
+                        need_depth=False)
     sample = tri // len(part_triangles)
     out = np.empty((n, wh, ww), dtype=bool)
     out[:] = base_mask[r0:r1, c0:c1]

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from .errors import ParameterError
-from .raster import project_points, rasterize_part_samples
+from .raster import compose_part_samples, project_part_samples
 
 
 @dataclass(frozen=True)
@@ -166,17 +166,15 @@ class PartSampleScorer:
 
     def distances(self, part_vertices_local_m, part_triangles, rotations, translations_m):
         """(N,) d_S for the part placed at each of N poses ((N, 3, 3) rotations, (N, 3) m translations)."""
-        rot = np.asarray(rotations, dtype=float)
-        trans = np.asarray(translations_m, dtype=float)
-        n = len(rot)
-        verts = part_vertices_local_m @ rot.transpose(0, 2, 1) + trans[:, None]
-        uv, depth = project_points(verts.reshape(-1, 3), self.camera)
-        uv = uv[depth > 0]
+        projected = project_part_samples(part_vertices_local_m, rotations, translations_m, self.camera)
+        n = len(projected[0])
+        front = projected[2] > 0
+        u, r = projected[0][front], projected[1][front]
         h, w = self.obs.shape
-        if len(uv) == 0:
+        if len(u) == 0:
             return np.full(n, self._base_distance())
-        c_lo, r_lo = np.floor(uv.min(axis=0)).astype(int)
-        c_hi, r_hi = np.ceil(uv.max(axis=0)).astype(int) + 1
+        c_lo, r_lo = int(np.floor(u.min())), int(np.floor(r.min()))
+        c_hi, r_hi = int(np.ceil(u.max())) + 1, int(np.ceil(r.max())) + 1
         r_lo, r_hi, c_lo, c_hi = max(r_lo, 0), min(r_hi, h), max(c_lo, 0), min(c_hi, w)
         if r_lo >= r_hi or c_lo >= c_hi:
             return np.full(n, self._base_distance())
@@ -184,8 +182,7 @@ class PartSampleScorer:
         r1 = self._box(r_lo, r_hi, c_lo, c_hi, 1)  # where edges can change
         r2 = self._box(*r1, m)  # where truncated distances to the edges can change
         win = self._box(*r2, m)  # distance-transform context for r2
-        composed = rasterize_part_samples(self.base, part_vertices_local_m, part_triangles, rot, trans,
-                                          self.camera, window=win)
+        composed = compose_part_samples(self.base, projected, part_triangles, self.camera, window=win)
         wr0, wr1, wc0, wc1 = win
         obs_w = self.obs[wr0:wr1, wc0:wc1]
         base_w = self.base[wr0:wr1, wc0:wc1]
