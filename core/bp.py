@@ -38,7 +38,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
-from .raster import rasterize_mask
+from .raster import covered_pixels, mask_from_pixels
 from .rotations import matrix_to_quat, quat_to_matrix, rotvec_to_quat
 from .silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
 from .skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
@@ -233,7 +233,9 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     if observed.shape != (camera.height_px, camera.width_px):
         raise ParameterError(f"`observed` is {observed.shape}, the camera's image is "
                              f"{(camera.height_px, camera.width_px)} (rows, cols).")
-    start_distance = float(_estimate_distance(tree, tree.r0, tree.x0, observed, camera, params))
+    est_r, est_x = np.array(tree.r0), np.array(tree.x0)
+    coverage = _NodeCoverage(tree, camera)
+    start_distance = silhouette_distance(coverage.mask(range(n_nodes), est_r, est_x), observed, params.distance)
     if not observed.any():  # nothing to fit: the initial posture is the only estimate
         ones = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
         return BPResult("empty_observation", "the observed body region is empty; kept the initial posture",
@@ -243,7 +245,6 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     rot = [np.repeat(tree.r0[k][None], n_p, axis=0) for k in range(n_nodes)]
     pos = [np.repeat(tree.x0[k][None], n_p, axis=0) for k in range(n_nodes)]
     w = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
-    est_r, est_x = np.array(tree.r0), np.array(tree.x0)
     msg = {}  # (src, dst) -> message values at dst's particles
     scorer = PartSampleScorer(observed, np.zeros_like(observed, dtype=bool), camera, params.distance)
     order = list(range(n_nodes))  # parents first
@@ -278,19 +279,20 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             subtree = [k] + tree.descendants[k]
             sub_v, sub_t = tree.combined_mesh(subtree, est_r, est_x, frame=(est_r[k], est_x[k]))
             if len(sub_t):
-                base_v, base_t = tree.combined_mesh([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
-                base = rasterize_mask(base_v, base_t, camera)
+                base = coverage.mask([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
                 d = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x)
                 log_phi = -(d - d.min()) / params.similarity_scale
             else:
                 log_phi = np.zeros(n_p)
             # Messages from the neighbours, evaluated at the new particles (psi as (P_k, P_j)).
+            neighbours = ([p] if p >= 0 else []) + list(tree.children[k])
+            factor = np.where(_within_limits(tree, limits, k, new_r, est_r), 1.0, a)
             psis = {}
-            for j in ([p] if p >= 0 else []) + list(tree.children[k]):
+            for j, f in zip(neighbours, factor):
                 if j == p:
-                    psis[j] = _psi(tree, limits, j, rot[j], pos[j], est_r[j], k, new_r, new_x, None, sigma, a).T
+                    psis[j] = (_connection(tree, j, rot[j], pos[j], k, new_x, sigma) * f[None, :]).T
                 else:
-                    psis[j] = _psi(tree, limits, k, new_r, new_x, None, j, rot[j], pos[j], est_r[j], sigma, a)
+                    psis[j] = _connection(tree, k, new_r, new_x, j, pos[j], sigma) * f[:, None]
             # A weak prior towards the initial (reference) joint angles: parts the silhouette does not
             # constrain (small feet, twists, depth) otherwise drift with the proposal noise.
             parent_r = est_r[p] if p >= 0 else np.eye(3)
@@ -312,7 +314,8 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                 est_x[d] = pos[k][best] + delta @ (est_x[d] - est_x[k])
                 est_r[d] = delta @ est_r[d]
             est_r[k], est_x[k] = rot[k][best], pos[k][best]
-        history.append(float(_estimate_distance(tree, est_r, est_x, observed, camera, params)))
+            coverage.moved(subtree)
+        history.append(silhouette_distance(coverage.mask(range(n_nodes), est_r, est_x), observed, params.distance))
         if history[-1] <= min(history):
             best_r, best_x = est_r.copy(), est_x.copy()
     spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
@@ -363,27 +366,54 @@ def tree_sum_product(parents, log_unary, pairwise, n_sweeps):
     return beliefs
 
 
-def _psi(tree, limits, p, r_p, x_p, est_p, c, r_c, x_c, est_c, sigma, a):
-    """psi between parent-node particles (P_p) and child-node particles (P_c): (P_p, P_c).
-
-    The joint-limit factor J is evaluated against the other side's current estimate (``est_p``
-    or ``est_c``, whichever is given) rather than for all P_p x P_c pairs: the limit check
-    costs far more than the connection term and changes little between particles of one cloud.
-    """
+def _connection(tree, p, r_p, x_p, c, x_c, sigma):
+    """The connection term of psi between parent-node particles (P_p) and child-node particles (P_c):
+    (P_p, P_c)."""
     pred = x_p + r_p @ tree.offset[c]  # (P_p, 3) predicted child joint
     d2 = ((pred[:, None, :] - x_c[None, :, :]) ** 2).sum(axis=-1)
-    fixed_t = tree.fixed[c].T
-    if est_p is not None:  # limits of each child particle under the parent's estimate
-        rel = fixed_t @ est_p.T @ r_c
-        ok = limits.joint_violation_deg(matrix_to_quat(rel), tree.nodes[c]) <= 1e-6
-        factor = np.where(ok, 1.0, a)[None, :]
-    else:  # limits of the child's estimate under each parent particle
-        rel = fixed_t @ r_p.transpose(0, 2, 1) @ est_c
-        ok = limits.joint_violation_deg(matrix_to_quat(rel), tree.nodes[c]) <= 1e-6
-        factor = np.where(ok, 1.0, a)[:, None]
-    return np.exp(-d2 / sigma ** 2) * factor
+    return np.exp(-d2 / sigma ** 2)
 
 
-def _estimate_distance(tree, est_r, est_x, observed, camera, params):
-    verts, tris = tree.combined_mesh(range(len(tree.nodes)), est_r, est_x)
-    return silhouette_distance(rasterize_mask(verts, tris, camera), observed, params.distance)
+def _within_limits(tree, limits, k, r_k, est_r):
+    """J of psi for node k's particles ``r_k`` (P, 3, 3) and each neighbour (its parent, then its children):
+    (n_neighbours, P) bool, whether their joint is within the limits.
+
+    J is evaluated against the neighbour's current estimate rather than for all P x P pairs of
+    particles: the limit check costs far more than the connection term and changes little between
+    particles of one cloud. One batch for all neighbours (the check's cost is mostly per call).
+    """
+    rels, joints = [], []
+    p = tree.parents[k]
+    if p >= 0:  # k's joint for each of its particles, under the parent's estimate
+        rels.append(tree.fixed[k].T @ est_r[p].T @ r_k)
+        joints.append(tree.nodes[k])
+    for c in tree.children[k]:  # the child's joint at its estimate, under each of k's particles
+        rels.append(tree.fixed[c].T @ r_k.transpose(0, 2, 1) @ est_r[c])
+        joints.append(tree.nodes[c])
+    if not rels:
+        return np.zeros((0, len(r_k)), dtype=bool)
+    q = matrix_to_quat(np.concatenate(rels))
+    ok = limits.joint_violation_deg(q, np.repeat(joints, len(r_k))) <= 1e-6
+    return ok.reshape(len(joints), len(r_k))
+
+
+class _NodeCoverage:
+    """The pixels each node's mesh covers at its current estimate, rendered again only after the node moved:
+    a mask of any set of nodes is the union of theirs (coverage is per triangle), as if rendered together."""
+
+    def __init__(self, tree, camera):
+        self.tree, self.camera = tree, camera
+        self.pixels = [None] * len(tree.nodes)
+
+    def moved(self, nodes):
+        for j in nodes:
+            self.pixels[j] = None
+
+    def mask(self, nodes, est_r, est_x):
+        nodes = list(nodes)
+        for j in nodes:
+            if self.pixels[j] is None:
+                verts = self.tree.world_vertices(j, est_r[j], est_x[j])
+                self.pixels[j] = covered_pixels(verts, self.tree.meshes[j][1], self.camera)
+        return mask_from_pixels(np.concatenate([self.pixels[j] for j in nodes] + [np.empty(0, np.int64)]),
+                                self.camera)

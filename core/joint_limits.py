@@ -67,11 +67,13 @@ class JointLimits:
         return excess.max(axis=-1)
 
     def joint_violation_deg(self, local_rotations_wxyz, joint):
-        """(...,) excess over the limits of one joint, for (..., 4) local rotations of that joint."""
+        """(...,) excess over the limits of one joint, for (..., 4) local rotations of that joint; ``joint``
+        an index, or an integer array of the rotations' leading shape (one joint per rotation)."""
         q = np.asarray(local_rotations_wxyz, dtype=float)
-        frame = self.frames_local[joint]
-        swing, twist_rad = swing_twist(q, np.broadcast_to(frame[1], q.shape[:-1] + (3,)))
-        c = np.degrees(np.stack([swing @ frame[0], twist_rad, swing @ frame[2]], axis=-1))
+        frame = np.broadcast_to(self.frames_local[joint], q.shape[:-1] + (3, 3))
+        swing, twist_rad = swing_twist(q, frame[..., 1, :])
+        c = np.degrees(np.stack([np.einsum("...i,...i->...", swing, frame[..., 0, :]), twist_rad,
+                                 np.einsum("...i,...i->...", swing, frame[..., 2, :])], axis=-1))
         excess = np.maximum(self.lower_deg[joint] - c, 0) + np.maximum(c - self.upper_deg[joint], 0)
         return excess.max(axis=-1)
 
