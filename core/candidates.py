@@ -71,30 +71,50 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None, return_flip_angl
     """Node world rotations, joint positions, and which segments had two intersections, for one sign
     choice per segment node (+1: the far intersection, -1: the near one; 0: the initial posture's order).
     With ``return_flip_angles`` also the angle in degrees between each segment's two solutions."""
-    ends = segment_ends(tree)
+    rays = _segment_rays(tree, est_r, est_x, camera, target_uv)
     n = len(tree.nodes)
-    flippable = np.zeros(n, dtype=bool)
-    flip_deg = np.zeros(n)
-    rot = np.array(est_r)
-    joint = np.array(est_x)
+    solved = (np.array(est_r), np.array(est_x), np.zeros(n, dtype=bool), np.zeros(n))
+    _solve_segments(tree, camera, signs, rays, range(n), *solved)
+    return solved if return_flip_angles else solved[:3]
+
+
+def _segment_rays(tree, est_r, est_x, camera, target_uv):
+    """Per BP node: the unit viewing ray its segment's far end goes on (through ``target_uv``, or through the
+    estimate's far end), or None for nodes without a segment."""
+    origin = camera.center_world_m
+    rays = []
+    for k, end in enumerate(segment_ends(tree)):
+        if end is None:
+            rays.append(None)
+            continue
+        if target_uv is not None:
+            _, d = camera.rays(target_uv[k])
+        else:
+            d = est_x[k] + est_r[k] @ end - origin
+        rays.append(d / np.linalg.norm(d))
+    return rays
+
+
+def _solve_segments(tree, camera, signs, rays, nodes, rot, joint, flippable, flip_deg):
+    """``assemble`` for ``nodes`` (parents first), in place in the other arguments: a node's result depends
+    only on its parent's and its own sign, so nodes whose sign and ancestors' signs are unchanged since
+    an earlier call can keep that call's result."""
+    ends = segment_ends(tree)
     origin = camera.center_world_m
     # The root stays where BP's estimate puts it (its depth too: moving it would rescale the whole body).
-    for k in range(n):
+    for k in nodes:
         p = tree.parents[k]
         if p >= 0:
             joint[k] = joint[p] + rot[p] @ tree.offset[k]
         if ends[k] is None:
             continue
         length = np.linalg.norm(ends[k])
-        if target_uv is not None:
-            _, d = camera.rays(target_uv[k])
-        else:
-            d = est_x[k] + est_r[k] @ ends[k] - origin
-        d = d / np.linalg.norm(d)
+        d = rays[k]
         oc = origin - joint[k]
         b = d @ oc
         disc = b * b - (oc @ oc - length ** 2)
         if disc <= 1e-12:
+            flippable[k], flip_deg[k] = False, 0.0
             t = -b
         else:
             flippable[k] = True
@@ -111,7 +131,6 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None, return_flip_angl
         direction /= np.linalg.norm(direction)
         current = rot[k] @ ends[k]
         rot[k] = min_rotation_matrix(current / np.linalg.norm(current), direction) @ rot[k]
-    return (rot, joint, flippable, flip_deg) if return_flip_angles else (rot, joint, flippable)
 
 
 def depth_signs(tree, camera, ends=None, rotations=None, joints=None):
@@ -162,7 +181,11 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
         sign = _order(camera, bp.positions[k], far)
         prob.append(float(bp.weights[k][sign != base_signs[k]].sum()))
     prob = np.array(prob)
-    _, _, _, flip_deg = assemble(tree, est_r, est_x, camera, base_signs, target_uv, return_flip_angles=True)
+    rays = _segment_rays(tree, est_r, est_x, camera, target_uv)
+    n = len(tree.nodes)
+    unflipped = (np.array(est_r), np.array(est_x), np.zeros(n, dtype=bool), np.zeros(n))
+    _solve_segments(tree, camera, base_signs, rays, range(n), *unflipped)
+    flip_deg = unflipped[3]
     order = [segs[i] for i in np.argsort(-prob, kind="stable") if flip_deg[segs[i]] >= min_flip_deg]
     combos = [()]
     for n_flip in range(1, max_flips + 1):
@@ -175,7 +198,11 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
             break
         signs = base_signs.copy()
         signs[list(combo)] *= -1
-        rot, joint, flippable = assemble(tree, est_r, est_x, camera, signs, target_uv)
+        # Only the flipped segments and their descendants differ from the unflipped solution.
+        changed = sorted(set(combo).union(*(tree.descendants[k] for k in combo)))
+        rot, joint, flippable, _ = (np.array(a) for a in unflipped)
+        rot[changed], joint[changed] = est_r[changed], est_x[changed]
+        _solve_segments(tree, camera, signs, rays, changed, rot, joint, flippable, np.zeros(n))
         if first_hit is None:
             first_hit = flippable
         elif not flippable[list(combo)].all():
