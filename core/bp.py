@@ -39,7 +39,7 @@ import numpy as np
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
 from .raster import covered_pixels, mask_from_pixels
-from .rotations import matrix_to_quat, quat_to_matrix, rotvec_to_quat
+from .rotations import quat_to_matrix, rotvec_to_quat
 from .silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
 from .skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
 
@@ -392,8 +392,7 @@ def _within_limits(tree, limits, k, r_k, est_r):
         joints.append(tree.nodes[c])
     if not rels:
         return np.zeros((0, len(r_k)), dtype=bool)
-    q = matrix_to_quat(np.concatenate(rels))
-    ok = limits.joint_violation_deg(q, np.repeat(joints, len(r_k))) <= 1e-6
+    ok = limits.matrix_violation_deg(np.concatenate(rels), np.repeat(joints, len(r_k))) <= 1e-6
     return ok.reshape(len(joints), len(r_k))
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError, SkeletonMismatchError
-from .rotations import from_swing_twist, swing_twist
+from .rotations import from_swing_twist, matrix_swing_twist, swing_twist
 from .skeleton import PostureSequence, rest_world_rotations, forward_kinematics
 
 COMPONENTS = ("swing_a", "twist", "swing_b")
@@ -71,7 +71,15 @@ class JointLimits:
         an index, or an integer array of the rotations' leading shape (one joint per rotation)."""
         q = np.asarray(local_rotations_wxyz, dtype=float)
         frame = np.broadcast_to(self.frames_local[joint], q.shape[:-1] + (3, 3))
-        swing, twist_rad = swing_twist(q, frame[..., 1, :])
+        return self._joint_excess(*swing_twist(q, frame[..., 1, :]), frame, joint)
+
+    def matrix_violation_deg(self, local_rotations, joint):
+        """``joint_violation_deg`` of (..., 3, 3) local rotation matrices (numpy, no scipy: the BP hot path)."""
+        m = np.asarray(local_rotations, dtype=float)
+        frame = np.broadcast_to(self.frames_local[joint], m.shape[:-2] + (3, 3))
+        return self._joint_excess(*matrix_swing_twist(m, frame[..., 1, :]), frame, joint)
+
+    def _joint_excess(self, swing, twist_rad, frame, joint):
         c = np.degrees(np.stack([np.einsum("...i,...i->...", swing, frame[..., 0, :]), twist_rad,
                                  np.einsum("...i,...i->...", swing, frame[..., 2, :])], axis=-1))
         excess = np.maximum(self.lower_deg[joint] - c, 0) + np.maximum(c - self.upper_deg[joint], 0)

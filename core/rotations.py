@@ -193,6 +193,58 @@ def swing_twist(q, twist_axis):
     return quat_to_rotvec(swing_q), twist_rad
 
 
+def _quat_from_matrix_coefficients():
+    """(9, 16) and (16,): the four candidate quaternions (w, x, y, z) of scipy's (Markley 2008) matrix to
+    quaternion conversion, one per largest component (x, y, z, then w), as linear maps of the flat matrix."""
+    coeff, const = np.zeros((4, 4, 9)), np.zeros((4, 4))
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        coeff[i, 1 + i, [3 * i + i, 3 * j + j, 3 * k + k]] = [1, -1, -1]  # 1 - trace + 2 m_ii
+        const[i, 1 + i] = 1
+        coeff[i, 1 + j, [3 * j + i, 3 * i + j]] = 1
+        coeff[i, 1 + k, [3 * k + i, 3 * i + k]] = 1
+        coeff[i, 0, [3 * k + j, 3 * j + k]] = [1, -1]
+        coeff[3, 1 + i, [3 * k + j, 3 * j + k]] = [1, -1]
+    coeff[3, 0, [0, 4, 8]] = 1  # 1 + trace
+    const[3, 0] = 1
+    return coeff.reshape(16, 9).T, const.reshape(16)
+
+
+_QUAT_FROM_MATRIX = _quat_from_matrix_coefficients()
+_DIAGONAL_AND_TRACE = np.array([[1, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 1, 0, 1],
+                                [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 1, 1]], dtype=float)
+
+
+def matrix_swing_twist(m, twist_axis):
+    """:func:`swing_twist` of rotation matrices (..., 3, 3), written out in numpy: stage 3 checks the joint
+    limits of a few dozen rotations per BP node visit, where scipy's cost per call dominated. The tests
+    check it against ``swing_twist(matrix_to_quat(m), twist_axis)``."""
+    m = np.asarray(m, dtype=float)
+    flat = m.reshape(m.shape[:-2] + (9,))
+    coeff, const = _QUAT_FROM_MATRIX
+    candidates = (flat @ coeff + const).reshape(m.shape[:-2] + (4, 4))
+    choice = np.argmax(flat @ _DIAGONAL_AND_TRACE, axis=-1)
+    q = np.take_along_axis(candidates, choice[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.where(q[..., :1] < 0, -q, q)
+    if np.any(q[..., 0] == 0):  # a half turn: quat_canonical's tie rule
+        q = quat_canonical(q)
+    w, v = q[..., 0], q[..., 1:]
+    axis = np.asarray(twist_axis, dtype=float)
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    proj = np.sum(v * axis, axis=-1)
+    twist_rad = 2.0 * np.arctan2(proj, w)  # in [-pi, pi] since w >= 0
+    # swing = q * conj(twist), twist = (cos, sin * axis) of half the twist angle.
+    c, s = np.cos(twist_rad / 2), np.sin(twist_rad / 2)
+    swing_w = w * c + proj * s
+    swing_v = c[..., None] * v - (w * s)[..., None] * axis - s[..., None] * np.cross(v, axis)
+    flip = np.where(swing_w < 0, -1.0, 1.0)
+    n = np.linalg.norm(swing_v, axis=-1)
+    angle = 2.0 * np.arctan2(n, swing_w * flip)
+    scale = np.where(n > _EPS, angle / np.maximum(n, _EPS), 2.0) * flip  # angle / sin(angle / 2) -> 2 at 0
+    return scale[..., None] * swing_v, twist_rad
+
+
 def from_swing_twist(swing_rotvec, twist_rad, twist_axis):
     """Inverse of :func:`swing_twist`."""
     axis = np.asarray(twist_axis, dtype=float)

@@ -101,3 +101,15 @@ def test_mirror_names():
     assert mirror_name("RThumb") == "LThumb"
     assert mirror_name("LowerBack") is None
     assert mirror_name("Hips") is None
+
+
+def test_violation_of_matrices_and_of_several_joints(body):
+    sk, limits = body
+    rng = np.random.default_rng(3)
+    q = rot.rotvec_to_quat(rng.normal(scale=1.2, size=(60, 3)))
+    joints = rng.integers(0, sk.n_joints, size=60)
+    # One joint per rotation equals the one-joint calls, and the matrix path the quaternion path.
+    each = np.array([limits.joint_violation_deg(q[i], joints[i]) for i in range(60)])
+    np.testing.assert_allclose(limits.joint_violation_deg(q, joints), each, atol=1e-9)
+    np.testing.assert_allclose(limits.matrix_violation_deg(rot.quat_to_matrix(q), joints), each, atol=1e-9)
+    assert (each > 0).any() and (each == 0).any()

@@ -82,6 +82,25 @@ def test_swing_twist_round_trip():
     np.testing.assert_allclose(s2, 0.0, atol=1e-9)
 
 
+
+def test_matrix_swing_twist_matches_scipy_path():
+    # Random turns, tiny ones and half turns (every branch of the matrix-to-quaternion conversion).
+    rng = np.random.default_rng(10)
+    v = rng.normal(size=(3000, 3))
+    v[:1000] *= rng.uniform(0, np.pi, size=(1000, 1)) / np.linalg.norm(v[:1000], axis=1, keepdims=True)
+    v[1000:1100] *= 1e-9
+    v[1100:1200] *= np.pi / np.linalg.norm(v[1100:1200], axis=1, keepdims=True)
+    m = rot.quat_to_matrix(rot.rotvec_to_quat(v))
+    axis = rng.normal(size=(3000, 3))
+    s1, t1 = rot.swing_twist(rot.matrix_to_quat(m), axis)
+    s2, t2 = rot.matrix_swing_twist(m, axis)
+    # A twist of +-pi is one rotation: compare the swings only there.
+    wrap = np.abs(np.abs(t1) - np.pi) < 1e-9
+    np.testing.assert_allclose(t2[~wrap], t1[~wrap], atol=1e-12)
+    np.testing.assert_allclose(s2[~wrap], s1[~wrap], atol=1e-12)
+    np.testing.assert_allclose(rot.quat_angle_rad(rot.from_swing_twist(s2, t2, axis), rot.matrix_to_quat(m)), 0.0,
+                               atol=1e-6)
+
 def test_bad_input_is_named():
     with pytest.raises(ParameterError, match="zero quaternion"):
         rot.quat_to_matrix([0, 0, 0, 0])
