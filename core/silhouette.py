@@ -150,7 +150,8 @@ class PartSampleScorer:
         if base.shape != self.obs.shape:
             raise ParameterError(f"`base_mask` is {base.shape}, the observation {self.obs.shape}.")
         self.base = base
-        self.base_padded = np.pad(base, 1)  # outside the image is outside the region
+        self.base_padded = np.zeros((base.shape[0] + 2, base.shape[1] + 2), dtype=bool)  # outside is outside
+        self.base_padded[1:-1, 1:-1] = base
         self.e_base = region_edges(base)
         self.dt_base = np.minimum(edge_distance_px(self.e_base, self.params.distance_mask), self.tau)
         self.inter_base = np.count_nonzero(base & self.obs)
@@ -211,10 +212,11 @@ class PartSampleScorer:
         mosaic = np.ones((n, th + gap, tw), dtype=np.uint8)
         mosaic[:, :th] = ~tiles
         dt = cv2.distanceTransform(mosaic.reshape(-1, tw), cv2.DIST_L2, self.params.distance_mask)
-        dt = np.minimum(dt.reshape(n, th + gap, tw)[:, :th], self.tau)
         q0, q1, p0, p1 = r2[0] - win[0], r2[1] - win[0], r2[2] - win[2], r2[3] - win[2]
         e_obs_r2 = self.e_obs[r2[0]:r2[1], r2[2]:r2[3]]
-        new = (dt[:, q0:q1, p0:p1] * e_obs_r2).sum(axis=(1, 2), dtype=np.float64)
+        # Only at the observed edges in r2. Sums of float32 distances in float64 are exact, in any order.
+        new = np.minimum(dt.reshape(n, th + gap, tw)[:, q0:q1, p0:p1][:, e_obs_r2], self.tau).sum(
+            axis=1, dtype=np.float64)
         old = self.dt_base[r2[0]:r2[1], r2[2]:r2[3]][e_obs_r2].sum(dtype=np.float64)
         return new - old
 
