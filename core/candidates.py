@@ -74,7 +74,7 @@ def assemble(tree, est_r, est_x, camera, signs, target_uv=None, return_flip_angl
     rays = _segment_rays(tree, est_r, est_x, camera, target_uv)
     n = len(tree.nodes)
     solved = (np.array(est_r), np.array(est_x), np.zeros(n, dtype=bool), np.zeros(n))
-    _solve_segments(tree, camera, signs, rays, range(n), *solved)
+    _solve_segments(tree, camera, signs, segment_ends(tree), rays, range(n), *solved)
     return solved if return_flip_angles else solved[:3]
 
 
@@ -95,11 +95,10 @@ def _segment_rays(tree, est_r, est_x, camera, target_uv):
     return rays
 
 
-def _solve_segments(tree, camera, signs, rays, nodes, rot, joint, flippable, flip_deg):
-    """``assemble`` for ``nodes`` (parents first), in place in the other arguments: a node's result depends
-    only on its parent's and its own sign, so nodes whose sign and ancestors' signs are unchanged since
-    an earlier call can keep that call's result."""
-    ends = segment_ends(tree)
+def _solve_segments(tree, camera, signs, ends, rays, nodes, rot, joint, flippable, flip_deg):
+    """``assemble`` for ``nodes`` (parents first), in place in the other arguments. A node's result depends
+    only on its own and its ancestors' signs: nodes whose signs are unchanged since an earlier call can
+    keep that call's result. ``ends``: ``segment_ends(tree)``."""
     origin = camera.center_world_m
     # The root stays where BP's estimate puts it (its depth too: moving it would rescale the whole body).
     for k in nodes:
@@ -184,8 +183,12 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
     rays = _segment_rays(tree, est_r, est_x, camera, target_uv)
     n = len(tree.nodes)
     unflipped = (np.array(est_r), np.array(est_x), np.zeros(n, dtype=bool), np.zeros(n))
-    _solve_segments(tree, camera, base_signs, rays, range(n), *unflipped)
+    _solve_segments(tree, camera, base_signs, ends, rays, range(n), *unflipped)
     flip_deg = unflipped[3]
+    ancestry = []  # per node: itself and its ancestors
+    for k in range(n):
+        ancestry.append([k] + (ancestry[tree.parents[k]] if tree.parents[k] >= 0 else []))
+    solved = {}  # (node, its and its ancestors' signs) -> its rotation, joint and flippable
     order = [segs[i] for i in np.argsort(-prob, kind="stable") if flip_deg[segs[i]] >= min_flip_deg]
     combos = [()]
     for n_flip in range(1, max_flips + 1):
@@ -198,11 +201,17 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
             break
         signs = base_signs.copy()
         signs[list(combo)] *= -1
-        # Only the flipped segments and their descendants differ from the unflipped solution.
+        # Only the flipped segments and their descendants differ from the unflipped solution, and a node's
+        # solution depends only on its own and its ancestors' signs: combos share most of them.
         changed = sorted(set(combo).union(*(tree.descendants[k] for k in combo)))
         rot, joint, flippable, _ = (np.array(a) for a in unflipped)
-        rot[changed], joint[changed] = est_r[changed], est_x[changed]
-        _solve_segments(tree, camera, signs, rays, changed, rot, joint, flippable, np.zeros(n))
+        for k in changed:
+            key = (k, signs[ancestry[k]].tobytes())
+            if key not in solved:
+                rot[k], joint[k] = est_r[k], est_x[k]
+                _solve_segments(tree, camera, signs, ends, rays, [k], rot, joint, flippable, np.zeros(n))
+                solved[key] = rot[k].copy(), joint[k].copy(), flippable[k]
+            rot[k], joint[k], flippable[k] = solved[key]
         if first_hit is None:
             first_hit = flippable
         elif not flippable[list(combo)].all():
