@@ -280,10 +280,11 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             sub_v, sub_t = tree.combined_mesh(subtree, est_r, est_x, frame=(est_r[k], est_x[k]))
             if len(sub_t):
                 base = coverage.mask([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
-                d = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x)
+                d, sub_pixels = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x, return_pixels=True)
                 log_phi = -(d - d.min()) / params.similarity_scale
             else:
                 log_phi = np.zeros(n_p)
+                sub_pixels = (np.empty(0, np.int64),) * 3
             # Messages from the neighbours, evaluated at the new particles (psi as (P_k, P_j)).
             neighbours = ([p] if p >= 0 else []) + list(tree.children[k])
             factor = np.where(_within_limits(tree, limits, k, new_r, est_r), 1.0, a)
@@ -314,7 +315,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                 est_x[d] = pos[k][best] + delta @ (est_x[d] - est_x[k])
                 est_r[d] = delta @ est_r[d]
             est_r[k], est_x[k] = rot[k][best], pos[k][best]
-            coverage.moved(subtree)
+            coverage.moved(subtree, best, sub_pixels)
         history.append(silhouette_distance(coverage.mask(range(n_nodes), est_r, est_x), observed, params.distance))
         if history[-1] <= min(history):
             best_r, best_x = est_r.copy(), est_x.copy()
@@ -397,16 +398,26 @@ def _within_limits(tree, limits, k, r_k, est_r):
 
 
 class _NodeCoverage:
-    """The pixels each node's mesh covers at its current estimate, rendered again only after the node moved:
-    a mask of any set of nodes is the union of theirs (coverage is per triangle), as if rendered together."""
+    """The pixels each node's mesh covers at its current estimate: a mask of any set of nodes is the union of
+    theirs (coverage is per triangle), as if rendered together. A node that moves takes the pixels of the
+    particle it moved to, which BP has just rendered."""
 
     def __init__(self, tree, camera):
         self.tree, self.camera = tree, camera
         self.pixels = [None] * len(tree.nodes)
 
-    def moved(self, nodes):
-        for j in nodes:
-            self.pixels[j] = None
+    def moved(self, subtree, sample, sub_pixels):
+        """The ``subtree`` nodes moved to where particle ``sample`` put them: their pixels are that particle's,
+        from the subtree's render (``PartSampleScorer.distances``'s pixels; the mesh's triangles in
+        ``subtree`` order, as ``BodyTree.combined_mesh`` stacks them)."""
+        samples, tris, pix = sub_pixels
+        mine = samples == sample
+        tris, pix = tris[mine], pix[mine]
+        first = 0
+        for j in subtree:
+            last = first + len(self.tree.meshes[j][1])
+            self.pixels[j] = pix[(tris >= first) & (tris < last)]
+            first = last
 
     def mask(self, nodes, est_r, est_x):
         nodes = list(nodes)

@@ -206,8 +206,10 @@ def rasterize_part_samples(base_mask, part_vertices_local_m, part_triangles, rot
     return compose_part_samples(base_mask, projected, part_triangles, camera, window)
 
 
-def compose_part_samples(base_mask, projected, part_triangles, camera, window=None):
-    """``rasterize_part_samples`` from the samples' projection (``project_part_samples``)."""
+def compose_part_samples(base_mask, projected, part_triangles, camera, window=None, return_pixels=False):
+    """``rasterize_part_samples`` from the samples' projection (``project_part_samples``). With
+    ``return_pixels`` also the part's own coverage: (sample, part triangle, flat image pixel index) per
+    covered (triangle, pixel) pair."""
     u, r, depth = projected
     n, n_v = u.shape
     h, w = camera.height_px, camera.width_px
@@ -221,4 +223,7 @@ def compose_part_samples(base_mask, projected, part_triangles, camera, window=No
     out = np.empty((n, wh, ww), dtype=bool)
     out[:] = base_mask[r0:r1, c0:c1]
     out.reshape(-1)[sample * (wh * ww) + pix] = True
-    return out
+    if not return_pixels:
+        return out
+    image_pix = (pix // ww + r0) * w + pix % ww + c0
+    return out, (sample, tri % len(part_triangles), image_pix)

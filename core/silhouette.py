@@ -165,25 +165,32 @@ class PartSampleScorer:
         h, w = self.obs.shape
         return max(r0 - grow, 0), min(r1 + grow, h), max(c0 - grow, 0), min(c1 + grow, w)
 
-    def distances(self, part_vertices_local_m, part_triangles, rotations, translations_m):
-        """(N,) d_S for the part placed at each of N poses ((N, 3, 3) rotations, (N, 3) m translations)."""
+    def distances(self, part_vertices_local_m, part_triangles, rotations, translations_m, return_pixels=False):
+        """(N,) d_S for the part placed at each of N poses ((N, 3, 3) rotations, (N, 3) m translations). With
+        ``return_pixels`` also the part's own coverage, as ``raster.compose_part_samples`` gives it."""
+        d, pixels = self._distances(part_vertices_local_m, part_triangles, rotations, translations_m)
+        return (d, pixels) if return_pixels else d
+
+    def _distances(self, part_vertices_local_m, part_triangles, rotations, translations_m):
         projected = project_part_samples(part_vertices_local_m, rotations, translations_m, self.camera)
         n = len(projected[0])
         front = projected[2] > 0
         u, r = projected[0][front], projected[1][front]
         h, w = self.obs.shape
+        none = (np.empty(0, np.int64),) * 3
         if len(u) == 0:
-            return np.full(n, self._base_distance())
+            return np.full(n, self._base_distance()), none
         c_lo, r_lo = int(np.floor(u.min())), int(np.floor(r.min()))
         c_hi, r_hi = int(np.ceil(u.max())) + 1, int(np.ceil(r.max())) + 1
         r_lo, r_hi, c_lo, c_hi = max(r_lo, 0), min(r_hi, h), max(c_lo, 0), min(c_hi, w)
         if r_lo >= r_hi or c_lo >= c_hi:
-            return np.full(n, self._base_distance())
+            return np.full(n, self._base_distance()), none
         m = self.margin_px
         r1 = self._box(r_lo, r_hi, c_lo, c_hi, 1)  # where edges can change
         r2 = self._box(*r1, m)  # where truncated distances to the edges can change
         win = self._box(*r2, m)  # distance-transform context for r2
-        composed = compose_part_samples(self.base, projected, part_triangles, self.camera, window=win)
+        composed, pixels = compose_part_samples(self.base, projected, part_triangles, self.camera, window=win,
+                                                return_pixels=True)
         wr0, wr1, wc0, wc1 = win
         obs_w = self.obs[wr0:wr1, wc0:wc1]
         base_w = self.base[wr0:wr1, wc0:wc1]
@@ -201,7 +208,7 @@ class PartSampleScorer:
         fwd_n = self.fwd_n_base - np.count_nonzero(eb_w) + np.count_nonzero(edges, axis=(1, 2))
         bwd_sum = self.bwd_sum_base + self._reverse_chamfer_change(edges, win, r2)
         return _combine(inter, union, fwd_sum, fwd_n, bwd_sum, np.full(n, self.bwd_n), self.tau, self.scale,
-                        self.params)
+                        self.params), pixels
 
     def _reverse_chamfer_change(self, edges, win, r2):
         """Per sample: sum over observed edges in r2 of the truncated distance to the sample's edges, minus the

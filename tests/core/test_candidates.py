@@ -9,6 +9,7 @@ from sportreg.core.errors import ParameterError
 from sportreg.core.joint_limits import cmu_default_limits
 from sportreg.core.raster import rasterize_mask
 from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.silhouette import silhouette_distance
 from sportreg.core.skeleton import forward_kinematics
 from sportreg.core.synthetic_protocol import perturb_postures
 
@@ -123,3 +124,12 @@ def test_flips_change_a_segment_by_at_least_min_flip_deg(frame):
         assert turned >= 10.0 - 1e-6
     few = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=12, min_flip_deg=179.0)
     assert few.flipped == [()]
+
+
+def test_bp_distance_history_is_that_of_a_full_render(frame):
+    # BP keeps each node's pixels and composes masks from them: the d_S it reports for its best iteration must
+    # be that of rendering the whole body at that estimate from scratch.
+    sk, body, cam, obs, init, params, res, tree = frame
+    verts, tris = tree.combined_mesh(range(len(tree.nodes)), res.estimate_rotations, res.estimate_positions)
+    assert silhouette_distance(rasterize_mask(verts, tris, cam), obs) == pytest.approx(min(res.history), abs=1e-12)
+    assert min(res.history) < res.start_distance
