@@ -20,7 +20,7 @@ NEAR_M = 1e-3
 
 
 def _project_flat(vertices_world_m, camera):
-    """(V, 3) -> (col (V,), row (V,), depth (V,)) as separate contiguous arrays; same arithmetic as
+    """(..., 3) -> (col, row, depth), each (...), as separate contiguous arrays; the arithmetic of
     ``project_points``."""
     xc = np.asarray(vertices_world_m, dtype=float) @ camera.rotation.T + camera.translation_m
     depth = xc[..., 2]
@@ -51,7 +51,7 @@ def _covered(u, v, depth, tris_t, width, height, need_depth):
     # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
     ok = (area < 0) & (ds[0] > NEAR_M) & (ds[1] > NEAR_M) & (ds[2] > NEAR_M) & np.isfinite(area)
     # Rows and columns the triangle spans, from its extreme corners (min/max are exact, so these are the
-    # values the sorted corners below give); dropping the triangles without a row here, in one pass.
+    # values the sorted corners below give); triangles without a row or off the columns dropped in one pass.
     y_lo, y_hi = np.minimum(np.minimum(y0, y1), y2), np.maximum(np.maximum(y0, y1), y2)
     ok &= ((np.minimum(np.floor(y_hi - 0.5), height - 1) >= np.maximum(np.ceil(y_lo - 0.5), 0))
            & (np.maximum(np.maximum(x0, x1), x2) > 0.5) & (np.minimum(np.minimum(x0, x1), x2) < width - 0.5))
