@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from .errors import ParameterError
-from .raster import project_points, rasterize_part_samples
+from .raster import compose_part_samples, project_part_samples
 
 
 @dataclass(frozen=True)
@@ -150,7 +150,8 @@ class PartSampleScorer:
         if base.shape != self.obs.shape:
             raise ParameterError(f"`base_mask` is {base.shape}, the observation {self.obs.shape}.")
         self.base = base
-        self.base_padded = np.pad(base, 1)  # outside the image is outside the region
+        self.base_padded = np.zeros((base.shape[0] + 2, base.shape[1] + 2), dtype=bool)  # outside is outside
+        self.base_padded[1:-1, 1:-1] = base
         self.e_base = region_edges(base)
         self.dt_base = np.minimum(edge_distance_px(self.e_base, self.params.distance_mask), self.tau)
         self.inter_base = np.count_nonzero(base & self.obs)
@@ -164,28 +165,32 @@ class PartSampleScorer:
         h, w = self.obs.shape
         return max(r0 - grow, 0), min(r1 + grow, h), max(c0 - grow, 0), min(c1 + grow, w)
 
-    def distances(self, part_vertices_local_m, part_triangles, rotations, translations_m):
-        """(N,) d_S for the part placed at each of N poses ((N, 3, 3) rotations, (N, 3) m translations)."""
-        rot = np.asarray(rotations, dtype=float)
-        trans = np.asarray(translations_m, dtype=float)
-        n = len(rot)
-        verts = part_vertices_local_m @ rot.transpose(0, 2, 1) + trans[:, None]
-        uv, depth = project_points(verts.reshape(-1, 3), self.camera)
-        uv = uv[depth > 0]
+    def distances(self, part_vertices_local_m, part_triangles, rotations, translations_m, return_pixels=False):
+        """(N,) d_S for the part placed at each of N poses ((N, 3, 3) rotations, (N, 3) m translations). With
+        ``return_pixels`` also the part's own coverage, as ``raster.compose_part_samples`` gives it."""
+        d, pixels = self._distances(part_vertices_local_m, part_triangles, rotations, translations_m)
+        return (d, pixels) if return_pixels else d
+
+    def _distances(self, part_vertices_local_m, part_triangles, rotations, translations_m):
+        projected = project_part_samples(part_vertices_local_m, rotations, translations_m, self.camera)
+        n = len(projected[0])
+        front = projected[2] > 0
+        u, r = projected[0][front], projected[1][front]
         h, w = self.obs.shape
-        if len(uv) == 0:
-            return np.full(n, self._base_distance())
-        c_lo, r_lo = np.floor(uv.min(axis=0)).astype(int)
-        c_hi, r_hi = np.ceil(uv.max(axis=0)).astype(int) + 1
+        none = (np.empty(0, np.int64),) * 3
+        if len(u) == 0:
+            return np.full(n, self._base_distance()), none
+        c_lo, r_lo = int(np.floor(u.min())), int(np.floor(r.min()))
+        c_hi, r_hi = int(np.ceil(u.max())) + 1, int(np.ceil(r.max())) + 1
         r_lo, r_hi, c_lo, c_hi = max(r_lo, 0), min(r_hi, h), max(c_lo, 0), min(c_hi, w)
         if r_lo >= r_hi or c_lo >= c_hi:
-            return np.full(n, self._base_distance())
+            return np.full(n, self._base_distance()), none
         m = self.margin_px
         r1 = self._box(r_lo, r_hi, c_lo, c_hi, 1)  # where edges can change
         r2 = self._box(*r1, m)  # where truncated distances to the edges can change
         win = self._box(*r2, m)  # distance-transform context for r2
-        composed = rasterize_part_samples(self.base, part_vertices_local_m, part_triangles, rot, trans,
-                                          self.camera, window=win)
+        composed, pixels = compose_part_samples(self.base, projected, part_triangles, self.camera, window=win,
+                                                return_pixels=True)
         wr0, wr1, wc0, wc1 = win
         obs_w = self.obs[wr0:wr1, wc0:wc1]
         base_w = self.base[wr0:wr1, wc0:wc1]
@@ -203,7 +208,7 @@ class PartSampleScorer:
         fwd_n = self.fwd_n_base - np.count_nonzero(eb_w) + np.count_nonzero(edges, axis=(1, 2))
         bwd_sum = self.bwd_sum_base + self._reverse_chamfer_change(edges, win, r2)
         return _combine(inter, union, fwd_sum, fwd_n, bwd_sum, np.full(n, self.bwd_n), self.tau, self.scale,
-                        self.params)
+                        self.params), pixels
 
     def _reverse_chamfer_change(self, edges, win, r2):
         """Per sample: sum over observed edges in r2 of the truncated distance to the sample's edges, minus the
@@ -214,10 +219,11 @@ class PartSampleScorer:
         mosaic = np.ones((n, th + gap, tw), dtype=np.uint8)
         mosaic[:, :th] = ~tiles
         dt = cv2.distanceTransform(mosaic.reshape(-1, tw), cv2.DIST_L2, self.params.distance_mask)
-        dt = np.minimum(dt.reshape(n, th + gap, tw)[:, :th], self.tau)
         q0, q1, p0, p1 = r2[0] - win[0], r2[1] - win[0], r2[2] - win[2], r2[3] - win[2]
         e_obs_r2 = self.e_obs[r2[0]:r2[1], r2[2]:r2[3]]
-        new = (dt[:, q0:q1, p0:p1] * e_obs_r2).sum(axis=(1, 2), dtype=np.float64)
+        # Only at the observed edges in r2. Sums of float32 distances in float64 are exact, in any order.
+        new = np.minimum(dt.reshape(n, th + gap, tw)[:, q0:q1, p0:p1][:, e_obs_r2], self.tau).sum(
+            axis=1, dtype=np.float64)
         old = self.dt_base[r2[0]:r2[1], r2[2]:r2[3]][e_obs_r2].sum(dtype=np.float64)
         return new - old
 

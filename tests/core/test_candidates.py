@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from sportreg.core.errors import ParameterError
 from sportreg.core.joint_limits import cmu_default_limits
 from sportreg.core.raster import rasterize_mask
 from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.silhouette import silhouette_distance
 from sportreg.core.skeleton import forward_kinematics
 from sportreg.core.synthetic_protocol import perturb_postures
 
@@ -123,3 +126,14 @@ def test_flips_change_a_segment_by_at_least_min_flip_deg(frame):
         assert turned >= 10.0 - 1e-6
     few = make_candidates(tree, res, obs, cam, cmu_default_limits(sk), n_candidates=12, min_flip_deg=179.0)
     assert few.flipped == [()]
+
+
+def test_bp_distance_history_is_that_of_a_full_render(frame):
+    # BP keeps each node's pixels and composes masks from them: the d_S it reports for its best iteration must
+    # be that of rendering the whole body at that estimate from scratch.
+    sk, body, cam, obs, init, params, res, tree = frame
+    plain, tree = run_bp(sk, body, init, obs, cam, replace(params, polish=None))  # the estimate of the best iteration
+    for r in (plain, res):
+        verts, tris = tree.combined_mesh(range(len(tree.nodes)), r.estimate_rotations, r.estimate_positions)
+        assert silhouette_distance(rasterize_mask(verts, tris, cam), obs) == pytest.approx(r.final_distance, abs=1e-12)
+    assert plain.final_distance == min(plain.history) < plain.start_distance
