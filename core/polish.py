@@ -7,7 +7,7 @@ spacing at the last iteration. The descent lowers the same energy BP's node upda
 
 (turn: the node's rotation relative to its parent, away from the initial posture), one node at a
 time, parents first, the node carrying its subtree rigidly, as in BP. Each try turns the node by
-+-``step_deg`` about the three axes of ``bp._segment_axes`` (the viewing ray, across, the segment;
++-``step_deg`` about the three axes of ``body_tree.segment_axes`` (the viewing ray, across, the segment;
 world axes for nodes without one segment) and, for the root, also moves it by +-``step_m`` along the
 camera's axes; the best try is kept when it lowers E. Steps halve over ``steps_deg``. The joints stay
 connected (the posture is forward kinematics of node rotations and the root position).
@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .body_tree import NodeCoverage, segment_axes, turn_log_prior
 from .errors import ParameterError
-from .raster import rasterize_mask
 from .rotations import quat_to_matrix, rotvec_to_quat
 from .silhouette import PartSampleScorer, silhouette_distance
 from .skeleton import forward_kinematics
@@ -39,20 +39,8 @@ class PolishParams:
             raise ParameterError(f"`sweeps_per_step` must be >= 1, got {self.sweeps_per_step}.")
 
 
-def _turn_log_prior(tree, k, est_r, new_r, prior_rad):
-    p = tree.parents[k]
-    parent_r = est_r[p] if p >= 0 else np.eye(3)
-    parent_r0 = tree.r0[p] if p >= 0 else np.eye(3)
-    rel = np.einsum("ji,pjk->pik", parent_r, new_r)
-    rel0 = parent_r0.T @ tree.r0[k]
-    turn = np.arccos(np.clip((np.einsum("ij,pij->p", rel0, rel) - 1) / 2, -1, 1))
-    return 0.5 * (turn / prior_rad) ** 2
-
-
 def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
     """Descend from ``posture`` (one frame); returns (PostureSequence, d_S before, d_S after)."""
-    from .bp import _segment_axes  # bp imports nothing from here: no cycle at import time
-
     observed = np.asarray(observed, dtype=bool)
     fk = forward_kinematics(tree.skeleton, posture)
     est_r = np.array(fk.rotation_matrices[0, list(tree.nodes)])
@@ -60,22 +48,23 @@ def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
     n_nodes = len(tree.nodes)
     scale, prior_rad = bp_params.similarity_scale, np.radians(bp_params.prior_deg)
     scorer = PartSampleScorer(observed, np.zeros_like(observed), camera, bp_params.distance)
+    coverage = NodeCoverage(tree, camera)
 
     def total_distance():
-        v, t = tree.combined_mesh(range(n_nodes), est_r, est_x)
-        return float(silhouette_distance(rasterize_mask(v, t, camera), observed, bp_params.distance))
+        return float(silhouette_distance(coverage.mask(range(n_nodes), est_r, est_x), observed, bp_params.distance))
 
     before = total_distance()
     cam_axes = camera.rotation  # rows: the camera's x, y, z axes in world
     for step_deg, step_m in zip(params.steps_deg, params.root_steps_m):
         step = np.radians(step_deg)
         for _ in range(params.sweeps_per_step):
+            moved = False
             for k in range(n_nodes):
                 subtree = [k] + tree.descendants[k]
                 sub_v, sub_t = tree.combined_mesh(subtree, est_r, est_x, frame=(est_r[k], est_x[k]))
                 if not len(sub_t):
                     continue
-                axes = _segment_axes(tree, k, est_r, est_x, camera.center_world_m)
+                axes = segment_axes(tree, k, est_r, est_x, camera.center_world_m)
                 axes = np.eye(3) if axes is None else axes
                 turns = np.concatenate([np.zeros((1, 3)), step * axes, -step * axes])
                 new_r = quat_to_matrix(rotvec_to_quat(turns)) @ est_r[k]
@@ -84,10 +73,9 @@ def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
                     moves = np.concatenate([step_m * cam_axes, -step_m * cam_axes])
                     new_r = np.concatenate([new_r, np.repeat(est_r[k][None], 6, axis=0)])
                     new_x = np.concatenate([new_x, est_x[k] + moves])
-                rest = [j for j in range(n_nodes) if j not in subtree]
-                base_v, base_t = tree.combined_mesh(rest, est_r, est_x)
-                d = scorer.rebased(rasterize_mask(base_v, base_t, camera)).distances(sub_v, sub_t, new_r, new_x)
-                energy = d / scale + _turn_log_prior(tree, k, est_r, new_r, prior_rad)
+                base = coverage.mask([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
+                d, pixels = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x, return_pixels=True)
+                energy = d / scale - turn_log_prior(tree, k, est_r, new_r, prior_rad)
                 best = int(np.argmin(energy))
                 if best == 0 or not energy[best] < energy[0] - 1e-9:
                     continue
@@ -96,4 +84,8 @@ def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
                     est_x[j] = new_x[best] + delta @ (est_x[j] - est_x[k])
                     est_r[j] = delta @ est_r[j]
                 est_r[k], est_x[k] = new_r[best], new_x[best]
+                coverage.moved(subtree, best, pixels)
+                moved = True
+            if not moved:  # the next sweep would try the very same moves
+                break
     return tree.posture(est_r, est_x), before, total_distance()

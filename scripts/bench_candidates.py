@@ -17,6 +17,7 @@ at 160x120.
 
 import argparse
 import json
+from dataclasses import replace
 import os
 import sys
 import tempfile
@@ -51,7 +52,9 @@ def run_size(name, ref, body, limits, size, args):
     for i in range(len(ps.frames)):
         truth, initial = ps.truth.select([i]), ps.initial.select([i])
         t0 = time.perf_counter()
-        bp, tree = run_bp(sk, body, initial, ps.masks[i], camera, BPParams(seed=args.seed + i), limits)
+        params = BPParams(seed=args.seed + i)
+        bp, tree = run_bp(sk, body, initial, ps.masks[i], camera, replace(params, polish=None) if args.no_polish
+                          else params, limits)
         cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
         seconds.append(time.perf_counter() - t0)
         errs = [posture_error_deg(sk, truth, c) for c in cs.postures]
@@ -104,6 +107,7 @@ def main(argv=None):
     p.add_argument("--motions", default="golf,baseball")
     p.add_argument("--floor-noise-px", type=float, default=0.5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/polish.py)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
