@@ -4,6 +4,13 @@ For each video frame t', BP starts from T_t'(B_C(t')) (stage 2's result) and yie
 candidate postures B'_t'l. The posture error eps(t', t, l) = d_B(B_t, B'_t'l) is evaluated for
 every reference frame t within ``band_half_width`` of stage 2's C(t') (the banded mode of
 ``refinement``); the DP picks one candidate per frame and the refined C.
+
+Then (our addition; ``deviation_smoothing_frames`` = 0 gives the paper's per-frame result) the
+performer's *deviation from the reference*, per joint the local rotation q_ref(C(t'))^-1 q_perf(t')
+(the root's in the world frame, q_perf q_ref^-1) and the root's offset, is smoothed over video frames with a Gaussian of that std, and put back on
+the reference: each frame's BP estimate carries its own noise (independent seeds, a few degrees),
+while how a performer departs from the expert changes over several frames. The chosen candidates
+stay as they were in ``candidates``; ``performer`` and the errors are of the smoothed postures.
 """
 
 import logging
@@ -23,6 +30,7 @@ from .candidates import make_candidates
 from .joint_limits import cmu_default_limits
 from .posture_error import posture_error_deg
 from .refinement import default_band_half_width, refinement_dp
+from .rotations import quat_conjugate, quat_make_continuous, quat_multiply, quat_normalize
 from .skeleton import PostureSequence
 from .temporal import window_size
 
@@ -37,6 +45,7 @@ class RegistrationParams:
     # refinement's mu: over 0, mean |C - C_true| 1.26 -> 1.13 frames on bench_registration's 3 golf cases
     # (0.1-1.0 all give 1.13); the frames it changes are where the reference holds still.
     stage2_pull_deg_per_frame: float = 0.2
+    deviation_smoothing_frames: float = 1.5  # Gaussian std in video frames; 0 keeps each frame's candidate as is
     k: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
     open_end: bool = False  # the video may end inside the reference motion (as stage 2)
@@ -45,6 +54,8 @@ class RegistrationParams:
     def __post_init__(self):
         if self.n_workers < 1:
             raise ParameterError(f"`n_workers` must be >= 1, got {self.n_workers}.")
+        if not (np.isfinite(self.deviation_smoothing_frames) and self.deviation_smoothing_frames >= 0):
+            raise ParameterError(f"`deviation_smoothing_frames` must be >= 0, got {self.deviation_smoothing_frames}.")
 
 
 @dataclass
@@ -91,9 +102,33 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
                                 np.concatenate([cand_sets[i].postures[max(l, 0)].local_rotations_wxyz
                                                 for i, l in enumerate(chosen)]), reference.fps)
     corr = np.where(dp.correspondence >= 0, dp.correspondence, c2)
+    performer = smooth_deviation(reference.select(corr), performer, params.deviation_smoothing_frames)
     err = posture_error_deg(skeleton, reference.select(corr), performer)
     return RegistrationResult(dp.status, dp.message, cand_sets, chosen, corr, performer, err.mean_deg,
                               err.per_bone_deg, {"stage3": t3 - t0, "stage4": t4 - t3})
+
+
+def smooth_deviation(reference, performer, sigma_frames):
+    """``performer`` (F frames) with its deviation from the frame-aligned ``reference`` smoothed over the frames by
+    a Gaussian of std ``sigma_frames`` (truncated at 3 std, renormalised at the ends); see the module docstring."""
+    if sigma_frames <= 0 or performer.n_frames < 2:
+        return performer
+    if reference.n_frames != performer.n_frames:
+        raise ParameterError(f"`reference` has {reference.n_frames} frames, `performer` {performer.n_frames}.")
+    q_ref, q_perf = reference.local_rotations_wxyz, performer.local_rotations_wxyz
+    dev = quat_multiply(quat_conjugate(q_ref), q_perf)
+    # The root's in the world frame: there the performer's facing (T's yaw) is one constant rotation.
+    dev[:, 0] = quat_multiply(q_perf[:, 0], quat_conjugate(q_ref[:, 0]))
+    dev = quat_make_continuous(dev, axis=0)
+    t = np.arange(performer.n_frames)
+    gap = np.abs(t[:, None] - t[None, :])
+    weights = np.where(gap <= 3 * sigma_frames, np.exp(-0.5 * (gap / sigma_frames) ** 2), 0.0)
+    weights /= weights.sum(axis=1, keepdims=True)
+    smoothed = quat_normalize(np.einsum("ab,bjk->ajk", weights, dev))
+    offset = weights @ (performer.root_translation_m - reference.root_translation_m)
+    local = quat_multiply(q_ref, smoothed)
+    local[:, 0] = quat_multiply(smoothed[:, 0], q_ref[:, 0])
+    return PostureSequence(reference.root_translation_m + offset, local, performer.fps, performer.start_frame)
 
 
 def _stage3_frame(skeleton, body, start, mask, camera, params, limits, i):

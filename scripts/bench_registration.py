@@ -5,6 +5,8 @@ d_B mean and per bone; (c) correlation of the computed posture-error curve eps_t
 (d) share of frames whose chosen candidate is the one nearest the truth (and, since candidates can differ by a
 fraction of a degree, the share within 1 deg of it); the wall time of each stage.
 Targets: (a) <= 1.0, (b) <= 8 deg, (c) >= 0.9, (d) >= 0.9.
+Baselines in the same run: (b) against stage 2's posture T_t'(B_C(t')), and (b), (c) for the chosen candidates
+as they are, before the deviation smoothing (``registration.smooth_deviation``).
 """
 
 import argparse
@@ -39,6 +41,7 @@ def main(argv=None):
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.posture_error import posture_error_deg
     from sportreg.core.registration import register
+    from sportreg.core.skeleton import PostureSequence
     from sportreg.sportreg_addon.adapter import load_reference
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ref = load_reference(SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh")
@@ -61,6 +64,12 @@ def main(argv=None):
         start = posture_error_deg(sk, case.performer, stage2.transformed_postures(sk, reference))
         true_eps = case.true_error.mean_deg
         corr = float(np.corrcoef(res.frame_error_deg, true_eps)[0, 1]) if np.std(true_eps) > 0 else float("nan")
+        # Baseline for the deviation smoothing: the chosen candidates as they are (the paper's per-frame result).
+        raw = PostureSequence(np.concatenate([cs.postures[l].root_translation_m for cs, l in zip(res.candidates, res.chosen)]),
+                              np.concatenate([cs.postures[l].local_rotations_wxyz for cs, l in zip(res.candidates, res.chosen)]),
+                              reference.fps)
+        raw_eps = posture_error_deg(sk, reference.select(res.correspondence), raw).mean_deg
+        raw_corr = float(np.corrcoef(raw_eps, true_eps)[0, 1]) if np.std(true_eps) > 0 else float("nan")
         to_truth = [np.array([posture_error_deg(sk, case.performer.select([i]), c).mean_deg[0] for c in cs.postures])
                     for i, cs in enumerate(res.candidates)]
         nearest = [int(np.argmin(e)) for e in to_truth]
@@ -73,6 +82,8 @@ def main(argv=None):
             "n_moving_frames": int(moving.sum()), "stage2_mean_abs_error_frames":
                 float(np.abs(stage2.correspondence - case.correspondence).mean()),
             "recovered_posture_error_deg": float(np.mean(vs_truth.mean_deg)),
+            "unsmoothed_posture_error_deg": float(np.mean(posture_error_deg(sk, case.performer, raw).mean_deg)),
+            "unsmoothed_error_curve_correlation": raw_corr,
             "stage2_start_posture_error_deg": float(np.mean(start.mean_deg)),
             "recovered_per_bone_error_deg": {n: float(np.nanmean(vs_truth.per_bone_deg[:, j]))
                                              for j, n in enumerate(sk.joint_names) if vs_truth.scored[j]},
@@ -87,20 +98,24 @@ def main(argv=None):
               f"{f['stage2_mean_abs_error_frames']:.2f}; {f['moving_mean_abs_error_frames']:.2f} on the "
               f"{f['n_moving_frames']} frames where the reference moves); (b) posture vs truth {f['recovered_posture_error_deg']:.1f} deg "
               f"(stage-2 start {f['stage2_start_posture_error_deg']:.1f}, ratio "
-              f"{f['recovered_posture_error_deg'] / f['stage2_start_posture_error_deg']:.2f});"
-              f" (c) eps correlation {f['error_curve_correlation']:.2f}; (d) nearest chosen "
+              f"{f['recovered_posture_error_deg'] / f['stage2_start_posture_error_deg']:.2f}; unsmoothed "
+              f"{f['unsmoothed_posture_error_deg']:.1f}); (c) eps correlation {f['error_curve_correlation']:.2f} "
+              f"(unsmoothed {f['unsmoothed_error_curve_correlation']:.2f}); (d) nearest chosen "
               f"{100 * f['chosen_is_nearest_fraction']:.0f}% (within 1 deg of it {100 * f['chosen_within_1deg_of_nearest_fraction']:.0f}%, "
               f"{f['chosen_minus_nearest_mean_deg']:.2f} deg farther on average); stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
               f"{f['stage4_s']:.1f} s")
     keys = ("mean_abs_error_frames", "moving_mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
             "stage2_start_posture_error_deg", "error_curve_correlation", "chosen_is_nearest_fraction",
+            "unsmoothed_posture_error_deg", "unsmoothed_error_curve_correlation",
             "chosen_within_1deg_of_nearest_fraction", "chosen_minus_nearest_mean_deg",
             "stage3_s")
     figures["overall"] = {k: float(np.mean([v[k] for v in figures.values()])) for k in keys}
     o = figures["overall"]
     print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0; "
           f"{o['moving_mean_abs_error_frames']:.2f} where the reference moves); (b) {o['recovered_posture_error_deg']:.1f} "
-          f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9); (d) "
+          f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}, unsmoothed "
+          f"{o['unsmoothed_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9; unsmoothed "
+          f"{o['unsmoothed_error_curve_correlation']:.2f}); (d) "
           f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%; within 1 deg of the nearest "
           f"{100 * o['chosen_within_1deg_of_nearest_fraction']:.0f}%)")
     if args.json:

@@ -45,6 +45,8 @@ def job_from_settings(settings):
         registration = replace(registration, n_candidates=int(s["n_candidates"]))
     if s["smoothness_per_deg"] is not None:
         registration = replace(registration, smoothness_per_deg=float(s["smoothness_per_deg"]))
+    if s["deviation_smoothing_frames"] is not None:
+        registration = replace(registration, deviation_smoothing_frames=float(s["deviation_smoothing_frames"]))
     return RegistrationJob(
         reference_path=s["reference_path"], output_dir=s["output_dir"],
         masks_path=s["masks_path"] if last_stage >= 2 else None,
@@ -59,7 +61,7 @@ def job_from_settings(settings):
 def settings_keys():
     return ("reference_path", "output_dir", "masks_path", "camera_path", "camera_id", "video_path", "clean_plate_path",
             "truth_dir", "bvh_scale_m_per_unit", "k", "initial_yaw_deg", "last_stage", "max_video_frames",
-            "n_candidates", "smoothness_per_deg", "save_blend")
+            "n_candidates", "smoothness_per_deg", "deviation_smoothing_frames", "save_blend")
 
 
 class BackgroundJob:

@@ -319,7 +319,8 @@ def job_settings(context, last_stage):
             "truth_dir": _path(props.truth_dir) or None, "bvh_scale_m_per_unit": props.bvh_scale_m_per_unit or None,
             "k": props.window_factor_k, "initial_yaw_deg": props.initial_yaw_deg, "last_stage": last_stage,
             "max_video_frames": props.max_video_frames or None, "n_candidates": props.n_candidates,
-            "smoothness_per_deg": props.smoothness_per_deg, "save_blend": props.save_blend}
+            "smoothness_per_deg": props.smoothness_per_deg,
+            "deviation_smoothing_frames": props.deviation_smoothing_frames, "save_blend": props.save_blend}
 
 
 class RunDriver:

@@ -116,6 +116,10 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         name="Smoothness", default=_REG.smoothness_per_deg, min=0.0, soft_max=1.0, precision=3,
         description="Stage 4 penalty per degree of change in posture error between consecutive video frames "
                     "(cost units per degree)")
+    deviation_smoothing_frames: bpy.props.FloatProperty(
+        name="Deviation Smoothing", default=_REG.deviation_smoothing_frames, min=0.0, soft_max=5.0, precision=2,
+        description="Smooth the performer's deviation from the expert over video frames (Gaussian std, in video "
+                    "frames) against per-frame estimation noise; 0 keeps each frame's chosen candidate as it is")
     save_blend: bpy.props.BoolProperty(
         name="Save result.blend", default=True,
         description="Also write result.blend (armatures, bodies, camera) into the output folder")

@@ -232,7 +232,9 @@ def n_candidates(perf_ob, frame):
 def set_candidate(scene, perf_ob, frame, candidate):
     """Show candidate ``candidate`` of the video frame at ``frame``: its keys and its errors are replaced.
 
-    Only the display changes; the run's outputs on disk stay as the refinement chose.
+    The refinement's own choice shows the run's performer posture for the frame (after the deviation
+    smoothing, when the run smoothed), any other candidate its stage-3 posture as it is. Only the display
+    changes; the run's outputs on disk stay as the refinement chose.
     """
     res = LoadedResults(perf_ob["sportreg_results_dir"])
     i = video_frame_index(perf_ob, frame)
@@ -242,7 +244,8 @@ def set_candidate(scene, perf_ob, frame, candidate):
     if not 0 <= candidate < np.isfinite(roots[i, :, 0]).sum():
         raise InputFileError(res.folder / "registration.npz",
                              f"video frame {i} has no candidate {candidate} ({np.isfinite(roots[i, :, 0]).sum()}).")
-    cand = PostureSequence(roots[i, candidate][None], rots[i, candidate][None], res.reference.fps)
+    cand = (res.performer.select([i]) if candidate == res.chosen[i] else
+            PostureSequence(roots[i, candidate][None], rots[i, candidate][None], res.reference.fps))
     err = posture_error_deg(res.skeleton, res.reference.select(res.correspondence[i:i + 1]), cand)
     # Same keys as write_postures: root location in the root's rest frame, local quaternions.
     skel = res.skeleton

@@ -25,3 +25,31 @@ def test_register_runs_stages_3_and_4_consistently():
     again = register(sk, body, ref, case.silhouettes, case.camera, stage2, params)
     np.testing.assert_array_equal(again.chosen, res.chosen)
     np.testing.assert_allclose(again.frame_error_deg, res.frame_error_deg)
+
+
+def test_deviation_smoothing_keeps_a_steady_deviation_and_removes_frame_noise():
+    from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.registration import smooth_deviation
+    from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
+    from sportreg.core.skeleton import PostureSequence, transform_postures, yaw_matrix
+    sk = cmu_like_skeleton()
+    ref = procedural_swing(sk, 40)
+    rng = np.random.default_rng(4)
+    # A steady deviation: the left arm turned 20 deg, the whole body turned 30 deg and moved.
+    local = np.array(ref.local_rotations_wxyz)
+    arm = sk.index("LeftArm")
+    local[:, arm] = quat_multiply(local[:, arm], axis_angle_to_quat(np.array([[0.0, 1.0, 0.0]]), np.radians(20.0)))
+    steady = transform_postures(sk, PostureSequence(ref.root_translation_m, local, ref.fps, 0),
+                                yaw_matrix(np.radians(30.0)), np.array([0.5, 0.2, 0.0]), np.zeros(3))
+    smoothed = smooth_deviation(ref, steady, 1.5)
+    assert posture_error_deg(sk, steady, smoothed).mean_deg.max() < 1e-6
+    assert np.abs(smoothed.root_translation_m - steady.root_translation_m).max() < 0.005  # hips move smoothly
+    # Per-frame noise on every joint: smoothing brings the posture closer to the steady one.
+    noisy_local = np.array(steady.local_rotations_wxyz)
+    axes = rng.normal(size=noisy_local.shape[:2] + (3,))
+    noise = axis_angle_to_quat(axes / np.linalg.norm(axes, axis=-1, keepdims=True), np.radians(4.0))
+    noisy = PostureSequence(steady.root_translation_m, quat_multiply(noisy_local, noise), ref.fps, 0)
+    before = posture_error_deg(sk, steady, noisy).mean_deg.mean()
+    after = posture_error_deg(sk, steady, smooth_deviation(ref, noisy, 1.5)).mean_deg.mean()
+    assert after < 0.6 * before
+    assert smooth_deviation(ref, noisy, 0.0) is noisy
