@@ -9,7 +9,8 @@ At 320x240 a 30 cm bone across the view spans ~36 px, the paper's scale; 160x120
 Baseline in the same run, the *projection floor*: candidates assembled by ``candidates.assemble`` from
 the true joint projections plus Gaussian noise of ``--floor-noise-px`` px per axis, with the true depth
 order of every segment (an oracle for everything but 2D precision). It is what d_B costs when the
-joint projections are off by that much, whatever finds them. Also printed: BP's own 2D error, the
+joint projections are off by that much, whatever finds them (with no prior on the posture). Also at the
+``--floor-sweep-px`` noise levels, for comparison with BP's own 2D error. Also printed: BP's own 2D error, the
 median distance in px between the segment ends of the best candidate and of the truth.
 Paper: mean 7 deg, std 2.6, range 2-15. Targets here: mean <= 5 deg, max <= 12 deg, <= 2 s per frame
 at 160x120.
@@ -48,7 +49,8 @@ def run_size(name, ref, body, limits, size, args):
     camera = protocol_camera(sk, ref.postures, *size)
     ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
     rng = np.random.default_rng(args.seed)
-    best, first, init_err, flipped, seconds, floor, uv_err, per_bone = [], [], [], [], [], [], [], []
+    best, first, init_err, flipped, seconds, uv_err, per_bone = [], [], [], [], [], [], []
+    sweep = {noise: [] for noise in args.sweep_noise_px}
     for i in range(len(ps.frames)):
         truth, initial = ps.truth.select([i]), ps.initial.select([i])
         t0 = time.perf_counter()
@@ -71,9 +73,11 @@ def run_size(name, ref, body, limits, size, args):
         true_uv = np.zeros((len(ends), 2))
         for s in seg:
             true_uv[s] = camera.project(true_tree.x0[s] + true_tree.r0[s] @ ends[s])[0]
-        noisy = true_uv + rng.normal(scale=args.floor_noise_px, size=true_uv.shape)
-        r, x, _ = assemble(true_tree, true_tree.r0, true_tree.x0, camera, depth_signs(true_tree, camera, ends), noisy)
-        floor.append(posture_error_deg(sk, truth, true_tree.posture(r, x)).mean_deg[0])
+        signs = depth_signs(true_tree, camera, ends)
+        for noise in args.sweep_noise_px:
+            noisy = true_uv + rng.normal(scale=noise, size=true_uv.shape)
+            r, x, _ = assemble(true_tree, true_tree.r0, true_tree.x0, camera, signs, noisy)
+            sweep[noise].append(posture_error_deg(sk, truth, true_tree.posture(r, x)).mean_deg[0])
         cand_tree = BodyTree(sk, body, cs.postures[k])
         cand_uv = np.array([camera.project(cand_tree.x0[s] + cand_tree.r0[s] @ ends[s])[0] for s in seg])
         uv_err.append(float(np.median(np.linalg.norm(cand_uv - true_uv[seg], axis=1))))
@@ -83,8 +87,9 @@ def run_size(name, ref, body, limits, size, args):
     bones[scored] = np.nanmean(per_bone[:, scored], axis=0)
     worst = np.argsort(-np.where(scored, bones, -1))[:6]
     f = {"n_images": len(best), "best_candidate": stats(best), "first_candidate": stats(first),
-         "initial_posture": stats(init_err), "projection_floor": stats(floor),
-         "floor_noise_px": args.floor_noise_px, "best_is_flipped_fraction": float(np.mean(flipped)),
+         "initial_posture": stats(init_err), "projection_floor": stats(sweep[args.floor_noise_px]),
+         "floor_noise_px": args.floor_noise_px,
+         "projection_floor_mean_deg_by_noise_px": {f"{n:g}": float(np.mean(v)) for n, v in sweep.items()}, "best_is_flipped_fraction": float(np.mean(flipped)),
          "segment_end_error_px_median": float(np.median(uv_err)), "per_frame_s": float(np.median(seconds)),
          "best_candidate_per_bone_mean_deg": {sk.joint_names[j]: float(bones[j]) for j in np.nonzero(scored)[0]}}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
@@ -95,6 +100,8 @@ def run_size(name, ref, body, limits, size, args):
           f"(median); projection floor at {args.floor_noise_px:g} px noise {f['projection_floor']['mean_deg']:.1f} deg "
           f"(ratio best/floor {f['best_candidate']['mean_deg'] / f['projection_floor']['mean_deg']:.2f}); "
           f"{f['per_frame_s']:.2f} s per frame", flush=True)
+    print("    projection floor by joint-projection noise: " + ", ".join(
+        f"{n:g} px {np.mean(v):.1f} deg" for n, v in sweep.items()), flush=True)
     print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
     return f
 
@@ -106,10 +113,12 @@ def main(argv=None):
     p.add_argument("--sizes", default="160x120,320x240", help="image sizes, comma-separated WxH")
     p.add_argument("--motions", default="golf,baseball")
     p.add_argument("--floor-noise-px", type=float, default=0.5)
+    p.add_argument("--floor-sweep-px", default="0.25,1,2", help="more noise levels for the floor, comma-separated")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/polish.py)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    args.sweep_noise_px = sorted({args.floor_noise_px, *(float(v) for v in args.floor_sweep_px.split(",") if v)})
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
