@@ -31,8 +31,8 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
 * After the iterations, ``polish`` (``core.polish``, our addition) descends from the estimate on the
   same unary energy, node by node, with shrinking steps: the estimate's fit is otherwise limited by
   the particle spacing. Measured (best candidate, 20 + 20 protocol images at 160x120): golf 17.2 ->
-  16.2 deg, baseball 18.0 -> 17.0; stage-2 starts of 3 performer cases x 15 frames 6.27 -> 5.97 deg;
-  +0.45 s per frame. ``polish=None`` turns it off.
+  16.2 deg, baseball 18.0 -> 17.0 (20 iterations); first candidate on stage-2 starts of 3 performer
+  cases x 15 frames 6.27 -> 5.97 deg. ``polish=None`` turns it off.
 Initialisation from the reference posture at C(t') with T_t' (``initial``), so errors do not
 accumulate over time. Deterministic for a seed.
 """
@@ -51,9 +51,12 @@ from .skeleton import PostureSequence, forward_kinematics
 
 @dataclass(frozen=True)
 class BPParams:
-    # 20 x 20 over 40 x 10 (same renders): 16.4 vs 18.4 deg best candidate on 30 golf protocol images.
+    # 20 x 20 over 40 x 10 (same renders): 16.4 vs 18.4 deg best candidate on 30 golf protocol images (no descent).
+    # With the descent (2 sweeps), best candidate on 20 golf + 20 baseball images at 160x120, by iterations:
+    # 20: 16.17 / 16.95 deg; 18: 15.81 / 16.74; 16: 17.06 / 17.39; 14: 15.82 / 16.94 (differences of ~0.5 deg are
+    # seed noise here). 18 is among the best and keeps stage 3 under 2 s per frame.
     n_particles: int = 20
-    n_iterations: int = 20
+    n_iterations: int = 18
     rotation_noise_deg: tuple = (20.0, 2.0)  # (first, last iteration), std of the proposal turn
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
@@ -70,9 +73,10 @@ class BPParams:
     segment_noise_factors: tuple = (1.5, 1.0, 0.1)
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
-    # (4, 2, 1) deg: 16.25 / 17.27 deg, +0.33 s; (8, 4, 2, 1, 0.5) x 3 sweeps: 15.95 / 17.05, +0.85 s (same images).
-    polish: PolishParams | None = field(default_factory=lambda: PolishParams(
-        steps_deg=(8.0, 4.0, 2.0, 1.0), root_steps_m=(0.04, 0.02, 0.01, 0.005)))
+    # Best candidate on 20 golf + 20 baseball protocol images at 160x120, 20 iterations (none: 17.19 / 17.97 deg,
+    # 1.73 s per frame): steps (8, 4, 2, 1) deg, 1 sweep each 16.26 / 16.96 deg, 1.90 s; 2 sweeps 16.17 / 16.95,
+    # 2.04 s; 3 sweeps 15.94 / 17.06, 2.16 s; steps (4, 2, 1) x 2 16.25 / 17.27 (times with another job running).
+    polish: PolishParams | None = field(default_factory=PolishParams)
     seed: int = 0
 
     def __post_init__(self):

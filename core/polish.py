@@ -26,9 +26,10 @@ from .skeleton import forward_kinematics
 
 @dataclass(frozen=True)
 class PolishParams:
-    steps_deg: tuple = (4.0, 2.0, 1.0)  # turn step of each round, degrees
-    root_steps_m: tuple = (0.02, 0.01, 0.005)  # root move step of each round, metres
-    sweeps_per_step: int = 2
+    # Chosen on protocol images (see BPParams.polish).
+    steps_deg: tuple = (8.0, 4.0, 2.0, 1.0)  # turn step of each round, degrees
+    root_steps_m: tuple = (0.04, 0.02, 0.01, 0.005)  # root move step of each round, metres
+    sweeps_per_step: int = 2  # at most: a step's sweeps stop once nothing moves
 
     def __post_init__(self):
         if len(self.steps_deg) != len(self.root_steps_m):
