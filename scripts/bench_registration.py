@@ -109,8 +109,14 @@ def main(argv=None):
             "unsmoothed_posture_error_deg", "unsmoothed_error_curve_correlation",
             "chosen_within_1deg_of_nearest_fraction", "chosen_minus_nearest_mean_deg",
             "stage3_s")
-    figures["overall"] = {k: float(np.mean([v[k] for v in figures.values()])) for k in keys}
+    cases = list(figures.values())
+    figures["overall"] = {k: float(np.mean([v[k] for v in cases])) for k in keys}
     o = figures["overall"]
+    bones = cases[0]["recovered_per_bone_error_deg"]
+    o["recovered_per_bone_error_deg"] = {n: float(np.mean([c["recovered_per_bone_error_deg"][n] for c in cases]))
+                                         for n in bones}
+    print("(b) per bone, mean over the cases (deg): " + ", ".join(
+        f"{n} {e:.1f}" for n, e in sorted(o["recovered_per_bone_error_deg"].items(), key=lambda item: -item[1])))
     print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0; "
           f"{o['moving_mean_abs_error_frames']:.2f} where the reference moves); (b) {o['recovered_posture_error_deg']:.1f} "
           f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}, unsmoothed "
