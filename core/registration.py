@@ -7,10 +7,11 @@ every reference frame t within ``band_half_width`` of stage 2's C(t') (the bande
 
 Then (our addition; ``deviation_smoothing_frames`` = 0 gives the paper's per-frame result) the
 performer's *deviation from the reference*, per joint the local rotation q_ref(C(t'))^-1 q_perf(t')
-(the root's in the world frame, q_perf q_ref^-1) and the root's offset, is smoothed over video frames with a Gaussian of that std, and put back on
-the reference: each frame's BP estimate carries its own noise (independent seeds, a few degrees),
-while how a performer departs from the expert changes over several frames. The chosen candidates
-stay as they were in ``candidates``; ``performer`` and the errors are of the smoothed postures.
+(the root's in the world frame, q_perf q_ref^-1) and the root's offset, is smoothed over the video
+frames given (in their order) with a Gaussian of that std, and put back on the reference: each
+frame's BP estimate carries its own noise (independent seeds, a few degrees), while how a performer
+departs from the expert changes over several frames. The chosen candidates stay as they were in
+``candidates``; ``performer`` and the errors are of the smoothed postures.
 """
 
 import logging
@@ -45,7 +46,9 @@ class RegistrationParams:
     # refinement's mu: over 0, mean |C - C_true| 1.26 -> 1.13 frames on bench_registration's 3 golf cases
     # (0.1-1.0 all give 1.13); the frames it changes are where the reference holds still.
     stage2_pull_deg_per_frame: float = 0.2
-    deviation_smoothing_frames: float = 1.5  # Gaussian std in video frames; 0 keeps each frame's candidate as is
+    # Gaussian std in video frames; 0 keeps each frame's candidate as is. bench_registration: (b) 5.7 -> 5.1 deg,
+    # (c) 0.83 -> 0.92; on the earlier candidates of the same cases std 1.0 / 1.5 / 2.0 gave (c) 0.88 / 0.90 / 0.90.
+    deviation_smoothing_frames: float = 1.5
     k: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
     open_end: bool = False  # the video may end inside the reference motion (as stage 2)
