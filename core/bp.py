@@ -61,9 +61,13 @@ class BPParams:
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
     limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
-    # 0.02 and 10 deg over 0.005 and 25 deg: stage-2 starts of 3 performer cases x 8 frames, best candidate
-    # 6.6 vs 8.0 deg (the starts: 6.5); synthetic protocol (30 golf images, +-20 deg starts) 17.3 vs 16.7.
-    similarity_scale: float = 0.02
+    # Without the descent: 0.02 and 10 deg over 0.005 and 25 deg on stage-2 starts of 3 performer cases x 8
+    # frames, best candidate 6.6 vs 8.0 deg (the starts: 6.5); synthetic protocol (30 golf images) 17.3 vs 16.7.
+    # With it (18 iterations), best candidate on 20 golf + 20 baseball protocol images / first candidate on 45
+    # stage-2 starts of the performer cases: scale 0.02 15.81 / 16.74 / 5.90 deg; 0.01 15.66 / 15.56 / 5.97;
+    # 0.005 16.83 / 16.98 / 6.45; 0.04 18.64 / 17.85 / 6.27; 0.01 with prior 12 deg 15.85 / 16.22 / 5.97;
+    # 0.02 with prior 15 deg 15.36 / 15.79 / 6.08.
+    similarity_scale: float = 0.01
     prior_deg: float = 10.0
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
