@@ -66,8 +66,9 @@ class BPParams:
     # With it (18 iterations), best candidate on 20 golf + 20 baseball protocol images / first candidate on 45
     # stage-2 starts of the performer cases: scale 0.02 15.81 / 16.74 / 5.90 deg; 0.01 15.66 / 15.56 / 5.97;
     # 0.005 16.83 / 16.98 / 6.45; 0.04 18.64 / 17.85 / 6.27; 0.01 with prior 12 deg 15.85 / 16.22 / 5.97;
-    # 0.02 with prior 15 deg 15.36 / 15.79 / 6.08.
-    similarity_scale: float = 0.01
+    # 0.02 with prior 15 deg 15.36 / 15.79 / 6.08. On all 110 golf images 0.01 gave 15.8 deg against 16.0 but
+    # 2.04 s per frame against 1.89 (nodes move more, so the descent sweeps more): 0.02 keeps the 2 s target.
+    similarity_scale: float = 0.02
     prior_deg: float = 10.0
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
