@@ -43,7 +43,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
-from .body_tree import CMU_BP_JOINTS, BodyTree, NodeCoverage, segment_axes, turn_log_prior  # noqa: F401 (re-exported)
+from .body_tree import CMU_BP_JOINTS, BodyTree, NodeCoverage, segment_axes, turn_log_prior
 from .polish import PolishParams, polish
 from .rotations import quat_to_matrix, rotvec_to_quat
 from .silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
