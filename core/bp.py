@@ -28,7 +28,9 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   cannot be lost by resampling noise).
 * Annealing: rotation noise, position noise, sigma and a decrease geometrically from their
   start to their end value over the iterations.
-* After the iterations, ``polish`` (``core.polish``, our addition) descends from the estimate on the
+* After the iterations, ``contour_fit`` (``core.contour_fit``, our addition) fits all nodes at once to
+  the observed outline at sub-pixel precision, kept where it lowers d_S.
+* Then ``polish`` (``core.polish``, our addition) descends from the estimate on the
   same unary energy, node by node, with shrinking steps: the estimate's fit is otherwise limited by
   the particle spacing. Measured (best candidate, 20 + 20 protocol images at 160x120): golf 17.2 ->
   16.2 deg, baseball 18.0 -> 17.0 (20 iterations); first candidate on stage-2 starts of 3 performer
@@ -44,6 +46,7 @@ import numpy as np
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
 from .body_tree import CMU_BP_JOINTS, BodyTree, NodeCoverage, segment_axes, turn_log_prior
+from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
 from .rotations import quat_to_matrix, rotvec_to_quat
 from .silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
@@ -54,9 +57,10 @@ class BPParams:
     # 20 x 20 over 40 x 10 (same renders): 16.4 vs 18.4 deg best candidate on 30 golf protocol images (no descent).
     # With the descent (2 sweeps), best candidate on 20 golf + 20 baseball images at 160x120, by iterations:
     # 20: 16.17 / 16.95 deg; 18: 15.81 / 16.74; 16: 17.06 / 17.39; 14: 15.82 / 16.94 (differences of ~0.5 deg are
-    # seed noise here). 18 is among the best and keeps stage 3 under 2 s per frame.
+    # seed noise here). With the contour fit (30 golf images): 18 iterations 14.6 deg, 2.14 s per frame; 16: 14.3,
+    # 1.88 s; 14: 15.1, 1.71 s. 16 keeps stage 3 under 2 s per frame.
     n_particles: int = 20
-    n_iterations: int = 18
+    n_iterations: int = 16
     rotation_noise_deg: tuple = (20.0, 2.0)  # (first, last iteration), std of the proposal turn
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
@@ -82,6 +86,9 @@ class BPParams:
     # 1.73 s per frame): steps (8, 4, 2, 1) deg, 1 sweep each 16.26 / 16.96 deg, 1.90 s; 2 sweeps 16.17 / 16.95,
     # 2.04 s; 3 sweeps 15.94 / 17.06, 2.16 s; steps (4, 2, 1) x 2 16.25 / 17.27 (times with another job running).
     polish: PolishParams | None = field(default_factory=PolishParams)
+    # Before the descent; on 30 + 30 protocol images (same BP outputs): best candidate 16.90 / 17.14 deg with the
+    # descent alone, 14.60 / 14.96 with the fit first (``core.contour_fit``). None turns it off.
+    contour_fit: ContourFitParams | None = field(default_factory=ContourFitParams)
     seed: int = 0
 
     def __post_init__(self):
@@ -223,12 +230,18 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     # The estimate is the iteration's whose silhouette fitted best (messages can trade fit for consistency).
     estimate = tree.posture(best_r, best_x)
     final = min(history)
-    note = ""
+    steps = []
+    if params.contour_fit is not None and np.all(np.isfinite(history)):
+        fit = contour_fit(tree, estimate, observed, camera, params, limits, params.contour_fit)
+        estimate, final = fit.posture, fit.final_distance
+        steps.append(f"contour fit {fit.status} ({fit.final_distance:.3f})")
     if params.polish is not None and np.all(np.isfinite(history)):
         estimate, _, final = polish(tree, estimate, observed, camera, params, params.polish)
+        steps.append("descent")
+    note = f" (BP {min(history):.3f}; then {', '.join(steps)})" if steps else ""
+    if steps:
         fk = forward_kinematics(skeleton, estimate)
         best_r, best_x = fk.rotation_matrices[0, list(tree.nodes)], fk.joint_xyz_m[0, list(tree.nodes)]
-        note = f" ({min(history):.3f} before the descent)"
     status = ("failed" if not np.all(np.isfinite(history)) else
               "ok" if final < start_distance else "no_improvement")
     return BPResult(status, f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes; d_S "

@@ -55,8 +55,11 @@ def run_size(name, ref, body, limits, size, args):
         truth, initial = ps.truth.select([i]), ps.initial.select([i])
         t0 = time.perf_counter()
         params = BPParams(seed=args.seed + i)
-        bp, tree = run_bp(sk, body, initial, ps.masks[i], camera, replace(params, polish=None) if args.no_polish
-                          else params, limits)
+        if args.no_polish:
+            params = replace(params, polish=None)
+        if args.no_contour_fit:
+            params = replace(params, contour_fit=None)
+        bp, tree = run_bp(sk, body, initial, ps.masks[i], camera, params, limits)
         cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
         seconds.append(time.perf_counter() - t0)
         errs = [posture_error_deg(sk, truth, c) for c in cs.postures]
@@ -116,6 +119,7 @@ def main(argv=None):
     p.add_argument("--floor-sweep-px", default="0.25,1,2", help="more noise levels for the floor, comma-separated")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/polish.py)")
+    p.add_argument("--no-contour-fit", action="store_true", help="BP without the contour fit (core/contour_fit.py)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     args.sweep_noise_px = sorted({args.floor_noise_px, *(float(v) for v in args.floor_sweep_px.split(",") if v)})

@@ -402,9 +402,10 @@ def test_workbench_render_of_the_result_frame(registered, ui_run, tmp_path):
     plate = cv2.resize(video[1], (640, 480), interpolation=cv2.INTER_LINEAR).astype(float)
     alpha = bgra[..., 3:4] / 255.0
     composite = (bgra[..., :3] * alpha + plate * (1 - alpha)).astype(np.uint8)
-    # Both bodies are in view: the reference's blue and the performer's error colours (green-yellow-red).
+    # Both bodies are drawn: the performer's error colours (green-yellow-red) over the reference's blue, which shows
+    # where the two differ (at the address they nearly coincide; beside each other below, both show whole).
     body, blue, warm = _colours(bgra)
-    assert blue.sum() > 200 and warm.sum() > 200, (blue.sum(), warm.sum())
+    assert blue.sum() > 0 and warm.sum() > 200, (blue.sum(), warm.sum())
     # The bodies lie over the performer's silhouette in the video (the case's mask, scaled).
     mask = cv2.resize(read_masks(CASE / "truth.npz")[1].astype(np.uint8), (640, 480), interpolation=cv2.INTER_NEAREST)
     assert (body & (mask > 0)).sum() / body.sum() > 0.8
@@ -412,6 +413,7 @@ def test_workbench_render_of_the_result_frame(registered, ui_run, tmp_path):
     scene.sportreg.comparison_offset_m = 0.8
     beside = _render(scene, tmp_path / "result_frame_beside.png")
     _, blue2, warm2 = _colours(beside)
+    assert blue2.sum() > 200 and warm2.sum() > 200, (blue2.sum(), warm2.sum())
     cols = np.nonzero(blue2.any(axis=0))[0], np.nonzero(warm2.any(axis=0))[0]
     assert abs(np.median(cols[0]) - np.median(cols[1])) > 60  # px at 640 wide
     REPORT_PNG.parent.mkdir(parents=True, exist_ok=True)

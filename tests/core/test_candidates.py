@@ -132,7 +132,7 @@ def test_bp_distance_history_is_that_of_a_full_render(frame):
     # BP keeps each node's pixels and composes masks from them: the d_S it reports for its best iteration must
     # be that of rendering the whole body at that estimate from scratch.
     sk, body, cam, obs, init, params, res, tree = frame
-    plain, tree = run_bp(sk, body, init, obs, cam, replace(params, polish=None))  # the estimate of the best iteration
+    plain, tree = run_bp(sk, body, init, obs, cam, replace(params, polish=None, contour_fit=None))  # best iteration's
     for r in (plain, res):
         verts, tris = tree.combined_mesh(range(len(tree.nodes)), r.estimate_rotations, r.estimate_positions)
         assert silhouette_distance(rasterize_mask(verts, tris, cam), obs) == pytest.approx(r.final_distance, abs=1e-12)

@@ -1,27 +1,19 @@
 import numpy as np
 import pytest
 
-from sportreg.core.body_model import mannequin
 from sportreg.core.bp import BPParams, BodyTree
-from sportreg.core.camera import look_at_camera
 from sportreg.core.errors import ParameterError
 from sportreg.core.polish import PolishParams, polish
 from sportreg.core.posture_error import posture_error_deg
 from sportreg.core.raster import rasterize_mask
 from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
 from sportreg.core.silhouette import silhouette_distance
 from sportreg.core.skeleton import PostureSequence, forward_kinematics
 
 
 @pytest.fixture(scope="module")
-def scene():
-    sk = cmu_like_skeleton()
-    body = mannequin(sk)
-    truth = procedural_swing(sk, 40).select([25])
-    cam = look_at_camera([0.5, -4.0, 1.2], [0, 0, 0.9], fov_x_deg=40, width_px=160, height_px=120)
-    obs = rasterize_mask(body.posed_vertices(forward_kinematics(sk, truth), 0), body.triangles, cam)
-    return sk, body, truth, cam, obs
+def scene(swing_frame):
+    return swing_frame
 
 
 def turned(sk, posture, joint, axis, angle_deg):
@@ -72,10 +64,11 @@ def test_run_bp_ends_with_the_descent(scene):
     from sportreg.core.synthetic_protocol import perturb_postures
     sk, body, truth, cam, obs = scene
     init = perturb_postures(sk, truth, 10.0, np.random.default_rng(3))
-    plain, _ = run_bp(sk, body, init, obs, cam, BPParams(n_particles=8, n_iterations=3, seed=2, polish=None))
+    plain, _ = run_bp(sk, body, init, obs, cam, BPParams(n_particles=8, n_iterations=3, seed=2, polish=None,
+                                                       contour_fit=None))
     fitted, _ = run_bp(sk, body, init, obs, cam, BPParams(n_particles=8, n_iterations=3, seed=2))
     assert plain.history == fitted.history  # the same BP before the descent
     assert plain.final_distance == pytest.approx(min(plain.history))
     assert fitted.final_distance == pytest.approx(distance(sk, body, fitted.estimate, cam, obs))
     assert fitted.final_distance < min(fitted.history)
-    assert "before the descent" in fitted.message
+    assert "descent" in fitted.message and "contour fit" in fitted.message

@@ -1,0 +1,117 @@
+import numpy as np
+import pytest
+
+from sportreg.core.bp import BPParams, BodyTree, run_bp
+from sportreg.core.contour_fit import ContourFitParams, _Fitter, contour_fit, mask_outline
+from sportreg.core.errors import ParameterError
+from sportreg.core.joint_limits import cmu_default_limits
+from sportreg.core.raster import rasterize_mask
+from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
+from sportreg.core.silhouette import silhouette_distance
+from sportreg.core.skeleton import PostureSequence, forward_kinematics
+
+
+@pytest.fixture(scope="module")
+def scene(swing_frame):
+    return (*swing_frame, cmu_default_limits(swing_frame[0]))
+
+
+def moved(sk, posture, joint=None, angle_deg=0.0, shift_m=(0.0, 0.0, 0.0)):
+    local = np.array(posture.local_rotations_wxyz)
+    if joint is not None:
+        j = sk.index(joint)
+        local[0, j] = quat_multiply(local[0, j], axis_angle_to_quat(np.array([1.0, 0.0, 0.0]), np.radians(angle_deg)))
+    return PostureSequence(posture.root_translation_m + np.asarray(shift_m), local, posture.fps, 0)
+
+
+def distance(sk, body, posture, cam, obs):
+    return silhouette_distance(rasterize_mask(body.posed_vertices(forward_kinematics(sk, posture), 0),
+                                             body.triangles, cam), obs)
+
+
+def test_outline_midpoints_and_outward_normals():
+    mask = np.zeros((6, 8), dtype=bool)
+    mask[2:4, 4:7] = True  # rows 2-3, columns 4-6
+    pts, normals = mask_outline(mask)
+    assert len(pts) == 2 * (3 + 2)
+    got = {(float(c), float(r)): tuple(n) for (c, r), n in zip(pts, normals)}
+    assert got[(5.5, 2.0)] == (0.0, -1.0)  # top edge, between rows 1 and 2 at column 5's centre
+    assert got[(5.5, 4.0)] == (0.0, 1.0)
+    assert got[(4.0, 2.5)] == (-1.0, 0.0)
+    assert got[(7.0, 3.5)] == (1.0, 0.0)
+    # The image border counts as outside.
+    full = np.ones((2, 2), dtype=bool)
+    assert len(mask_outline(full)[0]) == 8
+
+
+def test_point_jacobian_matches_finite_differences(scene):
+    sk, body, truth, cam, obs, _ = scene
+    tree = BodyTree(sk, body, truth)
+    fitter = _Fitter(tree, obs, cam, ContourFitParams())
+    r, x = np.array(tree.r0), np.array(tree.x0)
+    nodes = np.concatenate([np.full(len(tree.meshes[k][0]), k) for k in range(len(tree.nodes))])
+    points = np.concatenate([tree.world_vertices(k, r[k], x[k]) for k in range(len(tree.nodes))])
+    jac = fitter.point_jacobian(points, nodes, x)
+    rng = np.random.default_rng(0)
+    delta = rng.normal(scale=1e-5, size=jac.shape[2])
+    new_r, new_x = fitter.apply(r, x, delta)
+    moved_pts = np.concatenate([tree.world_vertices(k, new_r[k], new_x[k]) for k in range(len(tree.nodes))])
+    predicted = points + jac @ delta
+    change = np.abs(moved_pts - points).max()
+    assert change > 1e-6
+    assert np.abs(moved_pts - predicted).max() < 1e-3 * change
+
+
+def joint_px_error(sk, cam, posture, truth):
+    uv = cam.project(forward_kinematics(sk, posture).joint_xyz_m[0])[0]
+    uv0 = cam.project(forward_kinematics(sk, truth).joint_xyz_m[0])[0]
+    return np.linalg.norm(uv - uv0, axis=1)
+
+
+def test_fit_brings_the_joints_back_to_sub_pixel(scene):
+    sk, body, truth, cam, obs, limits = scene
+    start = moved(sk, truth, "LeftArm", 12.0, (0.03, 0.0, 0.02))
+    tree = BodyTree(sk, body, truth)  # the prior's centre is the truth here
+    res = contour_fit(tree, start, obs, cam, BPParams(), limits)
+    assert res.status == "ok"
+    assert res.start_distance == pytest.approx(distance(sk, body, start, cam, obs))
+    assert res.final_distance == pytest.approx(distance(sk, body, res.posture, cam, obs))
+    assert res.final_distance < 0.2 * res.start_distance
+    # The joints' projections: ~2 px off at the start, sub-pixel after (depth is what a silhouette cannot see).
+    assert np.median(joint_px_error(sk, cam, start, truth)) > 1.5
+    assert np.median(joint_px_error(sk, cam, res.posture, truth)) < 0.3
+    again = contour_fit(tree, start, obs, cam, BPParams(), limits)
+    np.testing.assert_array_equal(again.posture.local_rotations_wxyz, res.posture.local_rotations_wxyz)
+    # No joint is left outside limits the start kept.
+    v_start = limits.violation_deg(start.local_rotations_wxyz)[0]
+    assert np.all(limits.violation_deg(res.posture.local_rotations_wxyz)[0] <= v_start + 1e-3)
+
+
+def test_a_fitting_posture_is_kept(scene):
+    sk, body, truth, cam, obs, limits = scene
+    res = contour_fit(BodyTree(sk, body, truth), truth, obs, cam, BPParams(), limits)
+    assert res.start_distance == pytest.approx(0.0, abs=1e-12)
+    assert res.status == "not_better" and res.posture is truth
+
+
+def test_bad_parameters_are_named():
+    with pytest.raises(ParameterError, match="accept_on"):
+        ContourFitParams(accept_on="pixels")
+    with pytest.raises(ParameterError, match="n_iterations"):
+        ContourFitParams(n_iterations=0)
+    with pytest.raises(ParameterError, match="depth_stay_deg"):
+        ContourFitParams(depth_stay_deg=-1.0)
+
+
+def test_run_bp_fits_contours_before_the_descent(scene):
+    from sportreg.core.synthetic_protocol import perturb_postures
+    sk, body, truth, cam, obs, _ = scene
+    init = perturb_postures(sk, truth, 10.0, np.random.default_rng(3))
+    base = BPParams(n_particles=8, n_iterations=3, seed=2, polish=None)
+    plain, _ = run_bp(sk, body, init, obs, cam, BPParams(n_particles=8, n_iterations=3, seed=2, polish=None,
+                                                       contour_fit=None))
+    fitted, _ = run_bp(sk, body, init, obs, cam, base)
+    assert plain.history == fitted.history  # the same BP before the fit
+    assert fitted.final_distance == pytest.approx(distance(sk, body, fitted.estimate, cam, obs))
+    assert fitted.final_distance < min(fitted.history)
+    assert "contour fit ok" in fitted.message
