@@ -12,6 +12,8 @@ order of every segment (an oracle for everything but 2D precision). It is what d
 joint projections are off by that much, whatever finds them (with no prior on the posture). Also at the
 ``--floor-sweep-px`` noise levels, for comparison with BP's own 2D error. Also printed: BP's own 2D error, the
 median distance in px between the segment ends of the best candidate and of the truth.
+With ``--energy-floor-scales``, the *energy floor*: stage 3's steps after BP (contour fit, descent) started at
+the truth itself, at each similarity scale: how far from the truth the minimum of stage 3's energy lies.
 Paper: mean 7 deg, std 2.6, range 2-15. Targets here: mean <= 5 deg, max <= 12 deg, <= 2 s per frame
 at 160x120.
 """
@@ -42,6 +44,8 @@ def stats(values):
 
 def run_size(name, ref, body, limits, size, args):
     from sportreg.core.bp import BPParams, BodyTree, run_bp
+    from sportreg.core.contour_fit import contour_fit
+    from sportreg.core.polish import polish
     from sportreg.core.candidates import assemble, depth_signs, make_candidates, segment_ends
     from sportreg.core.posture_error import posture_error_deg
     from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
@@ -51,6 +55,7 @@ def run_size(name, ref, body, limits, size, args):
     rng = np.random.default_rng(args.seed)
     best, first, init_err, flipped, seconds, uv_err, per_bone = [], [], [], [], [], [], []
     sweep = {noise: [] for noise in args.sweep_noise_px}
+    floor = {scale: [] for scale in args.energy_floor_scales}
     for i in range(len(ps.frames)):
         truth, initial = ps.truth.select([i]), ps.initial.select([i])
         t0 = time.perf_counter()
@@ -84,6 +89,14 @@ def run_size(name, ref, body, limits, size, args):
         cand_tree = BodyTree(sk, body, cs.postures[k])
         cand_uv = np.array([camera.project(cand_tree.x0[s] + cand_tree.r0[s] @ ends[s])[0] for s in seg])
         uv_err.append(float(np.median(np.linalg.norm(cand_uv - true_uv[seg], axis=1))))
+        # The energy floor: stage 3's steps after BP (the contour fit, the descent) started at the truth, with the
+        # prior centred on the initial posture: how far the energy's own minimum lies from the truth.
+        for scale in args.energy_floor_scales:
+            fp = replace(params, similarity_scale=scale)
+            tree0 = BodyTree(sk, body, initial)
+            est = contour_fit(tree0, truth, ps.masks[i], camera, fp, limits, fp.contour_fit).posture
+            est = polish(tree0, est, ps.masks[i], camera, fp, fp.polish)[0]
+            floor[scale].append(posture_error_deg(sk, truth, est).mean_deg[0])
     per_bone = np.array(per_bone)
     scored = ~np.isnan(per_bone).all(axis=0)
     bones = np.full(per_bone.shape[1], np.nan)
@@ -93,6 +106,7 @@ def run_size(name, ref, body, limits, size, args):
          "initial_posture": stats(init_err), "projection_floor": stats(sweep[args.floor_noise_px]),
          "floor_noise_px": args.floor_noise_px,
          "projection_floor_mean_deg_by_noise_px": {f"{n:g}": float(np.mean(v)) for n, v in sweep.items()}, "best_is_flipped_fraction": float(np.mean(flipped)),
+         "energy_floor_mean_deg_by_similarity_scale": {f"{k:g}": float(np.mean(v)) for k, v in floor.items()},
          "segment_end_error_px_median": float(np.median(uv_err)), "per_frame_s": float(np.median(seconds)),
          "best_candidate_per_bone_mean_deg": {sk.joint_names[j]: float(bones[j]) for j in np.nonzero(scored)[0]}}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
@@ -105,6 +119,9 @@ def run_size(name, ref, body, limits, size, args):
           f"{f['per_frame_s']:.2f} s per frame", flush=True)
     print("    projection floor by joint-projection noise: " + ", ".join(
         f"{n:g} px {np.mean(v):.1f} deg" for n, v in sweep.items()), flush=True)
+    if floor:
+        print("    energy floor (contour fit and descent started at the truth): " + ", ".join(
+            f"scale {k:g} {np.mean(v):.1f} deg" for k, v in floor.items()), flush=True)
     print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
     return f
 
@@ -120,8 +137,12 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/polish.py)")
     p.add_argument("--no-contour-fit", action="store_true", help="BP without the contour fit (core/contour_fit.py)")
+    p.add_argument("--energy-floor-scales", default="",
+                   help="similarity scales for the energy floor (stage 3's steps after BP started at the truth), "
+                        "comma-separated, e.g. 0.02,0.005; none by default (each costs ~0.6 s per image)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    args.energy_floor_scales = [float(v) for v in args.energy_floor_scales.split(",") if v]
     args.sweep_noise_px = sorted({args.floor_noise_px, *(float(v) for v in args.floor_sweep_px.split(",") if v)})
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
