@@ -20,6 +20,7 @@ import os
 import signal
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -185,9 +186,13 @@ def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progre
             try:
                 for fut in as_completed(futures):
                     finished(futures[fut], fut.result())
-            except BaseException:
+            except BaseException as exc:
                 for fut in futures:
                     fut.cancel()
+                if isinstance(exc, BrokenProcessPool):
+                    # Ctrl-C reaches the workers too; when one ends first, the pool breaks before this process
+                    # has run its own SIGINT handler. A short wait lets a pending interrupt surface as one.
+                    time.sleep(0.5)
                 raise
     finally:
         cv2.setNumThreads(cv_threads)

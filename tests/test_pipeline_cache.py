@@ -109,7 +109,7 @@ def test_ctrl_c_in_stage_3_workers_reports_and_exits_130(tmp_path):
             os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends to the job's processes
             break
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and "run the same command again to resume" in err
+    assert proc.returncode == 130 and "run the same command again to resume" in err, err[-3000:]
     assert "Traceback" not in err
     saved = json.loads((out / "report.json").read_text())
     assert saved["status"] == "interrupted" and "stage 3" in saved["failed_stage"]
