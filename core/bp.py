@@ -58,9 +58,10 @@ class BPParams:
     # With the descent (2 sweeps), best candidate on 20 golf + 20 baseball images at 160x120, by iterations:
     # 20: 16.17 / 16.95 deg; 18: 15.81 / 16.74; 16: 17.06 / 17.39; 14: 15.82 / 16.94 (differences of ~0.5 deg are
     # seed noise here). With the contour fit (30 golf images): 18 iterations 14.6 deg, 2.14 s per frame; 16: 14.3,
-    # 1.88 s; 14: 15.1, 1.71 s. 16 keeps stage 3 under 2 s per frame.
+    # 1.88 s; 14: 15.1, 1.71 s. On all 220 images 16 iterations took 1.93 / 2.01 s in one run and 2.15 / 2.02 in
+    # another (the machine's speed varies by ~10%): 14 keeps stage 3 under 2 s per frame with a margin.
     n_particles: int = 20
-    n_iterations: int = 16
+    n_iterations: int = 14
     rotation_noise_deg: tuple = (20.0, 2.0)  # (first, last iteration), std of the proposal turn
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance

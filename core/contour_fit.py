@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .body_tree import NodeCoverage, segment_axes
+from .body_tree import NodeCoverage, segment_axes, turn_log_prior
 from .errors import ParameterError
 from .rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec, rotvec_to_quat
 from .silhouette import silhouette_distance
@@ -44,7 +44,7 @@ from .skeleton import PostureSequence, forward_kinematics
 
 @dataclass(frozen=True)
 class ContourFitParams:
-    n_iterations: int = 15
+    n_iterations: int = 10  # 15: 14.3 deg, 1.88 s per frame; 10: 14.4, 1.84 (30 golf protocol images, BP 16 iterations)
     data_weight: float = 50.0  # w: how many independent pixels the outline's mean residual is worth
     sigma_px: float = 1.0  # residual scale of one outline point
     outline_px: float = 1.0  # a contour point farther than this from the rendered outline is hidden
@@ -318,14 +318,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         mask = (last[2] if last is not None and last[0] is r and last[1] is x else
                 NodeCoverage(tree, camera).mask(range(len(tree.nodes)), r, x))
         d = silhouette_distance(mask, observed, bp_params.distance)
-        prior = 0.0
-        for k in range(len(tree.nodes)):
-            parent_r = r[tree.parents[k]] if tree.parents[k] >= 0 else np.eye(3)
-            parent_r0 = tree.r0[tree.parents[k]] if tree.parents[k] >= 0 else np.eye(3)
-            rel = parent_r.T @ r[k]
-            rel0 = parent_r0.T @ tree.r0[k]
-            turn = np.arccos(np.clip((np.trace(rel0.T @ rel) - 1) / 2, -1, 1))
-            prior += 0.5 * (turn / prior_rad) ** 2
+        prior = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad)[0]) for k in range(len(tree.nodes)))
         return d / bp_params.similarity_scale + prior, d
 
     v_in = limits.violation_deg(posture.local_rotations_wxyz)[0]
