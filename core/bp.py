@@ -27,7 +27,8 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
 * The current estimate stays among the particles of the next proposal (so d_S of the estimate
   cannot be lost by resampling noise).
 * Annealing: rotation noise, position noise, sigma and a decrease geometrically from their
-  start to their end value over the iterations.
+  start to their end value over the iterations; so does the similarity scale (our addition,
+  ``similarity_scale`` -> ``similarity_scale_end``): loose while the particles search, sharp at the end.
 * After the iterations, ``contour_fit`` (``core.contour_fit``, our addition) fits all nodes at once to
   the observed outline at sub-pixel precision, kept where it lowers d_S.
 * Then ``polish`` (``core.polish``, our addition) descends from the estimate on the
@@ -74,6 +75,13 @@ class BPParams:
     # 0.02 with prior 15 deg 15.36 / 15.79 / 6.08. On all 110 golf images 0.01 gave 15.8 deg against 16.0 but
     # 2.04 s per frame against 1.89 (nodes move more, so the descent sweeps more): 0.02 keeps the 2 s target.
     similarity_scale: float = 0.02
+    # BP's scale goes geometrically from ``similarity_scale`` to this over the iterations (None: constant). At 0.005
+    # the energy's minimum lies 3.3-3.7 deg from the truth, at 0.02 6.7-7.7 (bench_candidates --energy-floor-scales).
+    # Annealed to 0.005, on the 220 protocol images: best candidate 14.1 / 14.2 deg against 14.6 / 14.3, 1.79 s per
+    # frame; but end to end (bench_registration) (a) 1.04 -> 1.09 frames, (c) 0.93 -> 0.91, (d) 89% -> 81%: the
+    # performer cases' candidates lose the prior's pull. Off by default. The contour fit and the descent score
+    # with ``similarity_scale``.
+    similarity_scale_end: float | None = None
     prior_deg: float = 10.0
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
@@ -97,9 +105,13 @@ class BPParams:
             raise ParameterError("`n_particles` must be >= 2 and `n_iterations` >= 1.")
         if not self.similarity_scale > 0:
             raise ParameterError(f"`similarity_scale` must be positive, got {self.similarity_scale}.")
+        if self.similarity_scale_end is not None and not self.similarity_scale_end > 0:
+            raise ParameterError(f"`similarity_scale_end` must be positive or None, got {self.similarity_scale_end}.")
 
     def schedule(self, name, it):
-        start, end = getattr(self, name)
+        return self.schedule_between(*getattr(self, name), it)
+
+    def schedule_between(self, start, end, it):
         u = it / max(self.n_iterations - 1, 1)
         return float(start * (end / start) ** u) if start > 0 and end > 0 else float(start + (end - start) * u)
 
@@ -167,6 +179,8 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
         turn = np.radians(params.schedule("rotation_noise_deg", it))
         sigma = params.schedule("sigma_m", it)
         a = params.schedule("limit_penalty", it)
+        scale = (params.similarity_scale if params.similarity_scale_end is None else
+                 params.schedule_between(params.similarity_scale, params.similarity_scale_end, it))
         for k in order:
             # Proposal.
             pick = rng.choice(n_p, size=n_p, p=w[k])
@@ -194,7 +208,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             if len(sub_t):
                 base = coverage.mask([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
                 d, sub_pixels = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x, return_pixels=True)
-                log_phi = -(d - d.min()) / params.similarity_scale
+                log_phi = -(d - d.min()) / scale
             else:
                 log_phi = np.zeros(n_p)
                 sub_pixels = (np.empty(0, np.int64),) * 3

@@ -5,7 +5,8 @@ import itertools
 import numpy as np
 import pytest
 
-from core.bp import sum_product_update, tree_sum_product
+from core.bp import BPParams, sum_product_update, tree_sum_product
+from core.errors import ParameterError
 
 
 def brute_force_marginals(parents, log_unary, pairwise):
@@ -61,3 +62,12 @@ def test_update_excludes_the_receivers_own_message():
     joint /= joint.sum()
     np.testing.assert_allclose(b[0], joint.sum(axis=1), rtol=1e-12)
     np.testing.assert_allclose(b[1], joint.sum(axis=0), rtol=1e-12)
+
+
+def test_similarity_scale_anneals_from_start_to_end():
+    p = BPParams(n_iterations=5, similarity_scale=0.02, similarity_scale_end=0.005)
+    values = [p.schedule_between(p.similarity_scale, p.similarity_scale_end, it) for it in range(5)]
+    assert values[0] == pytest.approx(0.02) and values[-1] == pytest.approx(0.005)
+    assert np.all(np.diff(values) < 0) and values[2] == pytest.approx(0.01)  # geometric: the middle is the mean
+    with pytest.raises(ParameterError, match="similarity_scale_end"):
+        BPParams(similarity_scale_end=0.0)
