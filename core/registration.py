@@ -141,6 +141,18 @@ def _stage3_frame(skeleton, body, start, mask, camera, params, limits, i):
     return make_candidates(tree, bp, mask, camera, limits, params.n_candidates)
 
 
+def _worker_interrupted(pool, wait_s=1.0):
+    """Whether a worker of ``pool`` ended on Ctrl-C (``_worker_init``'s exit status 130)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        codes = [p.exitcode for p in list((getattr(pool, "_processes", None) or {}).values())]
+        if 130 in codes:
+            return True
+        if time.monotonic() > deadline or not codes:
+            return False
+        time.sleep(0.05)
+
+
 def _worker_init():
     # Ctrl-C reaches the whole process group: the main process reports it, a worker just ends.
     signal.signal(signal.SIGINT, lambda *_: os._exit(130))
@@ -189,10 +201,10 @@ def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progre
             except BaseException as exc:
                 for fut in futures:
                     fut.cancel()
-                if isinstance(exc, BrokenProcessPool):
-                    # Ctrl-C reaches the workers too; when one ends first, the pool breaks before this process
-                    # has run its own SIGINT handler. A short wait lets a pending interrupt surface as one.
-                    time.sleep(0.5)
+                if isinstance(exc, BrokenProcessPool) and _worker_interrupted(pool):
+                    # Ctrl-C reaches the workers too: one that ends first breaks the pool, and this process may
+                    # see that before (or instead of) its own KeyboardInterrupt (seen on clean-clone CI runs).
+                    raise KeyboardInterrupt from exc
                 raise
     finally:
         cv2.setNumThreads(cv_threads)

@@ -1,8 +1,10 @@
 """Stage 3 in worker processes and from a frame store gives exactly the serial, uncached result."""
 
 import dataclasses
+import os
 
 import numpy as np
+import pytest
 
 from sportreg.core.alignment import AlignmentParams, align_time
 from sportreg.core.body_model import mannequin
@@ -89,3 +91,24 @@ def test_cache_entries_come_back_exactly_and_damaged_ones_are_recomputed(tmp_pat
     for damaged in (data[:len(data) // 2], b"", b"PK\x03\x04 not a zip"):
         store._path(0).write_bytes(damaged)
         assert store.load(0) is None and not store.has(1)
+
+
+def _exit_as_on_ctrl_c():
+    os._exit(130)
+
+
+def test_a_worker_ended_by_ctrl_c_is_told_from_a_crash():
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+    from sportreg.core.registration import _worker_interrupted
+    for code_fn, expected in ((_exit_as_on_ctrl_c, True), (_crash, False)):
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+            fut = pool.submit(code_fn)
+            with pytest.raises(BrokenProcessPool):
+                fut.result()
+            assert _worker_interrupted(pool, wait_s=2.0) is expected
+
+
+def _crash():
+    os._exit(1)
