@@ -37,6 +37,7 @@ from scipy.spatial import cKDTree
 
 from .body_tree import NodeCoverage, segment_axes, turn_log_prior
 from .errors import ParameterError
+from .raster import project_points
 from .rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec, rotvec_to_quat
 from .silhouette import silhouette_distance
 from .skeleton import PostureSequence, forward_kinematics
@@ -156,10 +157,6 @@ class _Fitter:
             self.member[k, [k] + tree.descendants[k]] = True
         self.rel0 = np.array([(tree.r0[p].T if p >= 0 else np.eye(3)) @ tree.r0[k] for k, p in enumerate(tree.parents)])
         self.last_mask = None  # (est_r, est_x, mask) of the last contour_points call
-        n = len(tree.nodes)
-        self.ancestry = []
-        for k in range(n):
-            self.ancestry.append([k] + (self.ancestry[tree.parents[k]] if tree.parents[k] >= 0 else []))
 
     def hold_depth(self, est_r, est_x, stay_deg):
         """Hold each segment's depth tilt and twist near their values at (est_r, est_x)."""
@@ -178,7 +175,7 @@ class _Fitter:
             if not len(edges):
                 continue
             v = tree.world_vertices(k, est_r[k], est_x[k])
-            uv, _ = _project_with_jacobian(v, cam)
+            uv = project_points(v, cam)[0]
             t = tree.meshes[k][1]
             a, b, c = uv[t[:, 0]], uv[t[:, 1]], uv[t[:, 2]]
             area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
@@ -190,7 +187,7 @@ class _Fitter:
         if not pts:
             return np.zeros((0, 3)), np.zeros(0, int), np.zeros((0, 2))
         pts, nodes = np.concatenate(pts), np.concatenate(nodes)
-        uv, _ = _project_with_jacobian(pts, cam)
+        uv = project_points(pts, cam)[0]
         mask = NodeCoverage(tree, cam).mask(range(len(tree.nodes)), est_r, est_x)
         self.last_mask = (est_r, est_x, mask)
         outline, _ = mask_outline(mask)
@@ -259,7 +256,7 @@ class _Fitter:
                     axes = self.stay_axes[k]
                     sr.append(axes @ turn / self.stay_rad)
                     j = np.zeros((2, n_par))
-                    for a in self.ancestry[k]:  # the node's world turn is the sum of its ancestors' (first order)
+                    for a in np.nonzero(self.member[:, k])[0]:  # its world turn: the sum of its ancestors' (first order)
                         j[:, 3 + 3 * a:6 + 3 * a] = axes / self.stay_rad
                     sj.append(j)
                 rows.append(np.concatenate(sr))

@@ -90,12 +90,11 @@ def run_size(name, ref, body, limits, size, args):
         cand_uv = np.array([camera.project(cand_tree.x0[s] + cand_tree.r0[s] @ ends[s])[0] for s in seg])
         uv_err.append(float(np.median(np.linalg.norm(cand_uv - true_uv[seg], axis=1))))
         # The energy floor: stage 3's steps after BP (the contour fit, the descent) started at the truth, with the
-        # prior centred on the initial posture: how far the energy's own minimum lies from the truth.
+        # prior centred on the initial posture (BP's tree): how far the energy's own minimum lies from the truth.
         for scale in args.energy_floor_scales:
             fp = replace(params, similarity_scale=scale)
-            tree0 = BodyTree(sk, body, initial)
-            est = contour_fit(tree0, truth, ps.masks[i], camera, fp, limits, fp.contour_fit).posture
-            est = polish(tree0, est, ps.masks[i], camera, fp, fp.polish)[0]
+            est = contour_fit(tree, truth, ps.masks[i], camera, fp, limits, fp.contour_fit).posture
+            est = polish(tree, est, ps.masks[i], camera, fp, fp.polish)[0]
             floor[scale].append(posture_error_deg(sk, truth, est).mean_deg[0])
     per_bone = np.array(per_bone)
     scored = ~np.isnan(per_bone).all(axis=0)
