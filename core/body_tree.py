@@ -127,16 +127,27 @@ def segment_axes(tree, k, est_r, est_x, camera_centre):
     return np.stack([ray, across / n, seg])
 
 
-def turn_log_prior(tree, k, est_r, new_r, prior_rad):
-    """(P,) log of the Gaussian prior on node k's rotations ``new_r`` (P, 3, 3): their turn relative to the
-    parent's estimate, away from the initial posture's."""
+PRIOR_SHAPES = ("gaussian", "cauchy")
+
+
+def prior_log_density(turn_rad, prior_rad, shape="gaussian"):
+    """Log prior (up to a constant) of turns of ``turn_rad`` from the initial posture: "gaussian"
+    -u^2 / 2, "cauchy" -log(1 + u^2 / 2), u = turn / prior. The two agree for small turns; the Cauchy one
+    lets strong silhouette evidence move a part far (a 50 deg turn at prior 10 deg costs 2.6, not 12.5)."""
+    u2 = (np.asarray(turn_rad) / prior_rad) ** 2
+    return -np.log1p(0.5 * u2) if shape == "cauchy" else -0.5 * u2
+
+
+def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape="gaussian"):
+    """(P,) log of the prior (``prior_log_density``) on node k's rotations ``new_r`` (P, 3, 3): their turn
+    relative to the parent's estimate, away from the initial posture's."""
     p = tree.parents[k]
     parent_r = est_r[p] if p >= 0 else np.eye(3)
     parent_r0 = tree.r0[p] if p >= 0 else np.eye(3)
     rel = np.einsum("ji,pjk->pik", parent_r, new_r)
     rel0 = parent_r0.T @ tree.r0[k]
     turn_rad = np.arccos(np.clip((np.einsum("ij,pij->p", rel0, rel) - 1) / 2, -1, 1))
-    return -0.5 * (turn_rad / prior_rad) ** 2
+    return prior_log_density(turn_rad, prior_rad, shape)
 
 
 class NodeCoverage:

@@ -21,9 +21,11 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   parent estimate's prediction x_p + R_p o_c, half from the node's own belief, plus noise of
   ``position_noise_fraction`` sigma (0 by default: with noise, parts fitted the silhouette apart
   from each other and the connected candidates lost that fit). The root: its belief plus noise.
-* A Gaussian prior (``prior_deg``) on each node's turn, relative to its parent, away from
+* A prior (``prior_deg``, ``prior_shape``) on each node's turn, relative to its parent, away from
   the initial posture: our addition; without it unobserved parts (feet seen end-on, twists,
-  depth) drift with the proposal noise.
+  depth) drift with the proposal noise. Cauchy by default: near the start it is the Gaussian of the same
+  width, far from it it costs little, so a part the silhouette clearly shows elsewhere (an arm held out
+  50 deg from the reference's) can go there, where the Gaussian held it back.
 * The current estimate stays among the particles of the next proposal (so d_S of the estimate
   cannot be lost by resampling noise).
 * Annealing: rotation noise, position noise, sigma and a decrease geometrically from their
@@ -46,7 +48,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
-from .body_tree import CMU_BP_JOINTS, BodyTree, NodeCoverage, segment_axes, turn_log_prior
+from .body_tree import CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, segment_axes, turn_log_prior
 from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
 from .rotations import quat_to_matrix, rotvec_to_quat
@@ -83,6 +85,12 @@ class BPParams:
     # with ``similarity_scale``.
     similarity_scale_end: float | None = None
     prior_deg: float = 10.0
+    # body_tree.PRIOR_SHAPES. Cauchy over Gaussian (both 10 deg): best candidate on the 220 protocol images at
+    # 160x120 14.1 / 14.1 deg against 14.6 / 14.3 (30 + 30 images: 13.8 / 14.5 against 14.9 / 15.9; Cauchy at 15 deg
+    # 13.7 / 14.7, at 7 deg 15.1 / 15.9); bench_registration, 9 cases: (b) 5.2 against 5.4 deg, (c) 0.94 against
+    # 0.93, (d) 79% both, (a) 1.07 against 1.04 frames (on the first 3 cases (d) 81% against 89%, on the other 6
+    # 78% against 74%).
+    prior_shape: str = "cauchy"
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
     # axis across the segment and the ray, the segment itself): in-image swing is what the silhouette
@@ -105,6 +113,8 @@ class BPParams:
             raise ParameterError("`n_particles` must be >= 2 and `n_iterations` >= 1.")
         if not self.similarity_scale > 0:
             raise ParameterError(f"`similarity_scale` must be positive, got {self.similarity_scale}.")
+        if self.prior_shape not in PRIOR_SHAPES:
+            raise ParameterError(f"`prior_shape` must be one of {PRIOR_SHAPES}, got {self.prior_shape!r}.")
         if self.similarity_scale_end is not None and not self.similarity_scale_end > 0:
             raise ParameterError(f"`similarity_scale_end` must be positive or None, got {self.similarity_scale_end}.")
 
@@ -223,7 +233,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                     psis[j] = _connection(tree, k, new_r, new_x, j, pos[j], sigma) * f[:, None]
             # A weak prior towards the initial (reference) joint angles: parts the silhouette does not
             # constrain (small feet, twists, depth) otherwise drift with the proposal noise.
-            log_prior = turn_log_prior(tree, k, est_r, new_r, np.radians(params.prior_deg))
+            log_prior = turn_log_prior(tree, k, est_r, new_r, np.radians(params.prior_deg), params.prior_shape)
             w[k] = sum_product_update(k, log_phi + log_prior, psis, w, msg)
             # The other nodes see this node at its best particle: a weighted mean of a cloud spread in
             # depth (the silhouette does not tell depth) would render foreshortened.

@@ -5,7 +5,7 @@ rigidly) at a time: a move that needs several joints at once (the hips shifting 
 is out of their reach, and pixel-sized steps limit their precision. This fit moves all nodes together
 by Levenberg-Marquardt on
 
-    C = w / 2 (mean_a r_a^2 + mean_b r_b^2) / sigma^2 + 1/2 sum_k |turn_k / prior|^2
+    C = w / 2 (mean_a r_a^2 + mean_b r_b^2) / sigma^2 - sum_k log prior(turn_k)
         + 1/2 sum_k |depth_k / depth_stay|^2
 
 * the model's occluding contour: midpoints of mesh edges between a front- and a back-facing triangle
@@ -16,7 +16,9 @@ by Levenberg-Marquardt on
 * r_a: each model contour point to its nearest observed outline point, along that point's normal;
   r_b: each observed outline point to its nearest model contour point, along the same normal (observed
   parts the model does not reach pull it). Pairs farther than ``max_pair_px`` are dropped;
-* turn_k: node k's rotation relative to its parent away from the initial posture (BP's prior, ``prior_deg``);
+* turn_k: node k's rotation relative to its parent away from the initial posture (BP's prior, ``prior_deg`` and
+  ``prior_shape``; the Cauchy shape's residual is the turn scaled to the prior's value, its Jacobian scaled
+  alike and held over the step, as in iteratively reweighted least squares);
 * depth_k: each segment's turn in depth and about itself away from the fit's input (``depth_stay_deg``).
 
 The Jacobian is analytic (``_Fitter.point_jacobian``). Correspondences are found again at every
@@ -35,7 +37,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .body_tree import NodeCoverage, segment_axes, turn_log_prior
+from .body_tree import NodeCoverage, prior_log_density, segment_axes, turn_log_prior
 from .errors import ParameterError
 from .raster import project_points
 from .rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec, rotvec_to_quat
@@ -210,7 +212,7 @@ class _Fitter:
                 jac[sel, :, 3 + 3 * k:6 + 3 * k] = -_skew(points[sel] - est_x[k])
         return jac
 
-    def residuals(self, est_r, est_x, prior_rad, with_jacobian):
+    def residuals(self, est_r, est_x, prior_rad, with_jacobian, prior_shape="gaussian"):
         p = self.params
         pts, nodes, uv = self.contour_points(est_r, est_x)
         n_nodes = len(self.tree.nodes)
@@ -241,10 +243,17 @@ class _Fitter:
         tree = self.tree
         parent_r = np.array([est_r[p] if p >= 0 else np.eye(3) for p in tree.parents])
         lin = np.einsum("kji,kjl->kil", self.rel0, np.transpose(parent_r, (0, 2, 1)))  # rel0^T parent^T
-        pr = quat_to_rotvec(matrix_to_quat(lin @ est_r)).ravel() / prior_rad
+        pr = quat_to_rotvec(matrix_to_quat(lin @ est_r)) / prior_rad  # (K, 3)
+        # Each node's residual has the squared norm -2 log prior: u for the Gaussian prior, sqrt(2 log(1 + u^2 / 2))
+        # for the Cauchy one; its Jacobian takes the same factor (held fixed over the step, as in IRLS).
+        u = np.linalg.norm(pr, axis=1)
+        factor = (np.sqrt(-2 * prior_log_density(u, 1.0, prior_shape)) / np.maximum(u, 1e-12)
+                  if prior_shape != "gaussian" else np.ones(n_nodes))
+        factor = np.where(u > 1e-12, factor, 1.0)
+        pr = (pr * factor[:, None]).ravel()
         pj = np.zeros((3 * n_nodes, n_par))
         for k in range(n_nodes):
-            pj[3 * k:3 * k + 3, 3 + 3 * k:6 + 3 * k] = lin[k] / prior_rad
+            pj[3 * k:3 * k + 3, 3 + 3 * k:6 + 3 * k] = factor[k] * lin[k] / prior_rad
         rows.append(pr)
         jac.append(pj)
         if self.stay_axes is not None:
@@ -315,7 +324,8 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         mask = (last[2] if last is not None and last[0] is r and last[1] is x else
                 NodeCoverage(tree, camera).mask(range(len(tree.nodes)), r, x))
         d = silhouette_distance(mask, observed, bp_params.distance)
-        prior = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad)[0]) for k in range(len(tree.nodes)))
+        prior = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, bp_params.prior_shape)[0])
+                     for k in range(len(tree.nodes)))
         return d / bp_params.similarity_scale + prior, d
 
     v_in = limits.violation_deg(posture.local_rotations_wxyz)[0]
@@ -337,7 +347,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
     e_in, d_in = bp_energy(est_r, est_x)
     best = (posture, e_in if params.accept_on == "energy" else d_in, e_in, d_in)
     r_cur, x_cur = est_r, est_x
-    res, jac = fitter.residuals(r_cur, x_cur, prior_rad, True)
+    res, jac = fitter.residuals(r_cur, x_cur, prior_rad, True, bp_params.prior_shape)
     cost = 0.5 * res @ res
     lam = params.damping
     it = -1
@@ -351,7 +361,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         except np.linalg.LinAlgError:
             break
         r_new, x_new = fitter.apply(r_cur, x_cur, delta)
-        res_new, jac_new = fitter.residuals(r_new, x_new, prior_rad, True)
+        res_new, jac_new = fitter.residuals(r_new, x_new, prior_rad, True, bp_params.prior_shape)
         cost_new = 0.5 * res_new @ res_new
         if cost_new < cost:
             r_cur, x_cur, res, jac, cost = r_new, x_new, res_new, jac_new, cost_new

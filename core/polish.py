@@ -3,9 +3,10 @@
 BP's estimate is its best particle per node, so its fit is limited by the particle cloud's
 spacing at the last iteration. The descent lowers the same energy BP's node update scores,
 
-    E(node k at R) = d_S(S, S') / ``similarity_scale`` + 0.5 (turn(R) / ``prior_deg``)^2
+    E(node k at R) = d_S(S, S') / ``similarity_scale`` - log prior(turn(R))
 
-(turn: the node's rotation relative to its parent, away from the initial posture), one node at a
+(turn: the node's rotation relative to its parent, away from the initial posture; the prior of
+``prior_deg`` and ``prior_shape``, ``body_tree.prior_log_density``), one node at a
 time, parents first, the node carrying its subtree rigidly, as in BP. Each try turns the node by
 +-``step_deg`` about the three axes of ``body_tree.segment_axes`` (the viewing ray, across, the segment;
 world axes for nodes without one segment) and, for the root, also moves it by +-``step_m`` along the
@@ -76,7 +77,7 @@ def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
                     new_x = np.concatenate([new_x, est_x[k] + moves])
                 base = coverage.mask([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
                 d, pixels = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x, return_pixels=True)
-                energy = d / scale - turn_log_prior(tree, k, est_r, new_r, prior_rad)
+                energy = d / scale - turn_log_prior(tree, k, est_r, new_r, prior_rad, bp_params.prior_shape)
                 best = int(np.argmin(energy))
                 if best == 0 or not energy[best] < energy[0] - 1e-9:
                     continue

@@ -5,6 +5,8 @@ d_B mean and per bone; (c) correlation of the computed posture-error curve eps_t
 (d) share of frames whose chosen candidate is the one nearest the truth (and, since candidates can differ by a
 fraction of a degree, the share within 1 deg of it); the wall time of each stage.
 Targets: (a) <= 1.0, (b) <= 8 deg, (c) >= 0.9, (d) >= 0.9.
+``--cases 9`` adds six cases on which no parameter was ever chosen, and prints the overall figures of the first
+three and of the others apart as well.
 Baselines in the same run: (b) against stage 2's posture T_t'(B_C(t')), and (b), (c) for the chosen candidates
 as they are, before the deviation smoothing (``registration.smooth_deviation``).
 """
@@ -24,15 +26,26 @@ from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
 CASES = ({"seed": 1, "yaw_deg": 15.0, "camera_azimuth_deg": 0.0},
          {"seed": 2, "yaw_deg": 30.0, "camera_azimuth_deg": 40.0},
-         {"seed": 3, "yaw_deg": -20.0, "camera_azimuth_deg": 70.0})
+         {"seed": 3, "yaw_deg": -20.0, "camera_azimuth_deg": 70.0},
+         # Cases 4-9 (``--cases 9``) were never used to choose a parameter: a check that the figures of the
+         # first three (on which stage 2-4 parameters were measured) hold on other warps, deviations and views.
+         {"seed": 11, "yaw_deg": 0.0, "camera_azimuth_deg": 20.0},
+         {"seed": 12, "yaw_deg": -30.0, "camera_azimuth_deg": 90.0},
+         {"seed": 13, "yaw_deg": 20.0, "camera_azimuth_deg": -40.0},
+         {"seed": 14, "yaw_deg": 10.0, "camera_azimuth_deg": 60.0},
+         {"seed": 15, "yaw_deg": -10.0, "camera_azimuth_deg": 0.0},
+         {"seed": 16, "yaw_deg": 40.0, "camera_azimuth_deg": 30.0})
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--video-frames", type=int, default=30)
-    p.add_argument("--cases", type=int, default=3)
+    p.add_argument("--cases", type=int, default=3, help=f"how many of the {len(CASES)} cases (see CASES)")
+    p.add_argument("--workers", type=int, default=1, help="stage-3 processes (stage 3's time is per process count)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    if not 1 <= args.cases <= len(CASES):
+        p.error(f"--cases must be 1..{len(CASES)}, got {args.cases}")
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
@@ -40,7 +53,7 @@ def main(argv=None):
     from sportreg.core.mpfb2_body import mpfb2_body
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.registration import register
+    from sportreg.core.registration import RegistrationParams, register
     from sportreg.core.skeleton import PostureSequence
     from sportreg.sportreg_addon.adapter import load_reference
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -55,7 +68,8 @@ def main(argv=None):
         case = make_performer_case(sk, reference, params, body=body)
         stage2 = align_time(sk, body, reference, case.silhouettes, case.camera,
                             AlignmentParams(k=1.5, yaw_offsets_deg=(-30, -15, 0, 15, 30, 45)))
-        res = register(sk, body, reference, case.silhouettes, case.camera, stage2)
+        res = register(sk, body, reference, case.silhouettes, case.camera, stage2,
+                       RegistrationParams(n_workers=args.workers))
         c_err = np.abs(res.correspondence - case.correspondence)
         # Golf's address and finish stand still: there C cannot be observed (see bench_temporal).
         moving = speed[case.correspondence] >= STILL_MM_PER_FRAME
@@ -109,21 +123,26 @@ def main(argv=None):
             "unsmoothed_posture_error_deg", "unsmoothed_error_curve_correlation",
             "chosen_within_1deg_of_nearest_fraction", "chosen_minus_nearest_mean_deg",
             "stage3_s")
-    cases = list(figures.values())
-    figures["overall"] = {k: float(np.mean([v[k] for v in cases])) for k in keys}
-    o = figures["overall"]
-    bones = cases[0]["recovered_per_bone_error_deg"]
-    o["recovered_per_bone_error_deg"] = {n: float(np.mean([c["recovered_per_bone_error_deg"][n] for c in cases]))
-                                         for n in bones}
-    print("(b) per bone, mean over the cases (deg): " + ", ".join(
-        f"{n} {e:.1f}" for n, e in sorted(o["recovered_per_bone_error_deg"].items(), key=lambda item: -item[1])))
-    print(f"overall: (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0; "
-          f"{o['moving_mean_abs_error_frames']:.2f} where the reference moves); (b) {o['recovered_posture_error_deg']:.1f} "
-          f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}, unsmoothed "
-          f"{o['unsmoothed_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9; unsmoothed "
-          f"{o['unsmoothed_error_curve_correlation']:.2f}); (d) "
-          f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%; within 1 deg of the nearest "
-          f"{100 * o['chosen_within_1deg_of_nearest_fraction']:.0f}%)")
+    names = list(figures)
+    groups = {"overall": names}
+    if len(names) > 3:  # the three cases parameters were measured on, and the others
+        groups.update({"overall_cases_1_3": names[:3], f"overall_cases_4_{len(names)}": names[3:]})
+    for group, members in groups.items():
+        cases = [figures[n] for n in members]
+        o = figures[group] = {k: float(np.mean([v[k] for v in cases])) for k in keys}
+        bones = cases[0]["recovered_per_bone_error_deg"]
+        o["recovered_per_bone_error_deg"] = {n: float(np.mean([c["recovered_per_bone_error_deg"][n] for c in cases]))
+                                             for n in bones}
+        if group == "overall":
+            print("(b) per bone, mean over the cases (deg): " + ", ".join(
+                f"{n} {e:.1f}" for n, e in sorted(o["recovered_per_bone_error_deg"].items(), key=lambda item: -item[1])))
+        print(f"{group} ({len(members)} cases): (a) {o['mean_abs_error_frames']:.2f} (target <= 1.0; "
+              f"{o['moving_mean_abs_error_frames']:.2f} where the reference moves); (b) {o['recovered_posture_error_deg']:.1f} "
+              f"deg (target <= 8; stage-2 start {o['stage2_start_posture_error_deg']:.1f}, unsmoothed "
+              f"{o['unsmoothed_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9; unsmoothed "
+              f"{o['unsmoothed_error_curve_correlation']:.2f}); (d) "
+              f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%; within 1 deg of the nearest "
+              f"{100 * o['chosen_within_1deg_of_nearest_fraction']:.0f}%)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
     return figures

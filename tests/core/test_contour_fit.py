@@ -115,3 +115,20 @@ def test_run_bp_fits_contours_before_the_descent(scene):
     assert fitted.final_distance == pytest.approx(distance(sk, body, fitted.estimate, cam, obs))
     assert fitted.final_distance < min(fitted.history)
     assert "contour fit ok" in fitted.message
+
+
+@pytest.mark.parametrize("shape", ["gaussian", "cauchy"])
+def test_prior_residuals_carry_the_prior(scene, shape):
+    """The fit's prior residuals have half their squared norm equal to BP's -log prior, for either shape."""
+    from sportreg.core.body_tree import turn_log_prior
+    sk, body, truth, cam, obs, _ = scene
+    tree = BodyTree(sk, body, truth)
+    fk = forward_kinematics(sk, moved(sk, moved(sk, truth, "LeftArm", 50.0), "RightLeg", 8.0))
+    r = np.array(fk.rotation_matrices[0, list(tree.nodes)])
+    x = np.array(fk.joint_xyz_m[0, list(tree.nodes)])
+    fitter = _Fitter(tree, np.zeros_like(obs), cam, ContourFitParams())  # no outline: the prior rows alone
+    prior_rad = np.radians(10.0)
+    res, _ = fitter.residuals(r, x, prior_rad, False, shape)
+    expected = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, shape)[0]) for k in range(len(tree.nodes)))
+    assert expected > 1.0
+    assert 0.5 * float(res @ res) == pytest.approx(expected, rel=1e-9)
