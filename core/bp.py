@@ -89,7 +89,8 @@ class BPParams:
     # 160x120 14.1 / 14.1 deg against 14.6 / 14.3 (30 + 30 images: 13.8 / 14.5 against 14.9 / 15.9; Cauchy at 15 deg
     # 13.7 / 14.7, at 7 deg 15.1 / 15.9); bench_registration, 9 cases: (b) 5.2 against 5.4 deg, (c) 0.94 against
     # 0.93, (d) 79% both, (a) 1.07 against 1.04 frames (on the first 3 cases (d) 81% against 89%, on the other 6
-    # 78% against 74%).
+    # 78% against 74%). Cauchy at 20 deg: 14.7 / 15.9 on the 30 + 30, (b) 5.5 deg on the 9 cases, and of the deviating
+    # joints' true deviation the result reports 0.52 against 0.49 (bench_registration's deviation_reported_ratio).
     prior_shape: str = "cauchy"
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the

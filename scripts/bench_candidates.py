@@ -54,6 +54,7 @@ def run_size(name, ref, body, limits, size, args):
     ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
     rng = np.random.default_rng(args.seed)
     best, first, init_err, flipped, seconds, uv_err, per_bone = [], [], [], [], [], [], []
+    node_uv_err = {}  # BP node -> its segment end's 2D error in the best candidate, px, per image
     sweep = {noise: [] for noise in args.sweep_noise_px}
     floor = {scale: [] for scale in args.energy_floor_scales}
     for i in range(len(ps.frames)):
@@ -88,7 +89,10 @@ def run_size(name, ref, body, limits, size, args):
             sweep[noise].append(posture_error_deg(sk, truth, true_tree.posture(r, x)).mean_deg[0])
         cand_tree = BodyTree(sk, body, cs.postures[k])
         cand_uv = np.array([camera.project(cand_tree.x0[s] + cand_tree.r0[s] @ ends[s])[0] for s in seg])
-        uv_err.append(float(np.median(np.linalg.norm(cand_uv - true_uv[seg], axis=1))))
+        off = np.linalg.norm(cand_uv - true_uv[seg], axis=1)
+        uv_err.append(float(np.median(off)))
+        for s, e in zip(seg, off):
+            node_uv_err.setdefault(sk.joint_names[true_tree.nodes[s]], []).append(float(e))
         # The energy floor: stage 3's steps after BP (the contour fit, the descent) started at the truth, with the
         # prior centred on the initial posture (BP's tree): how far the energy's own minimum lies from the truth.
         for scale in args.energy_floor_scales:
@@ -107,6 +111,7 @@ def run_size(name, ref, body, limits, size, args):
          "projection_floor_mean_deg_by_noise_px": {f"{n:g}": float(np.mean(v)) for n, v in sweep.items()}, "best_is_flipped_fraction": float(np.mean(flipped)),
          "energy_floor_mean_deg_by_similarity_scale": {f"{k:g}": float(np.mean(v)) for k, v in floor.items()},
          "segment_end_error_px_median": float(np.median(uv_err)), "per_frame_s": float(np.median(seconds)),
+         "segment_end_error_px_median_by_node": {n: float(np.median(v)) for n, v in node_uv_err.items()},
          "best_candidate_per_bone_mean_deg": {sk.joint_names[j]: float(bones[j]) for j in np.nonzero(scored)[0]}}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
           f"first candidate {f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best "
@@ -121,6 +126,8 @@ def run_size(name, ref, body, limits, size, args):
     if floor:
         print("    energy floor (contour fit and descent started at the truth): " + ", ".join(
             f"scale {k:g} {np.mean(v):.1f} deg" for k, v in floor.items()), flush=True)
+    print("    segment ends off by node (median px): " + ", ".join(
+        f"{n} {v:.1f}" for n, v in f["segment_end_error_px_median_by_node"].items()), flush=True)
     print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
     return f
 

@@ -5,7 +5,8 @@ d_B mean and per bone; (c) correlation of the computed posture-error curve eps_t
 (d) share of frames whose chosen candidate is the one nearest the truth (and, since candidates can differ by a
 fraction of a degree, the share within 1 deg of it); the wall time of each stage.
 Targets: (a) <= 1.0, (b) <= 8 deg, (c) >= 0.9, (d) >= 0.9.
-``--cases 9`` adds six cases on which no parameter was ever chosen, and prints the overall figures of the first
+Also: how much of the deviating joints' true deviation the result reports (``deviation_reported_ratio``; cases with
+larger deviations: ``--max-deviation-deg``). ``--cases 9`` adds six cases on which no parameter was ever chosen, and prints the overall figures of the first
 three and of the others apart as well.
 Baselines in the same run: (b) against stage 2's posture T_t'(B_C(t')), and (b), (c) for the chosen candidates
 as they are, before the deviation smoothing (``registration.smooth_deviation``).
@@ -41,6 +42,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--video-frames", type=int, default=30)
     p.add_argument("--cases", type=int, default=3, help=f"how many of the {len(CASES)} cases (see CASES)")
+    p.add_argument("--max-deviation-deg", type=float, default=30.0,
+                   help="the cases' largest articulation away from the reference (PerformerCaseParams)")
     p.add_argument("--workers", type=int, default=1, help="stage-3 processes (stage 3's time is per process count)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
@@ -64,6 +67,7 @@ def main(argv=None):
     speed = reference_speed_mm(sk, reference)
     for spec in CASES[:args.cases]:
         params = PerformerCaseParams(n_video_frames=args.video_frames, width_px=160, height_px=120,
+                                     max_deviation_deg=args.max_deviation_deg,
                                      translation_m=(0.2, 0.1, 0.0), **spec)
         case = make_performer_case(sk, reference, params, body=body)
         stage2 = align_time(sk, body, reference, case.silhouettes, case.camera,
@@ -89,6 +93,13 @@ def main(argv=None):
         nearest = [int(np.argmin(e)) for e in to_truth]
         # How much farther from the truth the chosen candidate is than the nearest one (0 when it is the nearest).
         gap = np.array([e[c] - e.min() for e, c in zip(to_truth, res.chosen)])
+        # How much of the performer's deviation the result reports: on the deviating joints, where they deviate by
+        # 10 deg or more, the recovered error against B_C(t') over the true one (1: all of it; < 1: pulled back
+        # towards the expert).
+        dev = [sk.index(n) for n in case.deviation_joints]
+        true_dev = case.true_error.per_bone_deg[:, dev]
+        shown = true_dev >= 10.0
+        reported = float(res.per_bone_error_deg[:, dev][shown].sum() / true_dev[shown].sum()) if shown.any() else float("nan")
         name = f"seed{spec['seed']}_azimuth{int(spec['camera_azimuth_deg'])}"
         figures[name] = {
             "mean_abs_error_frames": float(c_err.mean()),
@@ -106,7 +117,8 @@ def main(argv=None):
             "chosen_within_1deg_of_nearest_fraction": float(np.mean(gap < 1.0)),
             "chosen_minus_nearest_mean_deg": float(gap.mean()),
             "stage2_s": stage2.timings_s["total"], "stage3_s": res.timings_s["stage3"],
-            "stage4_s": res.timings_s["stage4"]}
+            "stage4_s": res.timings_s["stage4"], "deviation_reported_ratio": reported,
+            "true_max_deviation_deg": float(np.nanmax(true_dev))}
         f = figures[name]
         print(f"{name}: (a) |C - C_true| {f['mean_abs_error_frames']:.2f} frames (stage 2: "
               f"{f['stage2_mean_abs_error_frames']:.2f}; {f['moving_mean_abs_error_frames']:.2f} on the "
@@ -116,13 +128,14 @@ def main(argv=None):
               f"{f['unsmoothed_posture_error_deg']:.1f}); (c) eps correlation {f['error_curve_correlation']:.2f} "
               f"(unsmoothed {f['unsmoothed_error_curve_correlation']:.2f}); (d) nearest chosen "
               f"{100 * f['chosen_is_nearest_fraction']:.0f}% (within 1 deg of it {100 * f['chosen_within_1deg_of_nearest_fraction']:.0f}%, "
-              f"{f['chosen_minus_nearest_mean_deg']:.2f} deg farther on average); stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
+              f"{f['chosen_minus_nearest_mean_deg']:.2f} deg farther on average); deviation reported "
+              f"{f['deviation_reported_ratio']:.2f} of the true one (max {f['true_max_deviation_deg']:.0f} deg); stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
               f"{f['stage4_s']:.1f} s")
     keys = ("mean_abs_error_frames", "moving_mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
             "stage2_start_posture_error_deg", "error_curve_correlation", "chosen_is_nearest_fraction",
             "unsmoothed_posture_error_deg", "unsmoothed_error_curve_correlation",
             "chosen_within_1deg_of_nearest_fraction", "chosen_minus_nearest_mean_deg",
-            "stage3_s")
+            "stage3_s", "deviation_reported_ratio")
     names = list(figures)
     groups = {"overall": names}
     if len(names) > 3:  # the three cases parameters were measured on, and the others
@@ -142,7 +155,8 @@ def main(argv=None):
               f"{o['unsmoothed_posture_error_deg']:.1f}); (c) {o['error_curve_correlation']:.2f} (target >= 0.9; unsmoothed "
               f"{o['unsmoothed_error_curve_correlation']:.2f}); (d) "
               f"{100 * o['chosen_is_nearest_fraction']:.0f}% (target >= 90%; within 1 deg of the nearest "
-              f"{100 * o['chosen_within_1deg_of_nearest_fraction']:.0f}%)")
+              f"{100 * o['chosen_within_1deg_of_nearest_fraction']:.0f}%); deviation reported "
+              f"{o['deviation_reported_ratio']:.2f} of the true one")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
     return figures
