@@ -130,7 +130,7 @@ def segment_axes(tree, k, est_r, est_x, camera_centre):
 PRIOR_SHAPES = ("gaussian", "cauchy")
 
 
-def prior_log_density(turn_rad, prior_rad, shape="gaussian"):
+def prior_log_density(turn_rad, prior_rad, shape):
     """Log prior (up to a constant) of turns of ``turn_rad`` from the initial posture: "gaussian"
     -u^2 / 2, "cauchy" -log(1 + u^2 / 2), u = turn / prior. The two agree for small turns; the Cauchy one
     lets strong silhouette evidence move a part far (a 50 deg turn at prior 10 deg costs 2.6, not 12.5)."""
@@ -138,7 +138,7 @@ def prior_log_density(turn_rad, prior_rad, shape="gaussian"):
     return -np.log1p(0.5 * u2) if shape == "cauchy" else -0.5 * u2
 
 
-def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape="gaussian"):
+def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape):
     """(P,) log of the prior (``prior_log_density``) on node k's rotations ``new_r`` (P, 3, 3): their turn
     relative to the parent's estimate, away from the initial posture's."""
     p = tree.parents[k]

@@ -212,7 +212,7 @@ class _Fitter:
                 jac[sel, :, 3 + 3 * k:6 + 3 * k] = -_skew(points[sel] - est_x[k])
         return jac
 
-    def residuals(self, est_r, est_x, prior_rad, with_jacobian, prior_shape="gaussian"):
+    def residuals(self, est_r, est_x, prior_rad, prior_shape, with_jacobian):
         p = self.params
         pts, nodes, uv = self.contour_points(est_r, est_x)
         n_nodes = len(self.tree.nodes)
@@ -244,12 +244,10 @@ class _Fitter:
         parent_r = np.array([est_r[p] if p >= 0 else np.eye(3) for p in tree.parents])
         lin = np.einsum("kji,kjl->kil", self.rel0, np.transpose(parent_r, (0, 2, 1)))  # rel0^T parent^T
         pr = quat_to_rotvec(matrix_to_quat(lin @ est_r)) / prior_rad  # (K, 3)
-        # Each node's residual has the squared norm -2 log prior: u for the Gaussian prior, sqrt(2 log(1 + u^2 / 2))
-        # for the Cauchy one; its Jacobian takes the same factor (held fixed over the step, as in IRLS).
+        # Each node's residual is scaled to the squared norm -2 log prior (1 for the Gaussian prior); its Jacobian
+        # takes the same factor, held fixed over the step (as in IRLS).
         u = np.linalg.norm(pr, axis=1)
-        factor = (np.sqrt(-2 * prior_log_density(u, 1.0, prior_shape)) / np.maximum(u, 1e-12)
-                  if prior_shape != "gaussian" else np.ones(n_nodes))
-        factor = np.where(u > 1e-12, factor, 1.0)
+        factor = np.where(u > 1e-12, np.sqrt(-2 * prior_log_density(u, 1.0, prior_shape)) / np.maximum(u, 1e-12), 1.0)
         pr = (pr * factor[:, None]).ravel()
         pj = np.zeros((3 * n_nodes, n_par))
         for k in range(n_nodes):
@@ -347,7 +345,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
     e_in, d_in = bp_energy(est_r, est_x)
     best = (posture, e_in if params.accept_on == "energy" else d_in, e_in, d_in)
     r_cur, x_cur = est_r, est_x
-    res, jac = fitter.residuals(r_cur, x_cur, prior_rad, True, bp_params.prior_shape)
+    res, jac = fitter.residuals(r_cur, x_cur, prior_rad, bp_params.prior_shape, True)
     cost = 0.5 * res @ res
     lam = params.damping
     it = -1
@@ -361,7 +359,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         except np.linalg.LinAlgError:
             break
         r_new, x_new = fitter.apply(r_cur, x_cur, delta)
-        res_new, jac_new = fitter.residuals(r_new, x_new, prior_rad, True, bp_params.prior_shape)
+        res_new, jac_new = fitter.residuals(r_new, x_new, prior_rad, bp_params.prior_shape, True)
         cost_new = 0.5 * res_new @ res_new
         if cost_new < cost:
             r_cur, x_cur, res, jac, cost = r_new, x_new, res_new, jac_new, cost_new

@@ -5,9 +5,9 @@ d_B mean and per bone; (c) correlation of the computed posture-error curve eps_t
 (d) share of frames whose chosen candidate is the one nearest the truth (and, since candidates can differ by a
 fraction of a degree, the share within 1 deg of it); the wall time of each stage.
 Targets: (a) <= 1.0, (b) <= 8 deg, (c) >= 0.9, (d) >= 0.9.
-Also: how much of the deviating joints' true deviation the result reports (``deviation_reported_ratio``; cases with
-larger deviations: ``--max-deviation-deg``). ``--cases 9`` adds six cases on which no parameter was ever chosen, and prints the overall figures of the first
-three and of the others apart as well.
+Also: how much of the deviating joints' true deviation the result reports (``deviation_reported_ratio``;
+cases with larger deviations: ``--max-deviation-deg``). ``--cases 9`` adds six cases on which no parameter was
+ever chosen, and prints the overall figures of the first three and of the others apart as well.
 Baselines in the same run: (b) against stage 2's posture T_t'(B_C(t')), and (b), (c) for the chosen candidates
 as they are, before the deviation smoothing (``registration.smooth_deviation``).
 """
@@ -99,7 +99,8 @@ def main(argv=None):
         dev = [sk.index(n) for n in case.deviation_joints]
         true_dev = case.true_error.per_bone_deg[:, dev]
         shown = true_dev >= 10.0
-        reported = float(res.per_bone_error_deg[:, dev][shown].sum() / true_dev[shown].sum()) if shown.any() else float("nan")
+        reported = (float(res.per_bone_error_deg[:, dev][shown].sum() / true_dev[shown].sum()) if shown.any()
+                    else float("nan"))
         name = f"seed{spec['seed']}_azimuth{int(spec['camera_azimuth_deg'])}"
         figures[name] = {
             "mean_abs_error_frames": float(c_err.mean()),
@@ -129,8 +130,8 @@ def main(argv=None):
               f"(unsmoothed {f['unsmoothed_error_curve_correlation']:.2f}); (d) nearest chosen "
               f"{100 * f['chosen_is_nearest_fraction']:.0f}% (within 1 deg of it {100 * f['chosen_within_1deg_of_nearest_fraction']:.0f}%, "
               f"{f['chosen_minus_nearest_mean_deg']:.2f} deg farther on average); deviation reported "
-              f"{f['deviation_reported_ratio']:.2f} of the true one (max {f['true_max_deviation_deg']:.0f} deg); stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/"
-              f"{f['stage4_s']:.1f} s")
+              f"{f['deviation_reported_ratio']:.2f} of the true one (max {f['true_max_deviation_deg']:.0f} deg); "
+              f"stages 2/3/4 {f['stage2_s']:.1f}/{f['stage3_s']:.1f}/{f['stage4_s']:.1f} s")
     keys = ("mean_abs_error_frames", "moving_mean_abs_error_frames", "stage2_mean_abs_error_frames", "recovered_posture_error_deg",
             "stage2_start_posture_error_deg", "error_curve_correlation", "chosen_is_nearest_fraction",
             "unsmoothed_posture_error_deg", "unsmoothed_error_curve_correlation",

@@ -128,7 +128,7 @@ def test_prior_residuals_carry_the_prior(scene, shape):
     x = np.array(fk.joint_xyz_m[0, list(tree.nodes)])
     fitter = _Fitter(tree, np.zeros_like(obs), cam, ContourFitParams())  # no outline: the prior rows alone
     prior_rad = np.radians(10.0)
-    res, _ = fitter.residuals(r, x, prior_rad, False, shape)
+    res, _ = fitter.residuals(r, x, prior_rad, shape, False)
     expected = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, shape)[0]) for k in range(len(tree.nodes)))
     assert expected > 1.0
     assert 0.5 * float(res @ res) == pytest.approx(expected, rel=1e-9)
