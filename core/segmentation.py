@@ -17,8 +17,8 @@ Steps, per video (``segment_video``):
    skin-coloured pixels (a YCrCb rule after Chai and Ngan, the explicit-rule form of the skin
    models Jones and Rehg compare) that differ from a non-skin background. Morphological opening
    and closing, then connected components.
-4. Temporal consistency: components close to each other form one blob; blobs are linked across
-   frames by bounding-box overlap into tracks. A person is a track that persists (a share of the
+4. Temporal consistency (``person_tracks``): components close to each other form one blob; blobs
+   are linked across frames by bounding-box overlap into tracks. A person is a track that persists (a share of the
    frames), is large enough and moves (its mask changes between frames); static clutter and
    flicker are dropped. The performer is the person track of largest total area; more than one
    person track seen together gives status ``multiple_people`` (the masks hold the performer);
@@ -47,6 +47,7 @@ import cv2
 import numpy as np
 
 from .errors import InputFileError, ParameterError, SportregError
+from .person_tracks import blob_mask, frame_blobs, is_person, link_tracks, track_motion
 from .video_io import read_masks
 
 log = logging.getLogger(__name__)
@@ -247,16 +248,16 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     for f in small:  # frame by frame: only the blobs are kept
         m = coarse_mask(f, background, params)
         fg_max = max(fg_max, float(m.mean()))
-        blobs.append(_blobs(m, params))
+        blobs.append(frame_blobs(m, params))
     timings["coarse_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    tracks = _link_tracks(blobs, params)
-    persons = [tr for tr in tracks if _is_person(tr, blobs, n, size, params)]
+    tracks = link_tracks(blobs, params)
+    persons = [tr for tr in tracks if is_person(tr, blobs, n, size, params)]
     timings["tracks_s"] = time.perf_counter() - t0
     history = [{"first_frame": tr[0][0], "n_frames": len(tr), "first_bbox_px": blobs[tr[0][0]][tr[0][1]]["bbox"],
                 "median_area_px": float(np.median([blobs[f][b]["area"] for f, b in tr])),
-                "motion": _track_motion(tr, blobs)} for tr in persons]
+                "motion": track_motion(tr, blobs)} for tr in persons]
     count = np.zeros(n, int)
     for tr in persons:
         for f, _ in tr:
@@ -276,7 +277,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
         if f not in in_track:
             flags[f] = flags[f] + ("no_person",)
         else:
-            m = _blob_mask(blobs[f][in_track[f]], size)
+            m = blob_mask(blobs[f][in_track[f]], size)
             m = refine_mask(small[f], m, params, background)
             masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
         if count[f] > 1:
@@ -556,131 +557,3 @@ def _largest_components(mask, seed):
     keep[np.unique(labels[seed & mask])] = True
     keep[0] = False
     return keep[labels]
-
-
-def _blobs(mask, params):
-    """Blobs of one frame: components above the noise size, grouped across gaps below ``group_gap_fraction``."""
-    h, w = mask.shape
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    min_area = params.min_component_area_fraction * h * w
-    big = np.zeros(n, bool)
-    big[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
-    clean = big[labels]
-    if not clean.any():
-        return []
-    radius = int(round(params.group_gap_fraction * h / 2))  # both sides grow: gaps up to 2 radius close
-    grouped = cv2.dilate(clean.astype(np.uint8), _disk(radius)) if radius else clean.astype(np.uint8)
-    g, glabels, gstats, _ = cv2.connectedComponentsWithStats(grouped, connectivity=8)
-    out = []
-    for k in range(1, g):
-        x, y, bw, bh, _ = gstats[k]
-        m = clean & (glabels == k)
-        area = int(np.count_nonzero(m))
-        if area:
-            # Cropped to the bounding box: a long video holds many blobs.
-            out.append({"crop": m[y:y + bh, x:x + bw], "area": area, "bbox": (x, y, x + bw, y + bh)})
-    return out
-
-
-def _blob_mask(blob, size):
-    """A blob's (H, W) bool mask in a frame of ``size`` (W, H)."""
-    m = np.zeros((size[1], size[0]), bool)
-    x0, y0, x1, y1 = blob["bbox"]
-    m[y0:y1, x0:x1] = blob["crop"]
-    return m
-
-
-def _blob_iou(a, b):
-    """IoU of two blobs' masks, on the union of their bounding boxes."""
-    x0, y0 = min(a["bbox"][0], b["bbox"][0]), min(a["bbox"][1], b["bbox"][1])
-    x1, y1 = max(a["bbox"][2], b["bbox"][2]), max(a["bbox"][3], b["bbox"][3])
-    ma = np.zeros((y1 - y0, x1 - x0), bool)
-    mb = np.zeros_like(ma)
-    ma[a["bbox"][1] - y0:a["bbox"][3] - y0, a["bbox"][0] - x0:a["bbox"][2] - x0] = a["crop"]
-    mb[b["bbox"][1] - y0:b["bbox"][3] - y0, b["bbox"][0] - x0:b["bbox"][2] - x0] = b["crop"]
-    return mask_iou(ma, mb)
-
-
-def _bbox_iou(a, b):
-    iw = min(a[2], b[2]) - max(a[0], b[0])
-    ih = min(a[3], b[3]) - max(a[1], b[1])
-    if iw <= 0 or ih <= 0:
-        return 0.0
-    inter = iw * ih
-    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
-
-
-def _link_tracks(blobs, params):
-    """Tracks: space-time components of blobs whose bounding boxes overlap in consecutive frames
-    (a body that splits and joins again stays one track). Each track is a list of (frame, blob
-    index), one blob per frame (merged pieces are appended to ``blobs``)."""
-    index = [(f, j) for f, fb in enumerate(blobs) for j in range(len(fb))]
-    ids = {fj: k for k, fj in enumerate(index)}
-    parent = list(range(len(index)))
-
-    def root(k):
-        while parent[k] != k:
-            parent[k] = parent[parent[k]]
-            k = parent[k]
-        return k
-
-    for f in range(1, len(blobs)):
-        for i, a in enumerate(blobs[f - 1]):
-            for j, b in enumerate(blobs[f]):
-                if _bbox_iou(a["bbox"], b["bbox"]) >= params.link_min_iou:
-                    parent[root(ids[(f - 1, i)])] = root(ids[(f, j)])
-    comps = {}
-    for k, (f, j) in enumerate(index):
-        comps.setdefault(root(k), {}).setdefault(f, []).append(j)
-    tracks = []
-    for per_frame in comps.values():
-        track, prev = [], None
-        for f, js in sorted(per_frame.items()):
-            js = sorted(js, key=lambda j: -blobs[f][j]["area"])
-            # The largest blob, plus pieces that were body in the previous frame (a body the coarse
-            # mask split here); other pieces of the component (ghosts, flicker) stay out.
-            keep = [js[0]] + [j for j in js[1:] if prev is not None and _covered_share(blobs[f][j], prev) >= 0.3]
-            if len(keep) > 1:
-                blobs[f].append(_merge_blobs([blobs[f][j] for j in keep]))
-                keep = [len(blobs[f]) - 1]
-            track.append((f, keep[0]))
-            prev = blobs[f][keep[0]]
-        tracks.append(track)
-    return tracks
-
-
-def _covered_share(blob, other):
-    """Share of ``blob``'s pixels inside ``other``'s mask."""
-    x0, y0 = max(blob["bbox"][0], other["bbox"][0]), max(blob["bbox"][1], other["bbox"][1])
-    x1, y1 = min(blob["bbox"][2], other["bbox"][2]), min(blob["bbox"][3], other["bbox"][3])
-    if x1 <= x0 or y1 <= y0:
-        return 0.0
-    a = blob["crop"][y0 - blob["bbox"][1]:y1 - blob["bbox"][1], x0 - blob["bbox"][0]:x1 - blob["bbox"][0]]
-    b = other["crop"][y0 - other["bbox"][1]:y1 - other["bbox"][1], x0 - other["bbox"][0]:x1 - other["bbox"][0]]
-    return np.count_nonzero(a & b) / max(blob["area"], 1)
-
-
-def _merge_blobs(parts):
-    x0, y0 = min(b["bbox"][0] for b in parts), min(b["bbox"][1] for b in parts)
-    x1, y1 = max(b["bbox"][2] for b in parts), max(b["bbox"][3] for b in parts)
-    crop = np.zeros((y1 - y0, x1 - x0), bool)
-    for b in parts:
-        bx0, by0, bx1, by1 = b["bbox"]
-        crop[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] |= b["crop"]
-    return {"crop": crop, "area": int(sum(b["area"] for b in parts)), "bbox": (x0, y0, x1, y1)}
-
-
-def _track_motion(track, blobs):
-    """Median 1 - IoU of the blob masks of consecutive frames in a track (0 for a static blob)."""
-    changes = [1.0 - _blob_iou(blobs[f0][b0], blobs[f1][b1])
-               for (f0, b0), (f1, b1) in zip(track[:-1], track[1:])]
-    return float(np.median(changes)) if changes else 0.0
-
-
-def _is_person(track, blobs, n_frames, size, params):
-    if len(track) < max(2, params.min_track_fraction * n_frames):
-        return False
-    area = np.median([blobs[f][b]["area"] for f, b in track])
-    if area < params.min_person_area_fraction * size[0] * size[1]:
-        return False
-    return _track_motion(track, blobs) >= params.min_motion
