@@ -5,8 +5,8 @@ without one, estimated from the video's size, or a default framing of the refere
 video); forward kinematics and the joint-limit check; the performer's body regions S' (the user's masks,
 or the video segmented by ``core.segmentation``); stage 2, the temporal correspondence C and rigid
 transform T (``core.alignment``), then stages 3-4, posture candidates per video frame and the refinement
-DP (``core.registration``). Then what the user gets back: ``report.json``, CSV tables, PNG plots,
-``result.blend``, ``comparison.fbx`` / ``comparison.glb``.
+DP (``core.registration``). Then what the user gets back: ``report.json``, arrays and CSV tables
+(``result_files``), PNG plots (``figures``), ``result.blend``, ``comparison.fbx`` / ``comparison.glb`` (``outputs``).
 
 * Progress: ``progress(stage, i, n)``, called with ``eta_s=`` (seconds left in the stage, or None)
   when the callback accepts that keyword.
@@ -29,14 +29,12 @@ import hashlib
 import inspect
 import logging
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import bpy
 import numpy as np
 
 from ..core.alignment import AlignmentParams, AlignmentResult, align_time
-from ..core.atomic_io import atomic_savez, atomic_write_json, atomic_write_text
 from ..core.body_model import mannequin
 from ..core.camera import look_at_camera
 from ..core.camera_io import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
@@ -47,18 +45,17 @@ from ..core.performer_case import load_truth
 from ..core.posture_error import posture_error_deg
 from ..core.registration import RegistrationParams, register
 from ..core.segmentation import SegmentationError, SegmentationParams, SegmentationResult, segment_video
-from ..core.report import per_bone_csv, per_bone_summary, per_frame_csv, per_frame_per_bone_csv, versions
+from ..core.report import per_bone_summary
 from ..core.skeleton import PostureSequence, forward_kinematics
-from ..core.stage_cache import StageCache, file_digest, stage_key
+from ..core.stage_cache import StageCache, stage_key
 from ..core.video_io import read_clean_plate, read_masks, read_video
 from .adapter import camera_from_blend, load_reference
 from .figures import alignment_overlay, plots, segmentation_overlay, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
+from .result_files import (input_entry, write_alignment, write_error_tables, write_masks, write_registration,
+                           write_report)
 
 log = logging.getLogger(__name__)
-
-REPORT_NAME = "report.json"
-
 
 @dataclass(frozen=True)
 class DefaultCameraParams:
@@ -241,44 +238,10 @@ def run_job(job, progress=None):
         run.result.status = "interrupted"
         run.result.message = (f"interrupted during {run.stage}; finished stages are kept in {run.cache.root}: "
                               "run the same job again to resume.")
-        _write_report(run)
+        write_report(run)
         raise
-    _write_report(run)
+    write_report(run)
     return run.result
-
-
-def _write_report(run):
-    job, result = run.job, run.result
-    payload = {"status": result.status, "message": result.message, "failed_stage": None
-               if result.status == "ok" else run.stage}
-    payload.update(run.report)
-    payload["parameters"] = asdict(job)
-    payload["versions"] = versions({"bpy": bpy.app.version_string})
-    payload["timings_s"] = {h["stage"]: h["seconds"] for h in result.history}
-    payload["timings_s"]["total"] = round(time.perf_counter() - run.t_start, 3)
-    payload.update(figures=result.figures, history=result.history, outputs=dict(result.outputs))
-    path = run.out / REPORT_NAME
-    try:
-        atomic_write_json(path, payload)
-        result.outputs["report"] = str(path)
-    except InputFileError as exc:
-        if result.status == "ok":
-            result.status = "failed"
-            result.message = str(exc)
-        else:
-            result.message += f" (and the report could not be written: {exc})"
-        log.error("%s", exc)
-
-
-def _input_entry(path, **extra):
-    """Path and content hash of an input for the report (no hash when it cannot be read: its loader says why)."""
-    if path is None:
-        return None
-    try:
-        digest = file_digest(path) if Path(path).exists() else None
-    except OSError:
-        digest = None
-    return {"path": str(Path(path).resolve()), "sha256": digest, **extra}
 
 
 def _run_stages(run):
@@ -290,7 +253,7 @@ def _run_stages(run):
     run.begin("import reference")
     if not Path(job.reference_path).is_file():
         raise InputFileError(job.reference_path, "reference file not found.")
-    run.report["inputs"]["reference"] = _input_entry(job.reference_path)
+    run.report["inputs"]["reference"] = input_entry(job.reference_path)
     ref = run.timed("import reference", load_reference, job.reference_path, job.bvh_scale_m_per_unit,
                     job.reference_armature)
     if ref.postures.n_frames < 2:
@@ -308,12 +271,12 @@ def _run_stages(run):
     video = None
     if job.video_path:
         run.begin("read video")
-        run.report["inputs"]["video"] = _input_entry(job.video_path)
+        run.report["inputs"]["video"] = input_entry(job.video_path)
         video = run.timed("read video", read_video, job.video_path)
         run.report["video"] = {"n_frames_in_input": len(video[0]), "fps": video[1] if video[1] > 0 else None}
     run.begin("camera")
     if job.camera_path:
-        run.report["inputs"]["camera"] = _input_entry(job.camera_path, camera_id=job.camera_id)
+        run.report["inputs"]["camera"] = input_entry(job.camera_path, camera_id=job.camera_id)
     info = _load_camera(job, video, fk)
     camera = info.camera
     run.report["camera"] = {"source": info.source, "estimated": info.estimated, "message": info.message,
@@ -361,7 +324,7 @@ def _segment(run, video, camera, info):
     run.begin("segmentation", 0, len(video[0]))
     plate = None
     if job.clean_plate_path:
-        run.report["inputs"]["clean_plate"] = _input_entry(job.clean_plate_path)
+        run.report["inputs"]["clean_plate"] = input_entry(job.clean_plate_path)
         plate = read_clean_plate(job.clean_plate_path)
         if plate.shape != video[0].shape[1:]:
             raise InputFileError(job.clean_plate_path, f"the clean plate is {plate.shape[1]}x{plate.shape[0]} px "
@@ -395,9 +358,7 @@ def _segment(run, video, camera, info):
         raise SegmentationError(f"{job.video_path}: segmentation failed ({res.status}): {res.message}")
     if res.status == "multiple_people":
         run.warn(f"{job.video_path}: {res.message}")
-    npz = run.out / "masks.npz"
-    atomic_savez(npz, silhouettes=res.masks)
-    run.wrote("masks", npz)
+    write_masks(run, res.masks)
     segmentation_overlay(run, video[0], res)
     return res.masks
 
@@ -406,7 +367,7 @@ def _read_masks(run, camera, video, ref, info):
     job = run.job
     if job.masks_path:
         run.begin("read masks")
-        run.report["inputs"]["masks"] = _input_entry(job.masks_path)
+        run.report["inputs"]["masks"] = input_entry(job.masks_path)
         masks = read_masks(job.masks_path)
         if info.camera.has_distortion and masks.shape[1:] == (info.camera.height_px, info.camera.width_px):
             und, _ = undistort_frames(masks.astype(np.uint8) * 255, info.camera)
@@ -477,12 +438,8 @@ def _stage2(run, ref, camera, masks, valid, video):
         run.cache.save("stage2", key, res)
         run.report["cache"]["stage2"] = "computed"
     run.begin("stage 2 outputs")
-    npz = run.out / "alignment.npz"
     full_c = _interp_frames(res.correspondence, valid)
-    atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], yaw_deg=res.yaw_deg,
-                 translation_m=res.translation_m, pivot_m=res.pivot_m, frame_cost=res.frame_cost,
-                 cost=res.cost.astype(np.float32))
-    run.wrote("alignment_arrays", npz)
+    write_alignment(run, res, full_c, valid)
     fig = {"status": res.status, "mean_cost": res.mean_cost, "n_video_frames": int(len(masks)),
            "n_registered_frames": int(valid.sum()), "timings_s": res.timings_s,
            "median_yaw_deg": float(np.median(res.yaw_deg))}
@@ -546,44 +503,15 @@ def _stages34(run, ref, camera, masks, valid, stage2):
     eps = _nan_frames(res.frame_error_deg, valid)
     per_bone = _nan_frames(res.per_bone_error_deg, valid)
     performer = _hold_frames(res.performer, valid)
-    npz = run.out / "registration.npz"
     chosen_full = np.full(len(valid), -1)
     chosen_full[valid] = res.chosen
-    # Every frame's candidates (the UI switches between them), NaN-padded to the largest set; NaN on skipped frames.
-    n_l = max(len(cs.postures) for cs in res.candidates)
-    n_j = ref.skeleton.n_joints
-    cand_root = np.full((len(valid), n_l, 3), np.nan)
-    cand_rot = np.full((len(valid), n_l, n_j, 4), np.nan)
-    for i, cs in zip(np.nonzero(valid)[0], res.candidates):
-        for l, p in enumerate(cs.postures):
-            cand_root[i, l], cand_rot[i, l] = p.root_translation_m[0], p.local_rotations_wxyz[0]
-    atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], chosen_candidate=chosen_full,
-                 frame_error_deg=eps, per_bone_error_deg=per_bone,
-                 performer_root_translation_m=performer.root_translation_m,
-                 performer_local_rotations_wxyz=performer.local_rotations_wxyz,
-                 candidate_root_translation_m=cand_root, candidate_local_rotations_wxyz=cand_rot,
-                 joint_names=np.array(ref.skeleton.joint_names))
-    run.wrote("registration_arrays", npz)
+    write_registration(run, ref.skeleton, res, valid, full_c, chosen_full, eps, per_bone, performer)
     names = ref.skeleton.joint_names
     scored = np.isfinite(per_bone).any(axis=0)
     summary = per_bone_summary(per_bone, names)
-    n_cand = [len(cs.postures) for cs in res.candidates]
     ncand_full = np.zeros(len(valid), int)
-    ncand_full[valid] = n_cand
-    fps = run.report["video"]["fps"]
-    csv = run.out / "posture_error_per_frame.csv"
-    atomic_write_text(csv, per_frame_csv({
-        "time_s": [i / fps for i in range(len(valid))] if fps else [None] * len(valid),
-        "registered": [int(v) for v in valid], "stage2_reference_frame": run.report["frames"]["stage2_correspondence"],
-        "reference_frame": full_c.tolist(), "posture_error_deg": eps.tolist(), "chosen_candidate": chosen_full.tolist(),
-        "n_candidates": ncand_full.tolist()}))
-    run.wrote("per_frame_csv", csv)
-    csv = run.out / "posture_error_per_bone.csv"
-    atomic_write_text(csv, per_frame_per_bone_csv(full_c, eps, per_bone, names, scored))
-    run.wrote("posture_error_csv", csv)
-    csv = run.out / "bone_error_summary.csv"
-    atomic_write_text(csv, per_bone_csv(summary))
-    run.wrote("per_bone_csv", csv)
+    ncand_full[valid] = [len(cs.postures) for cs in res.candidates]
+    write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_full, names, scored, summary)
     fig = {"status": res.status, "mean_posture_error_deg": float(np.nanmean(eps)), "timings_s": res.timings_s,
            "worst_bones_deg": {k: v["mean_deg"] for k, v in list(summary.items())[:5]}}
     if job.truth_dir:
