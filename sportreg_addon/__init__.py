@@ -3,7 +3,7 @@
 import bpy
 
 from . import adapter  # noqa: F401  (bpy <-> core conversion)
-from . import operators, panels, ui_results
+from . import operators, panels, run_driver, ui_results
 from .properties import SportregSceneProperties
 
 classes = (SportregSceneProperties, *operators.classes, *panels.classes)
@@ -17,7 +17,7 @@ def register():
 
 
 def unregister():
-    operators.cancel_running_job()
+    run_driver.cancel_running_job()
     for handler in [h for h in bpy.app.handlers.frame_change_post if h.__name__ == "on_frame_change"
                     and h.__module__ == ui_results.__name__]:
         bpy.app.handlers.frame_change_post.remove(handler)

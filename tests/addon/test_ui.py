@@ -18,7 +18,7 @@ import sportreg  # noqa: E402
 from sportreg.core.camera import load_camera_json  # noqa: E402
 from sportreg.core.posture_error import posture_error_deg  # noqa: E402
 from sportreg.core.video_io import read_masks, read_video  # noqa: E402
-from sportreg.sportreg_addon import background_job, operators, ui_results  # noqa: E402
+from sportreg.sportreg_addon import background_job, run_driver, ui_results  # noqa: E402
 from sportreg.sportreg_addon.adapter import camera_from_blender  # noqa: E402
 from sportreg_paths import REPO  # noqa: E402
 
@@ -171,7 +171,7 @@ def test_set_up_operators_on_the_sample(registered, tmp_path):
     assert np.array_equal(shown, segmented[4])
     # Run with "Segment the Video": the background job gets the video and no masks.
     props.mask_source = "SEGMENT"
-    settings = operators.job_settings(bpy.context, 2)
+    settings = run_driver.job_settings(bpy.context, 2)
     assert settings["masks_path"] is None and settings["video_path"] == str(CASE / "video.mp4")
     job = background_job.job_from_settings(settings)
     assert job.masks_path is None and job.clean_plate_path == str(tmp_path / "plate.png")
@@ -234,7 +234,7 @@ def test_stage_1_through_the_modal_driver(registered, tmp_path):
     assert bpy.ops.sportreg.load_camera() == {"FINISHED"}
     props.camera_source, props.reference_path = "OBJECT", ""
     reports = []
-    driver = operators.RunDriver(bpy.context, 1, lambda level, msg: reports.append((level, msg))).start()
+    driver = run_driver.RunDriver(bpy.context, 1, lambda level, msg: reports.append((level, msg))).start()
     assert props.job_running and props.job_status.startswith("Running reference")
     assert _drive(driver) == {"FINISHED"}, reports
     assert not props.job_running and props.job_progress == 1.0 and props.job_status.startswith("Done: ")
@@ -251,7 +251,7 @@ def test_cancel_stops_the_background_job(registered, tmp_path):
     props = _set_up(registered, tmp_path)
     props.max_video_frames, props.save_blend = 20, False
     reports = []
-    driver = operators.RunDriver(bpy.context, 4, lambda level, msg: reports.append((level, msg))).start()
+    driver = run_driver.RunDriver(bpy.context, 4, lambda level, msg: reports.append((level, msg))).start()
     try:
         result = _drive(driver, until=lambda: props.job_status.split(" ", 1)[-1].startswith("stage 2"))
         assert result == {"RUNNING_MODAL"}, reports  # stages 2-4 on 20 frames take far longer than this
@@ -270,9 +270,9 @@ def test_cancel_stops_the_background_job(registered, tmp_path):
 
 def test_bad_solver_settings_are_refused_before_the_child_starts(registered, tmp_path):
     _set_up(registered, tmp_path)
-    settings = operators.job_settings(bpy.context, 2) | {"k": -1.0}
+    settings = run_driver.job_settings(bpy.context, 2) | {"k": -1.0}
     with pytest.raises(sportreg.core.errors.ParameterError, match="`k` must be positive"):
-        background_job.BackgroundJob(settings, operators.PACKAGE)
+        background_job.BackgroundJob(settings, run_driver.PACKAGE)
     assert not (tmp_path / background_job.JOB_FILE).exists()
 
 
