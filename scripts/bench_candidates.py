@@ -32,6 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
+LONG_BONE_PX = 10.0  # bones at least this long (across the view) count as resolved by the image
 MOTIONS = {"golf": SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh",
            "baseball": SHARED_DATA / "cmu_baseball" / "124_01_30fps.bvh"}
 
@@ -48,12 +49,13 @@ def run_size(name, ref, body, limits, size, args):
     from sportreg.core.polish import polish
     from sportreg.core.candidates import assemble, depth_signs, make_candidates, segment_ends
     from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.skeleton import forward_kinematics
     from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
     sk = ref.skeleton
     camera = protocol_camera(sk, ref.postures, *size)
     ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
     rng = np.random.default_rng(args.seed)
-    best, first, init_err, flipped, seconds, uv_err, per_bone = [], [], [], [], [], [], []
+    best, first, init_err, flipped, seconds, uv_err, per_bone, bone_px = [], [], [], [], [], [], [], []
     node_uv_err = {}  # BP node -> its segment end's 2D error in the best candidate, px, per image
     sweep = {noise: [] for noise in args.sweep_noise_px}
     floor = {scale: [] for scale in args.energy_floor_scales}
@@ -72,6 +74,9 @@ def run_size(name, ref, body, limits, size, args):
         k = int(np.argmin([e.mean_deg[0] for e in errs]))
         best.append(errs[k].mean_deg[0])
         per_bone.append(errs[k].per_bone_deg[0])
+        # Each bone's length in px were it across the view at its head's depth: how well the image can resolve it.
+        depth_m = camera.world_to_camera(forward_kinematics(sk, truth).joint_xyz_m[0])[:, 2]
+        bone_px.append(sk.bone_lengths_m() * 0.5 * (camera.fx_px + camera.fy_px) / depth_m)
         first.append(errs[0].mean_deg[0])
         flipped.append(bool(cs.flipped[k]))
         init_err.append(posture_error_deg(sk, truth, initial).mean_deg[0])
@@ -105,6 +110,10 @@ def run_size(name, ref, body, limits, size, args):
     bones = np.full(per_bone.shape[1], np.nan)
     bones[scored] = np.nanmean(per_bone[:, scored], axis=0)
     worst = np.argsort(-np.where(scored, bones, -1))[:6]
+    # Bones the image resolves (>= LONG_BONE_PX) and the rest: the short ones (spine and neck segments, head,
+    # feet, toes, clavicles) bound d_B from below even where every long bone were exact.
+    long_bone = scored & (np.median(bone_px, axis=0) >= LONG_BONE_PX)
+    short_bone = scored & ~long_bone
     f = {"n_images": len(best), "best_candidate": stats(best), "first_candidate": stats(first),
          "initial_posture": stats(init_err), "projection_floor": stats(sweep[args.floor_noise_px]),
          "floor_noise_px": args.floor_noise_px,
@@ -112,7 +121,11 @@ def run_size(name, ref, body, limits, size, args):
          "energy_floor_mean_deg_by_similarity_scale": {f"{k:g}": float(np.mean(v)) for k, v in floor.items()},
          "segment_end_error_px_median": float(np.median(uv_err)), "per_frame_s": float(np.median(seconds)),
          "segment_end_error_px_median_by_node": {n: float(np.median(v)) for n, v in node_uv_err.items()},
-         "best_candidate_per_bone_mean_deg": {sk.joint_names[j]: float(bones[j]) for j in np.nonzero(scored)[0]}}
+         "best_candidate_per_bone_mean_deg": {sk.joint_names[j]: float(bones[j]) for j in np.nonzero(scored)[0]},
+         "best_candidate_long_bones_mean_deg": float(bones[long_bone].mean()),
+         "best_candidate_short_bones_mean_deg": float(bones[short_bone].mean()),
+         "long_bones": [sk.joint_names[j] for j in np.nonzero(long_bone)[0]],
+         "mean_deg_if_long_bones_exact": float(bones[short_bone].sum() / scored.sum())}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
           f"first candidate {f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best "
           f"candidate {f['best_candidate']['mean_deg']:.1f} +- {f['best_candidate']['std_deg']:.1f} (range "
@@ -128,6 +141,10 @@ def run_size(name, ref, body, limits, size, args):
             f"scale {k:g} {np.mean(v):.1f} deg" for k, v in floor.items()), flush=True)
     print("    segment ends off by node (median px): " + ", ".join(
         f"{n} {v:.1f}" for n, v in f["segment_end_error_px_median_by_node"].items()), flush=True)
+    print(f"    best candidate over the {long_bone.sum()} bones >= {LONG_BONE_PX:g} px long "
+          f"{f['best_candidate_long_bones_mean_deg']:.1f} deg, over the {short_bone.sum()} shorter ones "
+          f"{f['best_candidate_short_bones_mean_deg']:.1f}; d_B with the long ones exact "
+          f"{f['mean_deg_if_long_bones_exact']:.1f} deg", flush=True)
     print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
     return f
 
