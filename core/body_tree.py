@@ -150,6 +150,13 @@ def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape):
     return prior_log_density(turn_rad, prior_rad, shape)
 
 
+def prior_energy(tree, est_r, prior_rad, shape):
+    """-log prior (``turn_log_prior``) of the whole posture given by node world rotations ``est_r``, summed
+    over the nodes."""
+    return -sum(float(turn_log_prior(tree, k, est_r, est_r[k][None], prior_rad, shape)[0])
+                for k in range(len(tree.nodes)))
+
+
 class NodeCoverage:
     """The pixels each node's mesh covers at its current estimate: a mask of any set of nodes is the union of
     theirs (coverage is per triangle), as if rendered together. A node that moves takes the pixels of the

@@ -48,7 +48,8 @@ import numpy as np
 
 from .errors import ParameterError
 from .joint_limits import cmu_default_limits
-from .body_tree import CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, segment_axes, turn_log_prior
+from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, prior_energy, segment_axes,
+                        turn_log_prior)
 from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
 from .rotations import quat_to_matrix, rotvec_to_quat
@@ -157,6 +158,19 @@ def _random_turns(rng, n, sigma_rad, axes=None, factors=(1.0, 1.0, 1.0)):
     if axes is not None:
         coeff = (coeff * np.asarray(factors)) @ axes
     return quat_to_matrix(rotvec_to_quat(coeff))
+
+
+def posture_energy(tree, posture, observed, camera, params=BPParams()):
+    """Stage 3's energy of one posture (a one-frame ``PostureSequence``) against ``observed``: d_S / similarity_scale
+    + the prior's -log (centred on ``tree``'s initial posture), what BP, the contour fit and the descent lower.
+    Returns (energy, d_S, prior term)."""
+    fk = forward_kinematics(tree.skeleton, posture)
+    est_r = fk.rotation_matrices[0, list(tree.nodes)]
+    est_x = fk.joint_xyz_m[0, list(tree.nodes)]
+    d = silhouette_distance(NodeCoverage(tree, camera).mask(range(len(tree.nodes)), est_r, est_x),
+                            np.asarray(observed, dtype=bool), params.distance)
+    prior = prior_energy(tree, est_r, np.radians(params.prior_deg), params.prior_shape)
+    return d / params.similarity_scale + prior, d, prior
 
 
 def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=None):

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .body_tree import NodeCoverage, prior_log_density, segment_axes, turn_log_prior
+from .body_tree import NodeCoverage, prior_energy, prior_log_density, segment_axes
 from .errors import ParameterError
 from .raster import project_points
 from .rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec, rotvec_to_quat
@@ -322,8 +322,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         mask = (last[2] if last is not None and last[0] is r and last[1] is x else
                 NodeCoverage(tree, camera).mask(range(len(tree.nodes)), r, x))
         d = silhouette_distance(mask, observed, bp_params.distance)
-        prior = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, bp_params.prior_shape)[0])
-                     for k in range(len(tree.nodes)))
+        prior = prior_energy(tree, r, prior_rad, bp_params.prior_shape)
         return d / bp_params.similarity_scale + prior, d
 
     v_in = limits.violation_deg(posture.local_rotations_wxyz)[0]

@@ -44,7 +44,7 @@ def stats(values):
 
 
 def run_size(name, ref, body, limits, size, args):
-    from sportreg.core.bp import BPParams, BodyTree, run_bp
+    from sportreg.core.bp import BPParams, BodyTree, posture_energy, run_bp
     from sportreg.core.contour_fit import contour_fit
     from sportreg.core.polish import polish
     from sportreg.core.candidates import assemble, depth_signs, make_candidates, segment_ends
@@ -56,6 +56,7 @@ def run_size(name, ref, body, limits, size, args):
     ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
     rng = np.random.default_rng(args.seed)
     best, first, init_err, flipped, seconds, uv_err, per_bone, bone_px = [], [], [], [], [], [], [], []
+    energies = []  # per image: (truth, first candidate) x (energy, d_S, prior term)
     node_uv_err = {}  # BP node -> its segment end's 2D error in the best candidate, px, per image
     sweep = {noise: [] for noise in args.sweep_noise_px}
     floor = {scale: [] for scale in args.energy_floor_scales}
@@ -80,6 +81,8 @@ def run_size(name, ref, body, limits, size, args):
         first.append(errs[0].mean_deg[0])
         flipped.append(bool(cs.flipped[k]))
         init_err.append(posture_error_deg(sk, truth, initial).mean_deg[0])
+        # Which posture stage 3's energy prefers: the truth or what BP found (its prior is centred on the start).
+        energies.append([posture_energy(tree, p, ps.masks[i], camera, params) for p in (truth, cs.postures[0])])
         # The projection floor and BP's 2D error, against the truth's own tree.
         true_tree = BodyTree(sk, body, truth)
         ends = segment_ends(true_tree)
@@ -125,7 +128,12 @@ def run_size(name, ref, body, limits, size, args):
          "best_candidate_long_bones_mean_deg": float(bones[long_bone].mean()),
          "best_candidate_short_bones_mean_deg": float(bones[short_bone].mean()),
          "long_bones": [sk.joint_names[j] for j in np.nonzero(long_bone)[0]],
-         "mean_deg_if_long_bones_exact": float(bones[short_bone].sum() / scored.sum())}
+         "mean_deg_if_long_bones_exact": float(bones[short_bone].sum() / scored.sum()),
+         "energy_truth_lower_fraction": float(np.mean([t[0] < e[0] for t, e in energies])),
+         "truth_silhouette_distance_mean": float(np.mean([t[1] for t, _ in energies])),
+         "truth_prior_energy_mean": float(np.mean([t[2] for t, _ in energies])),
+         "first_candidate_silhouette_distance_mean": float(np.mean([e[1] for _, e in energies])),
+         "first_candidate_prior_energy_mean": float(np.mean([e[2] for _, e in energies]))}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
           f"first candidate {f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best "
           f"candidate {f['best_candidate']['mean_deg']:.1f} +- {f['best_candidate']['std_deg']:.1f} (range "
@@ -145,6 +153,11 @@ def run_size(name, ref, body, limits, size, args):
           f"{f['best_candidate_long_bones_mean_deg']:.1f} deg, over the {short_bone.sum()} shorter ones "
           f"{f['best_candidate_short_bones_mean_deg']:.1f}; d_B with the long ones exact "
           f"{f['mean_deg_if_long_bones_exact']:.1f} deg", flush=True)
+    print(f"    stage 3's energy is lower at the truth than at the first candidate in "
+          f"{100 * f['energy_truth_lower_fraction']:.0f}% of the images (truth: d_S {f['truth_silhouette_distance_mean']:.3f}, "
+          f"prior term {f['truth_prior_energy_mean']:.1f}; first candidate: d_S "
+          f"{f['first_candidate_silhouette_distance_mean']:.3f}, prior term {f['first_candidate_prior_energy_mean']:.1f})",
+          flush=True)
     print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
     return f
 

@@ -132,3 +132,22 @@ def test_prior_residuals_carry_the_prior(scene, shape):
     expected = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, shape)[0]) for k in range(len(tree.nodes)))
     assert expected > 1.0
     assert 0.5 * float(res @ res) == pytest.approx(expected, rel=1e-9)
+
+
+def test_posture_energy_is_the_silhouette_term_plus_the_prior(scene):
+    """At the initial posture the prior term is 0 and the energy is d_S / scale; two turns away from it (50 deg at
+    one joint, 8 at another) the prior term is their two -log priors and d_S is that of the rendered body."""
+    from sportreg.core.bp import posture_energy
+    sk, body, truth, cam, obs, _ = scene
+    tree = BodyTree(sk, body, truth)
+    params = BPParams()
+    energy, d, prior = posture_energy(tree, truth, obs, cam, params)
+    assert prior == pytest.approx(0.0, abs=1e-9)
+    assert d == pytest.approx(distance(sk, body, truth, cam, obs), abs=1e-12)
+    assert energy == pytest.approx(d / params.similarity_scale)
+    turned = moved(sk, moved(sk, truth, "LeftArm", 50.0), "RightLeg", 8.0)
+    energy, d, prior = posture_energy(tree, turned, obs, cam, params)
+    u2 = (np.array([50.0, 8.0]) / params.prior_deg) ** 2
+    assert prior == pytest.approx(float(np.log1p(0.5 * u2).sum()), rel=1e-6)
+    assert d == pytest.approx(distance(sk, body, turned, cam, obs), abs=1e-12)
+    assert d > 0.02 and energy == pytest.approx(d / params.similarity_scale + prior)
