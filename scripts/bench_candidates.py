@@ -14,6 +14,9 @@ joint projections are off by that much, whatever finds them (with no prior on th
 median distance in px between the segment ends of the best candidate and of the truth.
 With ``--energy-floor-scales``, the *energy floor*: stage 3's steps after BP (contour fit, descent) started at
 the truth itself, at each similarity scale: how far from the truth the minimum of stage 3's energy lies.
+Diagnostics: the best candidate's error over the bones at least ``LONG_BONE_PX`` long and over the shorter ones
+(and d_B were the long ones exact), and how often stage 3's energy (``bp.posture_energy``) is lower at the truth
+than at BP's first candidate (whether the energy or the search keeps BP from the truth).
 Paper: mean 7 deg, std 2.6, range 2-15. Targets here: mean <= 5 deg, max <= 12 deg, <= 2 s per frame
 at 160x120.
 """
