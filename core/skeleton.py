@@ -295,6 +295,27 @@ def rotate_skeleton(skeleton, postures, rotation, translation_m=(0.0, 0.0, 0.0))
 BLENDER_TO_BVH = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 
+def facing_azimuth_rad(skeleton, postures, left_joint="LeftUpLeg", right_joint="RightUpLeg"):
+    """The motion's front: azimuth (radians, from +X towards +Y about the world vertical +Z) of the direction
+    the hips face, (left hip - right hip) x up, as the circular mean over the frames.
+
+    Recorded motions face wherever the capture room's axes put them (CMU 63_01, the golf swing, faces +X;
+    124_01, the baseball swing, about -150 deg), not Blender's -Y, so cameras placed "from the front" use this.
+    """
+    missing = [n for n in (left_joint, right_joint) if n not in skeleton.joint_names]
+    if missing:
+        raise ParameterError(f"the skeleton has no joint {missing[0]!r} to tell its front from (`left_joint`, "
+                             f"`right_joint`).")
+    x = forward_kinematics(skeleton, postures).joint_xyz_m
+    across = x[:, skeleton.index(left_joint)] - x[:, skeleton.index(right_joint)]
+    front = np.cross(across, [0.0, 0.0, 1.0])[:, :2]
+    ok = np.linalg.norm(front, axis=1) > 1e-9
+    if not ok.any():
+        raise ParameterError(f"the hips ({left_joint!r}, {right_joint!r}) are vertical in every frame: no front.")
+    az = np.arctan2(front[ok, 1], front[ok, 0])
+    return float(np.arctan2(np.sin(az).mean(), np.cos(az).mean()))
+
+
 def yaw_matrix(yaw_rad):
     """Rotation about the world vertical (+Z) by ``yaw_rad``."""
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)

@@ -24,7 +24,7 @@ from .errors import ParameterError
 from .joint_limits import cmu_default_limits
 from .raster import rasterize_labels, rasterize_mask
 from .rotations import vector_angle_rad
-from .skeleton import PostureSequence, forward_kinematics
+from .skeleton import PostureSequence, facing_azimuth_rad, forward_kinematics
 
 
 @dataclass(frozen=True)
@@ -111,13 +111,14 @@ def make_protocol_set(skeleton, reference, body, camera, params=ProtocolParams()
 
 
 def protocol_camera(skeleton, motion, width_px=320, height_px=240, azimuth_deg=30.0, distance_m=3.7):
-    """A camera at ``azimuth_deg`` from the body's front (it faces -Y), aimed at the motion's centre.
+    """A camera at ``azimuth_deg`` from the motion's front (``skeleton.facing_azimuth_rad``: where the hips face,
+    on average), aimed at the motion's centre.
 
     At 3.7 m with a 40 deg field of view, a 30 cm bone across the view spans ~36 px at 320x240, as in
     the paper's set.
     """
     x = forward_kinematics(skeleton, motion).joint_xyz_m
     centre = np.array([*x[..., :2].reshape(-1, 2).mean(axis=0), 0.5 * (x[..., 2].min() + x[..., 2].max())])
-    az = np.radians(azimuth_deg) - np.pi / 2
+    az = facing_azimuth_rad(skeleton, motion) + np.radians(azimuth_deg)
     eye = centre + distance_m * np.array([np.cos(az), np.sin(az), 0.1])
     return look_at_camera(eye, centre, fov_x_deg=40.0, width_px=width_px, height_px=height_px)

@@ -4,7 +4,8 @@ For the CMU golf swing and the CMU baseball pitch: ``--postures`` postures at re
 silhouettes of the MPFB2 solver body, initial posture = truth with every moving joint angle changed by
 U[-20, 20] deg; BP + depth-flip candidates; d_B of the best and the first candidate against the truth
 (mean, std, min, max), how often the best is a flipped one, time per frame (median), per image size.
-At 320x240 a 30 cm bone across the view spans ~36 px, the paper's scale; 160x120 is half of it.
+At 320x240 a 30 cm bone across the view spans ~36 px, the paper's scale; 160x120 is half of it. The camera
+is ``--azimuth-deg`` (30) from the motion's front (``skeleton.facing_azimuth_rad``).
 
 Baseline in the same run, the *projection floor*: candidates assembled by ``candidates.assemble`` from
 the true joint projections plus Gaussian noise of ``--floor-noise-px`` px per axis, with the true depth
@@ -16,7 +17,9 @@ With ``--energy-floor-scales``, the *energy floor*: stage 3's steps after BP (co
 the truth itself, at each similarity scale: how far from the truth the minimum of stage 3's energy lies.
 Diagnostics: the best candidate's error over the bones at least ``LONG_BONE_PX`` long and over the shorter ones
 (and d_B were the long ones exact), and how often stage 3's energy (``bp.posture_energy``) is lower at the truth
-than at BP's first candidate (whether the energy or the search keeps BP from the truth).
+than at BP's first candidate (whether the energy or the search keeps BP from the truth). With ``--basin-deg``,
+the best candidate from starts perturbed by those amounts instead of 20 deg (first ``--basin-postures`` postures):
+how far from the truth a start may lie for stage 3 to reach it.
 Paper: mean 7 deg, std 2.6, range 2-15. Targets here: mean <= 5 deg, max <= 12 deg, <= 2 s per frame
 at 160x120.
 """
@@ -46,6 +49,29 @@ def stats(values):
             "max_deg": float(v.max())}
 
 
+def run_basin(ref, body, limits, camera, args):
+    """Best-candidate d_B by the start's perturbation (the first ``--basin-postures`` postures): how far from the
+    truth a start may lie for stage 3 to reach it."""
+    from sportreg.core.bp import BPParams, run_bp
+    from sportreg.core.candidates import make_candidates
+    from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set
+    out = {}
+    for pert in args.basin_deg:
+        ps = make_protocol_set(ref.skeleton, ref.postures, body, camera, ProtocolParams(
+            n_postures=args.postures, perturbation_deg=pert, seed=args.seed))
+        best, init = [], []
+        for i in range(min(args.basin_postures, len(ps.frames))):
+            truth, initial = ps.truth.select([i]), ps.initial.select([i])
+            bp, tree = run_bp(ref.skeleton, body, initial, ps.masks[i], camera, BPParams(seed=args.seed + i), limits)
+            cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
+            best.append(min(posture_error_deg(ref.skeleton, truth, c).mean_deg[0] for c in cs.postures))
+            init.append(posture_error_deg(ref.skeleton, truth, initial).mean_deg[0])
+        out[f"{pert:g}"] = {"n_images": len(best), "initial_mean_deg": float(np.mean(init)),
+                            "best_candidate_mean_deg": float(np.mean(best)), "best_candidate_max_deg": float(np.max(best))}
+    return out
+
+
 def run_size(name, ref, body, limits, size, args):
     from sportreg.core.bp import BPParams, BodyTree, posture_energy, run_bp
     from sportreg.core.contour_fit import contour_fit
@@ -55,7 +81,7 @@ def run_size(name, ref, body, limits, size, args):
     from sportreg.core.skeleton import forward_kinematics
     from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
     sk = ref.skeleton
-    camera = protocol_camera(sk, ref.postures, *size)
+    camera = protocol_camera(sk, ref.postures, *size, azimuth_deg=args.azimuth_deg)
     ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
     rng = np.random.default_rng(args.seed)
     best, first, init_err, flipped, seconds, uv_err, per_bone, bone_px = [], [], [], [], [], [], [], []
@@ -111,6 +137,7 @@ def run_size(name, ref, body, limits, size, args):
             est = contour_fit(tree, truth, ps.masks[i], camera, fp, limits, fp.contour_fit).posture
             est = polish(tree, est, ps.masks[i], camera, fp, fp.polish)[0]
             floor[scale].append(posture_error_deg(sk, truth, est).mean_deg[0])
+    basin = run_basin(ref, body, limits, camera, args) if args.basin_deg else {}
     per_bone = np.array(per_bone)
     scored = ~np.isnan(per_bone).all(axis=0)
     bones = np.full(per_bone.shape[1], np.nan)
@@ -136,7 +163,8 @@ def run_size(name, ref, body, limits, size, args):
          "truth_silhouette_distance_mean": float(np.mean([t[1] for t, _ in energies])),
          "truth_prior_energy_mean": float(np.mean([t[2] for t, _ in energies])),
          "first_candidate_silhouette_distance_mean": float(np.mean([e[1] for _, e in energies])),
-         "first_candidate_prior_energy_mean": float(np.mean([e[2] for _, e in energies]))}
+         "first_candidate_prior_energy_mean": float(np.mean([e[2] for _, e in energies])),
+         "azimuth_from_front_deg": args.azimuth_deg, "by_perturbation_deg": basin}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
           f"first candidate {f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best "
           f"candidate {f['best_candidate']['mean_deg']:.1f} +- {f['best_candidate']['std_deg']:.1f} (range "
@@ -161,6 +189,10 @@ def run_size(name, ref, body, limits, size, args):
           f"prior term {f['truth_prior_energy_mean']:.1f}; first candidate: d_S "
           f"{f['first_candidate_silhouette_distance_mean']:.3f}, prior term {f['first_candidate_prior_energy_mean']:.1f})",
           flush=True)
+    if basin:
+        print(f"    by the start's perturbation (first {args.basin_postures} postures): " + ", ".join(
+            f"+-{k} deg: initial {v['initial_mean_deg']:.1f} -> best candidate {v['best_candidate_mean_deg']:.1f} (max "
+            f"{v['best_candidate_max_deg']:.1f})" for k, v in basin.items()), flush=True)
     print("    worst bones (mean deg): " + ", ".join(f"{sk.joint_names[j]} {bones[j]:.0f}" for j in worst), flush=True)
     return f
 
@@ -179,9 +211,15 @@ def main(argv=None):
     p.add_argument("--energy-floor-scales", default="",
                    help="similarity scales for the energy floor (stage 3's steps after BP started at the truth), "
                         "comma-separated, e.g. 0.02,0.005; none by default (each costs ~0.6 s per image)")
+    p.add_argument("--azimuth-deg", type=float, default=30.0,
+                   help="the camera's azimuth from the motion's front (where the hips face on average), degrees")
+    p.add_argument("--basin-deg", default="",
+                   help="more start perturbations (deg, comma-separated, e.g. 5,10) to run on the first --basin-postures")
+    p.add_argument("--basin-postures", type=int, default=30)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     args.energy_floor_scales = [float(v) for v in args.energy_floor_scales.split(",") if v]
+    args.basin_deg = [float(v) for v in args.basin_deg.split(",") if v]
     args.sweep_noise_px = sorted({args.floor_noise_px, *(float(v) for v in args.floor_sweep_px.split(",") if v)})
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))

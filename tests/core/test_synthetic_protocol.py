@@ -1,9 +1,11 @@
 import numpy as np
+import pytest
 
 from sportreg.core.body_model import mannequin
 from sportreg.core.camera import look_at_camera
 from sportreg.core.joint_limits import cmu_default_limits
 from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.skeleton import forward_kinematics
 from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, perturb_postures
 
 
@@ -35,3 +37,29 @@ def test_flags_depth_ambiguity_and_self_occlusion():
     # From the front only the feet (pointing forwards, at the camera) come near a view ray.
     assert 5.0 < f.min_bone_to_ray_deg.min() < 15.0
     assert s.masks.shape == (2, 120, 160) and (s.labels >= 0).sum() == s.masks.sum()
+
+
+def test_protocol_camera_is_placed_from_the_motions_front():
+    from sportreg.core.skeleton import facing_azimuth_rad, transform_postures, yaw_matrix
+    from sportreg.core.synthetic_protocol import protocol_camera
+    sk = cmu_like_skeleton()
+    rest = sk.rest_posture(2)  # at rest the body faces -Y
+    assert np.degrees(facing_azimuth_rad(sk, rest)) == pytest.approx(-90.0, abs=1e-6)
+    for yaw_deg in (0.0, 90.0, 200.0):
+        turned = transform_postures(sk, rest, yaw_matrix(np.radians(yaw_deg)), (0.0, 0.0, 0.0))
+        front = np.radians(yaw_deg - 90.0)
+        assert np.cos(facing_azimuth_rad(sk, turned) - front) == pytest.approx(1.0, abs=1e-9)
+        for azimuth_deg in (0.0, 30.0):
+            cam = protocol_camera(sk, turned, 160, 120, azimuth_deg=azimuth_deg)
+            to_camera = cam.center_world_m[:2] - forward_kinematics(sk, turned).joint_xyz_m[0, 0, :2]
+            expected = front + np.radians(azimuth_deg)
+            assert np.degrees(np.arccos(np.dot(to_camera / np.linalg.norm(to_camera),
+                                               [np.cos(expected), np.sin(expected)]))) < 1.0
+
+
+def test_facing_needs_the_hip_joints():
+    from sportreg.core.errors import ParameterError
+    from sportreg.core.skeleton import facing_azimuth_rad
+    sk = cmu_like_skeleton()
+    with pytest.raises(ParameterError, match="NoSuchHip"):
+        facing_azimuth_rad(sk, sk.rest_posture(1), left_joint="NoSuchHip")
