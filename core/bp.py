@@ -39,10 +39,12 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   16.2 deg, baseball 18.0 -> 17.0 (20 iterations); first candidate on stage-2 starts of 3 performer
   cases x 15 frames 6.27 -> 5.97 deg. ``polish=None`` turns it off.
 Initialisation from the reference posture at C(t') with T_t' (``initial``), so errors do not
-accumulate over time. Deterministic for a seed.
+accumulate over time. Deterministic for a seed. ``n_starts`` > 1 runs all of the above that many times with
+different seeds and keeps the run whose final d_S is lowest (our addition: the time for accuracy; from +-20 deg
+starts BP ends in a local minimum that another seed may avoid).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -108,11 +110,18 @@ class BPParams:
     # Before the descent; on 30 + 30 protocol images (same BP outputs): best candidate 16.90 / 17.14 deg with the
     # descent alone, 14.60 / 14.96 with the fit first (``core.contour_fit``). None turns it off.
     contour_fit: ContourFitParams | None = field(default_factory=ContourFitParams)
+    # Independent runs (seeds ``seed``, ``seed`` + START_SEED_STEP, ...), the one whose final d_S is lowest kept:
+    # n_starts times the time. Best candidate from +-20 deg starts: of 8, 12.9 deg against 16.3 for one run (20 golf
+    # protocol images at 160x120, camera 30 deg from the front); of 3, 12.7 / 14.0 against 14.1 / 14.8 (30 + 30 images,
+    # the camera 64 / 92 deg from the fronts). 1 keeps stage 3 within 2 s per frame.
+    n_starts: int = 1
     seed: int = 0
 
     def __post_init__(self):
         if self.n_particles < 2 or self.n_iterations < 1:
             raise ParameterError("`n_particles` must be >= 2 and `n_iterations` >= 1.")
+        if self.n_starts < 1:
+            raise ParameterError(f"`n_starts` must be >= 1, got {self.n_starts}.")
         if not self.similarity_scale > 0:
             raise ParameterError(f"`similarity_scale` must be positive, got {self.similarity_scale}.")
         if self.prior_shape not in PRIOR_SHAPES:
@@ -173,8 +182,22 @@ def posture_energy(tree, posture, observed, camera, params=BPParams()):
     return d / params.similarity_scale + prior, d, prior
 
 
+START_SEED_STEP = 7919  # seed offset between the starts of ``n_starts``
+
+
 def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=None):
-    """Belief propagation for one video frame; see the module docstring."""
+    """Belief propagation for one video frame; see the module docstring. With ``params.n_starts`` > 1, that many
+    independent runs, the one with the lowest final d_S returned (its message says which)."""
+    if params.n_starts > 1:
+        runs = [run_bp(skeleton, body, initial, observed, camera,
+                       replace(params, n_starts=1, seed=params.seed + START_SEED_STEP * k), limits)
+                for k in range(params.n_starts)]
+        finals = [r.final_distance for r, _ in runs]
+        k = int(np.argmin([d if np.isfinite(d) else np.inf for d in finals]))
+        bp, tree = runs[k]
+        bp.message += (f"; start {k + 1} of {params.n_starts} (final d_S " +
+                       ", ".join(f"{d:.3f}" for d in finals) + ")")
+        return bp, tree
     tree = BodyTree(skeleton, body, initial, params.joints)
     limits = limits or cmu_default_limits(skeleton)
     rng = np.random.default_rng(params.seed)

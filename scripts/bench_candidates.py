@@ -92,7 +92,7 @@ def run_size(name, ref, body, limits, size, args):
     for i in range(len(ps.frames)):
         truth, initial = ps.truth.select([i]), ps.initial.select([i])
         t0 = time.perf_counter()
-        params = BPParams(seed=args.seed + i)
+        params = BPParams(seed=args.seed + i, n_starts=args.starts)
         if args.no_polish:
             params = replace(params, polish=None)
         if args.no_contour_fit:
@@ -164,7 +164,7 @@ def run_size(name, ref, body, limits, size, args):
          "truth_prior_energy_mean": float(np.mean([t[2] for t, _ in energies])),
          "first_candidate_silhouette_distance_mean": float(np.mean([e[1] for _, e in energies])),
          "first_candidate_prior_energy_mean": float(np.mean([e[2] for _, e in energies])),
-         "azimuth_from_front_deg": args.azimuth_deg, "by_perturbation_deg": basin}
+         "azimuth_from_front_deg": args.azimuth_deg, "n_starts": args.starts, "by_perturbation_deg": basin}
     print(f"{name} {size[0]}x{size[1]}: {len(best)} images; initial {f['initial_posture']['mean_deg']:.1f} deg; "
           f"first candidate {f['first_candidate']['mean_deg']:.1f} +- {f['first_candidate']['std_deg']:.1f}; best "
           f"candidate {f['best_candidate']['mean_deg']:.1f} +- {f['best_candidate']['std_deg']:.1f} (range "
@@ -206,6 +206,7 @@ def main(argv=None):
     p.add_argument("--floor-noise-px", type=float, default=0.5)
     p.add_argument("--floor-sweep-px", default="0.25,1,2", help="more noise levels for the floor, comma-separated")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--starts", type=int, default=1, help="BPParams.n_starts: independent BP runs, lowest d_S kept")
     p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/polish.py)")
     p.add_argument("--no-contour-fit", action="store_true", help="BP without the contour fit (core/contour_fit.py)")
     p.add_argument("--energy-floor-scales", default="",

@@ -137,3 +137,19 @@ def test_bp_distance_history_is_that_of_a_full_render(frame):
         verts, tris = tree.combined_mesh(range(len(tree.nodes)), r.estimate_rotations, r.estimate_positions)
         assert silhouette_distance(rasterize_mask(verts, tris, cam), obs) == pytest.approx(r.final_distance, abs=1e-12)
     assert plain.final_distance == min(plain.history) < plain.start_distance
+
+
+def test_several_starts_keep_the_run_with_the_lowest_distance(frame):
+    from sportreg.core.bp import START_SEED_STEP
+    sk, body, cam, obs, init, params, res, tree = frame
+    params = replace(params, polish=None, contour_fit=None)
+    singles = [run_bp(sk, body, init, obs, cam, replace(params, seed=params.seed + START_SEED_STEP * k))[0]
+               for k in range(3)]
+    assert len({round(s.final_distance, 12) for s in singles}) > 1  # the seeds do lead to different estimates
+    best, _ = run_bp(sk, body, init, obs, cam, replace(params, n_starts=3))
+    k = int(np.argmin([s.final_distance for s in singles]))
+    assert best.final_distance == singles[k].final_distance
+    np.testing.assert_array_equal(best.estimate.local_rotations_wxyz, singles[k].estimate.local_rotations_wxyz)
+    assert f"start {k + 1} of 3" in best.message
+    with pytest.raises(ParameterError, match="n_starts"):
+        BPParams(n_starts=0)
