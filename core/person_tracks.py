@@ -1,13 +1,26 @@
 """Segmentation step 4: the blobs of each frame's coarse mask, linked across frames into tracks, and
 which tracks are people (see ``segmentation``'s module docstring).
 
-``segmentation`` calls these; they work on blobs, not images, so they stand apart. A blob is a dict:
+``segmentation`` calls these (and shares ``mask_iou`` and ``disk``); they work on blobs, not images, so they
+stand apart. A blob is a dict:
 ``crop`` ((h, w) bool, cut to its bounding box), ``area`` (px) and ``bbox`` (x0, y0, x1, y1); a track
 is a list of (frame, blob index). ``params`` is a ``segmentation.SegmentationParams``.
 """
 
 import cv2
 import numpy as np
+
+
+def mask_iou(a, b):
+    """IoU of two bool masks; 1.0 when both are empty."""
+    a, b = np.asarray(a, bool), np.asarray(b, bool)
+    union = np.count_nonzero(a | b)
+    return 1.0 if union == 0 else np.count_nonzero(a & b) / union
+
+
+def disk(radius):
+    """Elliptical structuring element of ``radius`` px."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
 def frame_blobs(mask, params):
@@ -21,10 +34,7 @@ def frame_blobs(mask, params):
     if not clean.any():
         return []
     radius = int(round(params.group_gap_fraction * h / 2))  # both sides grow: gaps up to 2 radius close
-    grouped = clean.astype(np.uint8)
-    if radius:
-        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-        grouped = cv2.dilate(grouped, disk)
+    grouped = cv2.dilate(clean.astype(np.uint8), disk(radius)) if radius else clean.astype(np.uint8)
     g, glabels, gstats, _ = cv2.connectedComponentsWithStats(grouped, connectivity=8)
     out = []
     for k in range(1, g):
@@ -53,8 +63,7 @@ def _blob_iou(a, b):
     mb = np.zeros_like(ma)
     ma[a["bbox"][1] - y0:a["bbox"][3] - y0, a["bbox"][0] - x0:a["bbox"][2] - x0] = a["crop"]
     mb[b["bbox"][1] - y0:b["bbox"][3] - y0, b["bbox"][0] - x0:b["bbox"][2] - x0] = b["crop"]
-    union = np.count_nonzero(ma | mb)  # segmentation.mask_iou (not imported: it imports this module)
-    return 1.0 if union == 0 else np.count_nonzero(ma & mb) / union
+    return mask_iou(ma, mb)
 
 
 def _bbox_iou(a, b):

@@ -47,7 +47,7 @@ import cv2
 import numpy as np
 
 from .errors import InputFileError, ParameterError, SportregError
-from .person_tracks import blob_mask, frame_blobs, is_person, link_tracks, track_motion
+from .person_tracks import blob_mask, disk, frame_blobs, is_person, link_tracks, track_motion
 from .video_io import read_masks
 
 log = logging.getLogger(__name__)
@@ -373,9 +373,9 @@ def coarse_mask(frame_bgr, background_bgr, params=SegmentationParams()):
         strong |= weak & skin_mask(frame_bgr, params) & ~skin_mask(background_bgr, params)
     mask = _hysteresis(weak, strong)
     if params.open_radius_px > 0:
-        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, _disk(params.open_radius_px)) > 0
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, disk(params.open_radius_px)) > 0
     if params.close_radius_px > 0:
-        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, _disk(params.close_radius_px)) > 0
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, disk(params.close_radius_px)) > 0
     return mask
 
 
@@ -396,8 +396,8 @@ def refine_mask(frame_bgr, mask, params=SegmentationParams(), background_bgr=Non
         r0, r1 = max(ys.min() - m, 0), min(ys.max() + m + 1, h)
         c0, c1 = max(xs.min() - m, 0), min(xs.max() + m + 1, w)
         sub = mask[r0:r1, c0:c1].astype(np.uint8)
-        inner = cv2.erode(sub, _disk(band)) > 0
-        outer = cv2.dilate(sub, _disk(band)) > 0
+        inner = cv2.erode(sub, disk(band)) > 0
+        outer = cv2.dilate(sub, disk(band)) > 0
         gc = np.full(sub.shape, cv2.GC_BGD, np.uint8)
         gc[outer] = cv2.GC_PR_BGD
         gc[sub > 0] = cv2.GC_PR_FGD
@@ -419,8 +419,8 @@ def edge_alpha_refine(frame_bgr, background_bgr, mask, params=SegmentationParams
     f = frame_bgr.astype(np.float32)
     b = background_bgr.astype(np.float32)
     m8 = mask.astype(np.uint8)
-    inner = cv2.erode(m8, _disk(1)).astype(np.float32)
-    band = (cv2.dilate(m8, _disk(params.edge_band_px)) > 0) & ~(inner > 0)
+    inner = cv2.erode(m8, disk(1)).astype(np.float32)
+    band = (cv2.dilate(m8, disk(params.edge_band_px)) > 0) & ~(inner > 0)
     win = (params.edge_window_px, params.edge_window_px)
     count = cv2.boxFilter(inner, -1, win, normalize=False)
     fg = cv2.boxFilter(f * inner[..., None], -1, win, normalize=False) / np.maximum(count, 1e-6)[..., None]
@@ -491,13 +491,6 @@ def camera_motion_px(frames_bgr, params=SegmentationParams(), reference_bgr=None
     return out
 
 
-def mask_iou(a, b):
-    """IoU of two bool masks; 1.0 when both are empty."""
-    a, b = np.asarray(a, bool), np.asarray(b, bool)
-    union = np.count_nonzero(a | b)
-    return 1.0 if union == 0 else np.count_nonzero(a & b) / union
-
-
 def overlay(frame_bgr, mask, color_bgr=(0, 220, 0), alpha=0.45):
     """``frame_bgr`` with ``mask`` tinted in ``color_bgr`` and its outline drawn (for looking at results)."""
     img = np.array(frame_bgr, np.uint8, copy=True)
@@ -533,10 +526,6 @@ def _resize(img, size):
         return img
     interp = cv2.INTER_AREA if size[0] < img.shape[1] else cv2.INTER_LINEAR
     return cv2.resize(img, tuple(size), interpolation=interp)
-
-
-def _disk(radius):
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
 def _hysteresis(weak, strong):

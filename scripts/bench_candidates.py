@@ -49,10 +49,21 @@ def stats(values):
             "max_deg": float(v.max())}
 
 
+def stage3_params(args, i):
+    """BPParams of image i, from the command line (the main run and the basin runs alike)."""
+    from sportreg.core.bp import BPParams
+    params = BPParams(seed=args.seed + i, n_starts=args.starts)
+    if args.no_polish:
+        params = replace(params, polish=None)
+    if args.no_contour_fit:
+        params = replace(params, contour_fit=None)
+    return params
+
+
 def run_basin(ref, body, limits, camera, args):
     """Best-candidate d_B by the start's perturbation (the first ``--basin-postures`` postures): how far from the
     truth a start may lie for stage 3 to reach it."""
-    from sportreg.core.bp import BPParams, run_bp
+    from sportreg.core.bp import run_bp
     from sportreg.core.candidates import make_candidates
     from sportreg.core.posture_error import posture_error_deg
     from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set
@@ -63,7 +74,7 @@ def run_basin(ref, body, limits, camera, args):
         best, init = [], []
         for i in range(min(args.basin_postures, len(ps.frames))):
             truth, initial = ps.truth.select([i]), ps.initial.select([i])
-            bp, tree = run_bp(ref.skeleton, body, initial, ps.masks[i], camera, BPParams(seed=args.seed + i), limits)
+            bp, tree = run_bp(ref.skeleton, body, initial, ps.masks[i], camera, stage3_params(args, i), limits)
             cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
             best.append(min(posture_error_deg(ref.skeleton, truth, c).mean_deg[0] for c in cs.postures))
             init.append(posture_error_deg(ref.skeleton, truth, initial).mean_deg[0])
@@ -73,7 +84,7 @@ def run_basin(ref, body, limits, camera, args):
 
 
 def run_size(name, ref, body, limits, size, args):
-    from sportreg.core.bp import BPParams, BodyTree, posture_energy, run_bp
+    from sportreg.core.bp import BodyTree, posture_energy, run_bp
     from sportreg.core.contour_fit import contour_fit
     from sportreg.core.polish import polish
     from sportreg.core.candidates import assemble, depth_signs, make_candidates, segment_ends
@@ -92,11 +103,7 @@ def run_size(name, ref, body, limits, size, args):
     for i in range(len(ps.frames)):
         truth, initial = ps.truth.select([i]), ps.initial.select([i])
         t0 = time.perf_counter()
-        params = BPParams(seed=args.seed + i, n_starts=args.starts)
-        if args.no_polish:
-            params = replace(params, polish=None)
-        if args.no_contour_fit:
-            params = replace(params, contour_fit=None)
+        params = stage3_params(args, i)
         bp, tree = run_bp(sk, body, initial, ps.masks[i], camera, params, limits)
         cs = make_candidates(tree, bp, ps.masks[i], camera, limits, n_candidates=args.candidates)
         seconds.append(time.perf_counter() - t0)

@@ -63,7 +63,8 @@ def synthetic_cases(args, out):
     import bpy
     from sportreg.core.camera import look_at_camera
     from sportreg.core.mpfb2_body import mpfb2_body
-    from sportreg.core.segmentation import SegmentationParams, mask_iou, overlay, segment_video
+    from sportreg.core.person_tracks import mask_iou
+    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video
     from sportreg.core.skeleton import PostureSequence, forward_kinematics, resample_postures
     from sportreg.core.video_io import read_video
     from sportreg.sportreg_addon.adapter import load_reference
