@@ -3,11 +3,13 @@
 d(t', t) = min over T of d_S(P(T(B_t)), S'_t') (paper eq. 5), with T sampled as
 
 * a yaw (rotation about the world vertical through the reference's mean root) from
-  ``yaw_offsets_deg`` around ``initial_yaw_deg``;
+  ``yaw_offsets_deg`` around ``initial_yaw_deg``: by default one yaw for the whole clip, the one
+  whose DP path costs least (``AlignmentParams.one_yaw``), else the best per pair as in eq. 5;
 * a translation: an initial estimate puts the reference's feet on the observed feet
   (the lowest observed silhouette pixels back-projected onto the floor plane), then
   per pair (t', t) an image-plane shift that brings the rendered silhouette's
-  centroid onto the observed one (rounded to whole pixels).
+  centroid onto the observed one (rounded to whole pixels); the translations along the path
+  are smoothed over the video frames.
 
 Each reference posture is rendered once per yaw; the render is compared with every
 video frame that can reach it in the DP band (``temporal.reachable_band``: frames
@@ -25,28 +27,48 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from .errors import ParameterError
 from .raster import rasterize_mask
 from .silhouette import SilhouetteDistanceParams, body_scale_px, edge_distance_px, region_edges
-from .skeleton import PostureSequence, forward_kinematics, transform_postures, yaw_matrix
-from .temporal import correspondence_dp, reachable_band, window_size
+from .skeleton import PostureSequence, forward_kinematics, resample_postures, transform_postures, yaw_matrix
+from .temporal import DEFAULT_WINDOW_FACTOR, correspondence_dp, reachable_band, window_size
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class AlignmentParams:
-    k: float = 2.0  # DP window factor: w = ceil(k L / L')
+    """Stage 2's settings. The defaults follow a real performer; ``AlignmentParams.paper()`` is eq. 5-6 exactly.
+
+    ``allow_holds``: C may stay on a reference frame for several video frames (a longer address, a held
+    finish); ``open_begin`` / ``open_end``: the clip may start or end inside the reference motion.
+    ``one_yaw``: one yaw of T for the whole clip (the camera and the performer's stance are fixed; the best
+    of ``yaw_offsets_deg`` by the DP's total cost, then +-``yaw_refine_deg`` around it, evaluated within
+    max(2 w, 8) frames of the best grid path); off, each pair
+    (t', t) takes its own best yaw, as eq. 5's min over T. ``translation_smoothing_frames``: Gaussian std
+    (video frames) of T's per-frame translation (the centroid match's whole-pixel shifts are noisy).
+    """
+
+    k: float = DEFAULT_WINDOW_FACTOR  # DP window factor: w = ceil(k L / L')
     initial_yaw_deg: float = 0.0  # performer's facing relative to the reference, degrees about +Z
     yaw_offsets_deg: tuple = (-30.0, -15.0, 0.0, 15.0, 30.0)
+    yaw_refine_deg: float = 7.5  # with one_yaw: also try the best grid yaw +- this (0: no refinement)
+    one_yaw: bool = True
+    translation_smoothing_frames: float = 2.0
     shift_search_px: int = 1  # also try centroid shifts this many pixels off in each direction
     step_penalty: float = 0.02  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
-    # Over 0: mean |C - C_true| 2.06 -> 1.47 frames on 9 golf performer cases (30 frames, 160x120; the
-    # 3 of bench_registration and 6 others); the error is in frames where the reference holds still.
-    curvature_penalty: float = 0.3
-    open_begin: bool = False
-    open_end: bool = False
+    curvature_penalty: float = 0.3  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
+    allow_holds: bool = True  # False: holds only when the video has more frames than the reference (eq. 6)
+    # Stage 2 matches against the reference resampled (slerp) so that C's mean step is at least this many samples,
+    # then rounds C back to reference frames. A performer slower than the expert (a 60 fps clip, a slow
+    # follow-through) then advances by whole samples: with whole reference frames C would have to alternate steps
+    # 0, 1, 0, ..., which the curvature penalty pays at every frame, so the DP held and jumped instead. 0: the
+    # reference's own frames (eq. 6).
+    min_mean_step: int = 2
+    open_begin: bool = True
+    open_end: bool = True
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
 
     def __post_init__(self):
@@ -54,6 +76,27 @@ class AlignmentParams:
             raise ParameterError(f"`k` must be positive, got {self.k}.")
         if len(self.yaw_offsets_deg) == 0:
             raise ParameterError("`yaw_offsets_deg` is empty: at least one yaw hypothesis is needed.")
+        object.__setattr__(self, "yaw_offsets_deg", tuple(float(y) for y in self.yaw_offsets_deg))
+        for name in ("yaw_refine_deg", "translation_smoothing_frames", "step_penalty", "curvature_penalty"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ParameterError(f"`{name}` must be finite and >= 0, got {value}.")
+        if not (isinstance(self.min_mean_step, (int, np.integer)) and 0 <= self.min_mean_step <= 8):
+            raise ParameterError(f"`min_mean_step` must be an integer in 0..8, got {self.min_mean_step!r}.")
+        if self.shift_search_px < 0:
+            raise ParameterError(f"`shift_search_px` must be >= 0, got {self.shift_search_px}.")
+
+    @classmethod
+    def paper(cls, **changes):
+        """Eq. 5-6 as written: no step or curvature penalty, no holds (unless L' > L), closed ends, T per pair."""
+        exact = dict(step_penalty=0.0, curvature_penalty=0.0, allow_holds=False, open_begin=False, open_end=False,
+                     one_yaw=False, yaw_refine_deg=0.0, translation_smoothing_frames=0.0, min_mean_step=0)
+        return cls(**{**exact, **changes})
+
+    @property
+    def allow_repeats(self):
+        """``correspondence_dp``'s argument: True, or None (holds only when L' > L)."""
+        return True if self.allow_holds else None
 
 
 @dataclass
@@ -65,9 +108,15 @@ class AlignmentResult:
     translation_m: np.ndarray  # (n_video, 3) translation of T_t'
     pivot_m: np.ndarray  # (3,)
     frame_cost: np.ndarray  # (n_video,)
-    mean_cost: float  # E_C
-    cost: np.ndarray  # (n_video, n_ref) d(t', t), inf where pruned
+    mean_cost: float  # E_C, eq. 5
+    cost: np.ndarray  # (n_video, n_ref) d(t', t), inf where pruned (with one_yaw: at the chosen yaw)
     timings_s: dict = field(default_factory=dict)
+    # The path rules stage 4 must share (see temporal.correspondence_dp).
+    k: float = DEFAULT_WINDOW_FACTOR
+    allow_repeats: bool | None = None
+    open_begin: bool = False
+    open_end: bool = False
+    yaw_mean_cost: dict = field(default_factory=dict)  # with one_yaw: E_C of the DP at each yaw tried
 
     def transformed_postures(self, skeleton, ref_postures):
         """T_t'(B_C(t')) for every video frame, as one PostureSequence."""
@@ -228,43 +277,46 @@ def _feet_ground_point(masks, camera, floor_z_m):
 
 
 def align_time(skeleton, body, ref_postures, observed_masks, camera, params=AlignmentParams(), progress=None):
-    """Stage 2: approximate C and T_t' (see the module docstring)."""
+    """Stage 2: approximate C and T_t' (see the module docstring and ``AlignmentParams``)."""
     t0 = time.perf_counter()
     masks = np.asarray(observed_masks, dtype=bool)
     if masks.ndim != 3 or masks.shape[1:] != (camera.height_px, camera.width_px):
         raise ParameterError(f"`observed_masks` must be (n_video, {camera.height_px}, {camera.width_px}), "
                              f"got {masks.shape}.")
-    n_video, n_ref = len(masks), ref_postures.n_frames
+    n_video, n_ref_in = len(masks), ref_postures.n_frames
     if n_video == 0:
         raise ParameterError("`observed_masks` holds no video frame.")
+    work = ref_postures
+    n_work = max(n_ref_in, params.min_mean_step * (n_video - 1) + 1)
+    if n_work > n_ref_in:
+        work = resample_postures(ref_postures, n_work)
+    n_ref = work.n_frames
     obs = _Observed(masks, params.distance)
-    fk = forward_kinematics(skeleton, ref_postures)
+    fk = forward_kinematics(skeleton, work)
     floor_z = float(np.min(fk.joint_xyz_m[..., 2]))
     pivot = np.array([*fk.joint_xyz_m[:, 0, :2].mean(axis=0), floor_z])
     feet_obs = _feet_ground_point(masks, camera, floor_z)
     probe_frames = np.unique(np.linspace(0, n_ref - 1, min(n_ref, 12)).round().astype(int))
     w = window_size(n_ref, n_video, params.k)
-    repeats = n_video > n_ref
+    repeats = (n_video > n_ref) if params.allow_repeats is None else params.allow_repeats
     lo, hi = reachable_band(n_video, n_ref, w, repeats, params.open_begin, params.open_end)
-    # lo and hi never decrease with t', so the video frames that can reach t form one range.
-    first_frame = np.searchsorted(hi, np.arange(n_ref), side="left")
-    last_frame = np.searchsorted(lo, np.arange(n_ref), side="right")
-    cost = np.full((n_video, n_ref), np.inf)
-    best_yaw = np.zeros((n_video, n_ref))
-    best_shift = np.zeros((n_video, n_ref, 2), dtype=np.int32)
-    timings = {"setup": time.perf_counter() - t0, "renders": 0.0, "costs": 0.0}
-    yaws = [params.initial_yaw_deg + o for o in params.yaw_offsets_deg]
-    base_shifts = {}
-    for yi, yaw in enumerate(yaws):
-        turned = transform_postures(skeleton, ref_postures, yaw_matrix(np.radians(yaw)), np.zeros(3), pivot)
+    timings = {"setup": time.perf_counter() - t0, "renders": 0.0, "costs": 0.0, "dp": 0.0}
+
+    def yaw_pass(yaw, lo=lo, hi=hi):
+        """d(t', t) at one yaw for t in [lo[t'], hi[t']], the centroid shift of each pair and the yaw's feet-on-feet
+        translation."""
+        # lo and hi never decrease with t', so the video frames that can reach t form one range.
+        first_frame = np.searchsorted(hi, np.arange(n_ref), side="left")
+        last_frame = np.searchsorted(lo, np.arange(n_ref), side="right")
+        cost = np.full((n_video, n_ref), np.inf)
+        shifts = np.zeros((n_video, n_ref, 2), dtype=np.int32)
+        turned = transform_postures(skeleton, work, yaw_matrix(np.radians(yaw)), np.zeros(3), pivot)
         verts = body.posed_vertices(forward_kinematics(skeleton, turned))
-        # Initial translation for this yaw: put the rendered reference's feet on the observed feet.
         feet_ref = _feet_ground_point([rasterize_mask(verts[t], body.triangles, camera) for t in probe_frames],
                                       camera, floor_z)
-        shift = (np.zeros(3) if feet_obs is None or feet_ref is None
-                 else np.array([*(feet_obs - feet_ref)[:2], 0.0]))
-        base_shifts[yaw] = shift
-        verts = verts + shift
+        base = (np.zeros(3) if feet_obs is None or feet_ref is None
+                else np.array([*(feet_obs - feet_ref)[:2], 0.0]))
+        verts = verts + base
         for t in range(n_ref):
             frames = np.arange(first_frame[t], last_frame[t])
             if len(frames) == 0:
@@ -272,27 +324,93 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
             a = time.perf_counter()
             render = rasterize_mask(verts[t], body.triangles, camera)
             b = time.perf_counter()
-            c, shift = _pair_costs(render, obs, frames, params.distance, params.shift_search_px)
-            better = c < cost[frames, t]
-            cost[frames[better], t] = c[better]
-            best_yaw[frames[better], t] = yaw
-            best_shift[frames[better], t] = shift[better]
+            cost[frames, t], shifts[frames, t] = _pair_costs(render, obs, frames, params.distance,
+                                                             params.shift_search_px)
             timings["renders"] += b - a
             timings["costs"] += time.perf_counter() - b
+        return cost, shifts, base
+
+    def path(cost):
+        a = time.perf_counter()
+        res = correspondence_dp(cost, params.k, params.open_begin, params.open_end, params.allow_repeats,
+                                params.step_penalty, params.curvature_penalty)
+        timings["dp"] += time.perf_counter() - a
+        return res
+
+    grid = [params.initial_yaw_deg + o for o in params.yaw_offsets_deg]
+    refine = (-params.yaw_refine_deg, params.yaw_refine_deg) if params.one_yaw and params.yaw_refine_deg > 0 else ()
+    n_passes = len(grid) + len(refine)
+    passes = {}
+    for yaw in grid:
+        passes[yaw] = yaw_pass(yaw)
         if progress:
-            progress("stage 2 costs", yi + 1, len(yaws))
-    dp = correspondence_dp(cost, params.k, params.open_begin, params.open_end, step_penalty=params.step_penalty,
-                            curvature_penalty=params.curvature_penalty)
-    timings["dp"] = dp.timings_s.get("dp", 0.0) + dp.timings_s.get("backtrack", 0.0)
+            progress("stage 2 costs", len(passes), n_passes)
     tv = np.arange(n_video)
+    yaw_mean_cost = {}
+    if params.one_yaw:
+        paths = {yaw: path(passes[yaw][0]) for yaw in grid}
+
+        def best_yaw():  # the lowest total cost; ties: the yaw nearest the initial one
+            return min(paths, key=lambda y: (paths[y].total_cost, abs(y - params.initial_yaw_deg)))
+        centre = best_yaw()
+        # A refining yaw moves the path little: its costs are needed near the best grid path only (stage 4's band).
+        c0 = paths[centre].correspondence
+        if paths[centre].status != "no_path":
+            half = max(2 * w, 8)
+            near = (np.maximum(lo, c0 - half), np.minimum(hi, c0 + half))
+        else:
+            near = (lo, hi)
+        for off in refine:
+            yaw = centre + off
+            if yaw not in passes:
+                passes[yaw] = yaw_pass(yaw, *near)
+                paths[yaw] = path(passes[yaw][0])
+            if progress:
+                progress("stage 2 costs", min(len(passes), n_passes), n_passes)
+        chosen = best_yaw()
+        cost, shifts, base = passes[chosen]
+        dp = paths[chosen]
+        yaw_mean_cost = {float(y): float(r.mean_cost) for y, r in sorted(paths.items())}
+        yaw_out = np.full(n_video, chosen)
+        base_out = np.tile(base, (n_video, 1))
+        ok = dp.status != "no_path"
+        shift_px = shifts[tv, dp.correspondence] if ok else np.zeros((n_video, 2))
+    else:
+        stack = np.stack([passes[y][0] for y in grid])  # (Y, n_video, n_ref)
+        pick = np.argmin(stack, axis=0)  # per pair, the first of equal yaws
+        cost = np.take_along_axis(stack, pick[None], axis=0)[0]
+        dp = path(cost)
+        ok = dp.status != "no_path"
+        pair_yaw = pick[tv, dp.correspondence] if ok else np.zeros(n_video, dtype=int)
+        yaw_out = np.array(grid)[pair_yaw]
+        base_out = np.array([passes[grid[i]][2] for i in pair_yaw])
+        shift_px = (np.array([passes[grid[i]][1][f, dp.correspondence[f]] for f, i in enumerate(pair_yaw)]) if ok
+                    else np.zeros((n_video, 2)))
     corr = dp.correspondence
-    yaw_out = best_yaw[tv, corr] if dp.status != "no_path" else np.zeros(n_video)
-    shift_px = best_shift[tv, corr] if dp.status != "no_path" else np.zeros((n_video, 2))
-    base = np.array([base_shifts[y] for y in yaw_out]) if dp.status != "no_path" else np.zeros((n_video, 3))
-    translation = base + _shift_to_world(shift_px, fk, corr, yaw_out, base, pivot, camera)
+    if ok:
+        translation = base_out + _shift_to_world(shift_px, fk, corr, yaw_out, base_out, pivot, camera)
+        if params.translation_smoothing_frames > 0 and n_video > 1:
+            translation = gaussian_filter1d(translation, params.translation_smoothing_frames, axis=0, mode="nearest")
+    else:
+        yaw_out, translation = np.zeros(n_video), np.zeros((n_video, 3))
+    if work is not ref_postures:  # back to the reference's own frames
+        scale = (n_ref_in - 1) / (n_ref - 1)
+        if ok:
+            corr = np.floor(corr * scale + 0.5).astype(int)
+        cost = _to_reference_frames(cost, scale, n_ref_in)
     timings["total"] = time.perf_counter() - t0
     return AlignmentResult(dp.status, dp.message, corr, yaw_out, translation, pivot, dp.frame_cost, dp.mean_cost,
-                           cost, timings)
+                           cost, timings, k=params.k, allow_repeats=params.allow_repeats,
+                           open_begin=params.open_begin, open_end=params.open_end, yaw_mean_cost=yaw_mean_cost)
+
+
+def _to_reference_frames(cost, scale, n_ref):
+    """(n_video, n_work) costs over a resampled reference -> (n_video, n_ref): per reference frame, the least cost
+    of the resampled frames that round to it."""
+    target = np.floor(np.arange(cost.shape[1]) * scale + 0.5).astype(int)
+    out = np.full((cost.shape[0], n_ref), np.inf)
+    np.minimum.at(out.T, target, cost.T)
+    return out
 
 
 def _shift_to_world(shift_rc_px, fk, corr, yaw_deg, base_shift, pivot, camera):

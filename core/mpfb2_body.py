@@ -153,11 +153,16 @@ class Mpfb2Mesh:
         return (self.heads_m if kind == "head" else self.tails_m)[self.bone_names.index(bone)]
 
 
-def load_mpfb2_mesh(data_dir):
-    """Read base.obj, its vertex groups, the CMU rig and its skin weights from ``data_dir``."""
-    data_dir = Path(data_dir)
-    if not data_dir.is_dir():
-        raise InputFileError(data_dir, "is not a directory (the MPFB2 data directory).")
+def load_mpfb2_mesh(source):
+    """The MPFB2 mesh from ``source``: the MPFB2 data directory (base.obj, its vertex groups, the CMU rig and its
+    skin weights) or a body asset made from it (an ``.npz`` file, ``body_asset``; the same arrays)."""
+    source = Path(source)
+    if source.is_file() or source.suffix.lower() == ".npz":
+        from .body_asset import load_body_asset  # local: body_asset builds on this module
+        return load_body_asset(source)
+    if not source.is_dir():
+        raise InputFileError(source, "is neither the MPFB2 data directory nor a body asset (.npz).")
+    data_dir = source
     obj_text = _read(data_dir / MESH_FILE, "a Wavefront OBJ mesh")
     groups = _read(data_dir / GROUPS_FILE, "vertex groups JSON")
     rig = _read(data_dir / RIG_FILE, "the rig JSON")
@@ -194,10 +199,15 @@ def _rig(rig, groups, world, data_dir):
         tails = np.array([point(rig[b]["tail"]) for b in names]).reshape(-1, 3)
     except (KeyError, TypeError, IndexError, ValueError) as exc:
         raise InputFileError(data_dir / RIG_FILE, f"unexpected layout: {exc!r}") from None
+    check_rig_bones(names, data_dir / RIG_FILE)
+    return names, heads, tails
+
+
+def check_rig_bones(names, path):
+    """InputFileError naming ``path`` unless the rig ``names`` hold every bone the fit maps."""
     needed = set(TRUNK_BONES) | set(LIMBS) | set(HAND_BONES)
     if not needed <= set(names):
-        raise InputFileError(data_dir / RIG_FILE, f"lacks the bones {sorted(needed - set(names))}.")
-    return names, heads, tails
+        raise InputFileError(path, f"lacks the bones {sorted(needed - set(names))}.")
 
 
 def _weights(data, names, used, path):
@@ -286,7 +296,8 @@ def _height_along(points, up):
 
 
 def fit_to_skeleton(skeleton, data_dir, up_world=(0.0, 0.0, 1.0)):
-    """The MPFB2 mesh fitted to the skeleton's rest pose by skinning (see module docstring).
+    """The MPFB2 mesh fitted to the skeleton's rest pose by skinning (see module docstring); ``data_dir``: the
+    MPFB2 data directory or a body asset (.npz), see :func:`load_mpfb2_mesh`.
 
     Returns (Mpfb2Mesh, {MPFB bone: skeleton joint index}, (V, 3) world rest vertices in metres).
     """
@@ -339,8 +350,9 @@ def mpfb2_body(skeleton, data_dir, decimate_to_triangles=None, params=Mpfb2Param
     """The MPFB2 body bound to a CMU-named skeleton: a BodyModel with one part per MPFB bone.
 
     ``decimate_to_triangles``: None for the full mesh ("mpfb2"), or a triangle count for the solver
-    body ("mpfb2_solver", see ``body_decimation.decimate_body``). Raises InputFileError naming a
-    missing or bad data file, SkeletonMismatchError naming every CMU joint the skeleton lacks.
+    body ("mpfb2_solver", see ``body_decimation.decimate_body``). ``data_dir``: the MPFB2 data directory or a
+    body asset (.npz, ``body_asset``). Raises InputFileError naming a missing or bad data file,
+    SkeletonMismatchError naming every CMU joint the skeleton lacks.
     """
     mesh, mapping, verts_rest = fit_to_skeleton(skeleton, data_dir, params.up_world)
     unknown = sorted(set(params.trim_bones) - set(mesh.bone_names))

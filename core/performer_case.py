@@ -3,7 +3,8 @@
 A case: video frame t' shows the performer in posture A_t'(T(B_C(t'))) where
 
 * C is a monotone, non-linear time warp ``correspondence`` (video frame -> integer
-  reference frame), C(0) = 0 and C(L') = L, the video having fewer frames;
+  reference frame), C(0) = 0 and C(L') = L, the video having fewer frames; ``holds`` add
+  video frames on which the performer stays on one reference posture (C repeats);
 * A is an articulation: on a few joints, an extra local rotation about a fixed
   random axis whose angle ramps smoothly up to ``max_deviation_deg`` and drifts
   slowly; the result is projected onto the joint limits, so the truth is a
@@ -47,6 +48,9 @@ class PerformerCaseParams:
     camera_elevation_deg: float = 5.0
     camera_distance_m: float = 5.0
     camera_fov_x_deg: float = 40.0
+    # ((reference fraction, video frames), ...): the performer holds the posture nearest that point of the
+    # reference for that many extra video frames (a held top, a longer finish at 1.0); C repeats there.
+    holds: tuple = ()
     width_px: int = 320
     height_px: int = 240
     seed: int = 0
@@ -56,6 +60,12 @@ class PerformerCaseParams:
             raise ParameterError(f"`n_video_frames` must be at least 2, got {self.n_video_frames}.")
         if not 0 <= self.warp_strength < 1:
             raise ParameterError(f"`warp_strength` must be in [0, 1), got {self.warp_strength}.")
+        object.__setattr__(self, "holds", tuple((float(f), int(n)) for f, n in self.holds))
+        if any(not 0 <= f <= 1 or n < 1 for f, n in self.holds):
+            raise ParameterError(f"`holds` must be (fraction in [0, 1], frames >= 1) pairs, got {self.holds}.")
+        if sum(n for _, n in self.holds) > self.n_video_frames - 2:
+            raise ParameterError(f"`holds` take {sum(n for _, n in self.holds)} of the {self.n_video_frames} video "
+                                 "frames; at least 2 must remain for the motion.")
         if not 0 <= self.max_deviation_deg <= 90:
             raise ParameterError(f"`max_deviation_deg` must be in [0, 90], got {self.max_deviation_deg}.")
 
@@ -122,6 +132,16 @@ def time_warp(n_ref_frames, n_video_frames, strength, rng):
     return c
 
 
+def with_holds(correspondence, holds, n_ref_frames):
+    """C with each (fraction, n) of ``holds`` inserted: n more video frames on the frame of C nearest
+    fraction (n_ref - 1)."""
+    c = list(np.asarray(correspondence, dtype=int))
+    for fraction, n in holds:
+        at = int(np.argmin(np.abs(np.asarray(c) - fraction * (n_ref_frames - 1))))
+        c[at:at] = [c[at]] * n
+    return np.array(c, dtype=int)
+
+
 def _smooth_profile(n, rng):
     """A ramp from ~0 to 1 at a random time, with a slow wiggle; values in [0, 1]."""
     u = np.linspace(0.0, 1.0, n)
@@ -135,7 +155,8 @@ def make_performer_case(skeleton, reference, params=PerformerCaseParams(), body=
     """Build a case (see the module docstring). ``body`` (a BodyModel) adds the true silhouettes."""
     rng = np.random.default_rng(params.seed)
     n_video = params.n_video_frames
-    corr = time_warp(reference.n_frames, n_video, params.warp_strength, rng)
+    corr = with_holds(time_warp(reference.n_frames, n_video - sum(n for _, n in params.holds), params.warp_strength,
+                                rng), params.holds, reference.n_frames)
     base = reference.select(corr)
     candidates = [j for j in params.deviation_joints if j in skeleton.joint_names]
     if len(candidates) < params.n_deviating_joints:

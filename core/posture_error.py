@@ -55,6 +55,25 @@ def _unyaw(vectors, yaw):
     return np.stack([c * x - s * y, s * x + c * y, vectors[..., 2]], axis=-1)
 
 
+def scored_bones(skeleton, min_bone_length_m=0.05, excluded_fragments=("Finger", "Thumb", "Index")):
+    """(J,) bool: the bones d_B averages over (see the module docstring)."""
+    return (skeleton.bone_lengths_m() >= min_bone_length_m) & np.array(
+        [not any(f in name for f in excluded_fragments) for name in skeleton.joint_names])
+
+
+def pairwise_posture_error_deg(skeleton, reference, performer, left_joint="LeftUpLeg", right_joint="RightUpLeg",
+                               **scoring):
+    """(performer frames, reference frames) d_B of every pair of frames, both in their heading frames."""
+    li, ri = skeleton.index(left_joint), skeleton.index(right_joint)
+    scored = scored_bones(skeleton, **scoring)
+    dirs = []
+    for seq in (performer, reference):
+        fk = forward_kinematics(skeleton, seq)
+        dirs.append(_unyaw(fk.bone_directions, heading_yaw_rad(fk, li, ri))[:, scored])
+    cos = np.clip(np.einsum("ajc,bjc->abj", dirs[0], dirs[1]), -1.0, 1.0)
+    return np.degrees(np.arccos(cos)).mean(axis=2)
+
+
 def posture_error_deg(skeleton, reference, performer, left_joint="LeftUpLeg", right_joint="RightUpLeg",
                       min_bone_length_m=0.05, excluded_fragments=("Finger", "Thumb", "Index")):
     """d_B and its per-bone parts for frame-aligned reference and performer postures (same skeleton)."""
@@ -68,8 +87,7 @@ def posture_error_deg(skeleton, reference, performer, left_joint="LeftUpLeg", ri
     yaw_perf = heading_yaw_rad(fk_perf, li, ri)
     d_ref = _unyaw(fk_ref.bone_directions, yaw_ref)
     d_perf = _unyaw(fk_perf.bone_directions, yaw_perf)
-    scored = (skeleton.bone_lengths_m() >= min_bone_length_m) & np.array(
-        [not any(f in name for f in excluded_fragments) for name in skeleton.joint_names])
+    scored = scored_bones(skeleton, min_bone_length_m, excluded_fragments)
     per_bone = np.degrees(vector_angle_rad(d_ref, d_perf))
     per_bone[:, ~scored] = np.nan
     r_ref = _unyaw_matrices(fk_ref.rotation_matrices, yaw_ref)

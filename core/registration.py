@@ -50,9 +50,7 @@ class RegistrationParams:
     # Gaussian std in video frames; 0 keeps each frame's candidate as is. bench_registration: (b) 5.7 -> 5.1 deg,
     # (c) 0.83 -> 0.92; on the earlier candidates of the same cases std 1.0 / 1.5 / 2.0 gave (c) 0.88 / 0.90 / 0.90.
     deviation_smoothing_frames: float = 1.5
-    k: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
-    open_end: bool = False  # the video may end inside the reference motion (as stage 2)
     n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)
 
     def __post_init__(self):
@@ -86,7 +84,8 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
     cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, frame_store)
     t3 = time.perf_counter()
     n_video, n_ref = len(masks), reference.n_frames
-    w = window_size(n_ref, n_video, params.k)
+    # Stage 4's paths obey stage 2's rules (k, holds, open ends): they are in ``alignment``.
+    w = window_size(n_ref, n_video, alignment.k)
     half = default_band_half_width(w) if params.band_half_width is None else params.band_half_width
     n_cand = max(len(c.postures) for c in cand_sets)
     eps = np.full((n_video, n_ref, n_cand), np.inf)
@@ -97,8 +96,9 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
             perf = PostureSequence(np.repeat(cand.root_translation_m, len(ts), axis=0),
                                    np.repeat(cand.local_rotations_wxyz, len(ts), axis=0), reference.fps)
             eps[i, ts, l] = posture_error_deg(skeleton, reference.select(ts), perf).mean_deg
-    dp = refinement_dp(eps, params.smoothness_per_deg, params.k, open_end=params.open_end, stage2_correspondence=c2,
-                       band_half_width=half, stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
+    dp = refinement_dp(eps, params.smoothness_per_deg, alignment.k, alignment.open_begin, alignment.open_end,
+                       alignment.allow_repeats, stage2_correspondence=c2, band_half_width=half,
+                       stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
     t4 = time.perf_counter()
     chosen = dp.candidate
     performer = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m

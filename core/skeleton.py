@@ -340,18 +340,29 @@ def transform_postures(skeleton, postures, rotation, translation_m, pivot_m=(0.0
 
 def resample_postures(postures, n_frames):
     """The same motion sampled at ``n_frames`` evenly spaced times (slerp for rotations, linear for the root)."""
-    from scipy.spatial.transform import Rotation, Slerp
     if n_frames < 1:
         raise ParameterError(f"`n_frames` must be at least 1, got {n_frames}.")
+    fps = postures.fps * (n_frames - 1) / max(postures.n_frames - 1, 1) if n_frames > 1 else postures.fps
+    return sample_postures(postures, np.linspace(0.0, postures.n_frames - 1, n_frames), fps)
+
+
+def sample_postures(postures, frame_times, fps=None):
+    """The motion at fractional frame indices ``frame_times`` (slerp for rotations, linear for the root), as a
+    PostureSequence at ``fps`` (default: the source's)."""
+    from scipy.spatial.transform import Rotation, Slerp
+    dst = np.asarray(frame_times, dtype=float)
+    if dst.ndim != 1 or len(dst) == 0 or not np.all(np.isfinite(dst)):
+        raise ParameterError("`frame_times` must be a non-empty 1-D array of finite frame indices.")
+    if dst.min() < 0 or dst.max() > postures.n_frames - 1:
+        raise ParameterError(f"`frame_times` must lie in [0, {postures.n_frames - 1}], got "
+                             f"[{dst.min():g}, {dst.max():g}].")
     src = np.arange(postures.n_frames, dtype=float)
-    dst = np.linspace(0.0, postures.n_frames - 1, n_frames)
     root = np.stack([np.interp(dst, src, postures.root_translation_m[:, c]) for c in range(3)], axis=1)
-    rots = np.empty((n_frames, postures.n_joints, 4))
+    rots = np.empty((len(dst), postures.n_joints, 4))
     for j in range(postures.n_joints):
         if postures.n_frames == 1:
             rots[:, j] = postures.local_rotations_wxyz[0, j]
             continue
         slerp = Slerp(src, Rotation.from_quat(postures.local_rotations_wxyz[:, j], scalar_first=True))
         rots[:, j] = slerp(dst).as_quat(scalar_first=True)
-    fps = postures.fps * (n_frames - 1) / max(postures.n_frames - 1, 1) if n_frames > 1 else postures.fps
-    return PostureSequence(root, rots, fps, postures.start_frame)
+    return PostureSequence(root, rots, postures.fps if fps is None else fps, postures.start_frame)

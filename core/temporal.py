@@ -39,6 +39,8 @@ from scipy.ndimage import minimum_filter1d
 
 from .errors import ParameterError
 
+DEFAULT_WINDOW_FACTOR = 1.5  # k of w = ceil(k L / L'), stages 2 and 4
+
 
 @dataclass
 class TemporalResult:
@@ -76,7 +78,7 @@ def reachable_band(n_video, n_ref, w, repeats, open_begin, open_end):
     return np.maximum(lo, 0), hi
 
 
-def correspondence_dp(cost, k=2.0, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0,
+def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0,
                       curvature_penalty=0.0):
     """Least-cost monotone path through ``cost`` (n_video, n_ref); see the module docstring."""
     t_start = time.perf_counter()

@@ -234,14 +234,14 @@ def main(argv=None):
     load_sportreg()
     import bpy
     from sportreg.core.joint_limits import cmu_default_limits
-    from sportreg.core.mpfb2_body import mpfb2_body
+    from sportreg.core.body_asset import make_body
     from sportreg.sportreg_addon.adapter import load_reference
     figures = {}
     motions = args.motions.split(",")
     for name in motions:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         ref = load_reference(MOTIONS[name])
-        body = mpfb2_body(ref.skeleton, SHARED_DATA / "mpfb2", decimate_to_triangles=3500)
+        body = make_body(ref.skeleton, "mpfb2_solver")  # the product's body
         limits = cmu_default_limits(ref.skeleton)
         for size in sizes:
             figures[f"{name}_{size[0]}x{size[1]}"] = run_size(name, ref, body, limits, size, args)

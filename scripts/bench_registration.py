@@ -53,7 +53,7 @@ def main(argv=None):
     load_sportreg()
     import bpy
     from sportreg.core.alignment import AlignmentParams, align_time
-    from sportreg.core.mpfb2_body import mpfb2_body
+    from sportreg.core.body_asset import make_body
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.posture_error import posture_error_deg
     from sportreg.core.registration import RegistrationParams, register
@@ -62,7 +62,7 @@ def main(argv=None):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ref = load_reference(SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh")
     sk, reference = ref.skeleton, ref.postures
-    body = mpfb2_body(sk, SHARED_DATA / "mpfb2", decimate_to_triangles=3500)
+    body = make_body(sk, "mpfb2_solver")  # the product's body
     figures = {}
     speed = reference_speed_mm(sk, reference)
     for spec in CASES[:args.cases]:
@@ -71,7 +71,7 @@ def main(argv=None):
                                      translation_m=(0.2, 0.1, 0.0), **spec)
         case = make_performer_case(sk, reference, params, body=body)
         stage2 = align_time(sk, body, reference, case.silhouettes, case.camera,
-                            AlignmentParams(k=1.5, yaw_offsets_deg=(-30, -15, 0, 15, 30, 45)))
+                            AlignmentParams(yaw_offsets_deg=(-30, -15, 0, 15, 30, 45)))
         res = register(sk, body, reference, case.silhouettes, case.camera, stage2,
                        RegistrationParams(n_workers=args.workers))
         c_err = np.abs(res.correspondence - case.correspondence)

@@ -9,7 +9,8 @@ cache outside the repository, the extension files are copied into a staging fold
 manifest lists the wheels and platforms, and Blender's own extension CLI builds the zips
 (``build --split-platforms``). Each zip is then checked: it must hold exactly its platform's
 wheels, byte-identical to the downloaded ones, a manifest naming them, nothing but the extension's
-own files, and pass Blender's ``validate``. Any failure exits with status 1 and says which zip and
+own files (among them the body asset ``core/assets/mpfb2_body.npz`` and its licence, as in the
+repository), and pass Blender's ``validate``. Any failure exits with status 1 and says which zip and
 what is wrong.
 """
 
@@ -40,6 +41,8 @@ PIP_PLATFORMS = {
 }
 BUNDLED = ("scipy", "opencv-python-headless")  # numpy comes with Blender
 EXTENSION_ENTRIES = ("blender_manifest.toml", "__init__.py", "sportreg_addon", "core")
+# Data files the add-on needs at run time (the MPFB2 body asset, core.body_asset, and its CC0 licence).
+REQUIRED_FILES = ("core/assets/mpfb2_body.npz", "core/assets/MPFB2_LICENSE.md")
 PYTHON_VERSION = "3.11"
 
 
@@ -156,6 +159,11 @@ def check_zip(zip_path, platform, wheels):
                 problems.append(f"missing wheel {name}")
             elif hashlib.sha256(zf.read(name)).hexdigest() != _sha256(w.path):
                 problems.append(f"{name} differs from the downloaded wheel")
+        for name in REQUIRED_FILES:
+            if name not in names:
+                problems.append(f"missing {name}")
+            elif zf.read(name) != (REPO / name).read_bytes():
+                problems.append(f"{name} differs from the repository's")
         extra = [n for n in names if n.startswith("wheels/") and n not in need]
         if extra:
             problems.append(f"wheels of other platforms or projects: {extra}")

@@ -3,8 +3,10 @@
 * ``sample_swing.bvh``: the procedural CMU-named skeleton and golf-like swing of
   ``core.sample_motion`` (120 frames at 30 fps), written by Blender's own BVH exporter.
 * ``performer/``: a performer case made from that BVH as the batch reads it (40 video
-  frames, a time warp, joint deviations up to 30 deg, a rigid offset, a camera 20 deg off the
-  performer's front): ``video.mp4`` (Workbench), ``truth.npz`` and ``case.json``.
+  frames, a time warp with the top of the backswing held 3 frames and a 3-frame longer finish,
+  joint deviations up to 30 deg, a rigid offset, a camera 20 deg off the performer's front), filmed
+  on the full MPFB2 body (the product solves with its 3,500-triangle version): ``video.mp4``
+  (Workbench), ``truth.npz`` and ``case.json``.
 """
 
 import argparse
@@ -17,7 +19,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sportreg_paths import REPO, load_sportreg  # noqa: E402
 
 SAMPLE_CASE = dict(n_video_frames=40, warp_strength=0.6, n_deviating_joints=4, max_deviation_deg=30.0, yaw_deg=15.0,
-                   translation_m=(0.3, 0.2, 0.0), camera_azimuth_deg=20.0, width_px=320, height_px=240, seed=0)
+                   translation_m=(0.3, 0.2, 0.0), camera_azimuth_deg=20.0, width_px=320, height_px=240, seed=0,
+                   holds=((0.55, 3), (1.0, 3)))
+
+
+def sample_body(skeleton):
+    """The body that films the sample performer: the full MPFB2 body from the package's asset."""
+    from sportreg.core.body_asset import default_body_asset_path
+    from sportreg.core.mpfb2_body import mpfb2_body
+    return mpfb2_body(skeleton, default_body_asset_path())
 
 
 def main(argv=None):
@@ -29,7 +39,6 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.body_model import mannequin
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
     from sportreg.core.skeleton import BLENDER_TO_BVH, rotate_skeleton
@@ -56,7 +65,7 @@ def main(argv=None):
         return
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ref = load_reference(path)
-    body = mannequin(ref.skeleton)
+    body = sample_body(ref.skeleton)
     case = make_performer_case(ref.skeleton, ref.postures, PerformerCaseParams(**SAMPLE_CASE), body=body)
     meta = write_performer_case(case, body, out / "performer", seed=0)
     print(f"wrote {out / 'performer'}: true mean error {meta['true_mean_error_deg']:.1f} deg, "

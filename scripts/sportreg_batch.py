@@ -55,8 +55,15 @@ def parse_args(argv):
     p.add_argument("--stages", type=int, choices=(2, 4), default=4,
                    help="with masks or a video: stop after stage 2 (temporal correspondence) or run stages 3-4 too")
     p.add_argument("--max-video-frames", type=int, default=None, help="use only the first N video frames")
+    p.add_argument("--body", choices=("mpfb2_solver", "mannequin"), default=None,
+                   help="body model of stages 2-4: the MPFB2 body decimated to 3,500 triangles (default; the "
+                        "mannequin, with a warning, for a skeleton it cannot be bound to) or the capsule mannequin; "
+                        "also `body_model` in --config (this option wins)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="processes for stage 3 (frames are independent; the result does not depend on it)")
+    p.add_argument("--paper-timing", action="store_true",
+                   help="stage 2 as the paper's eq. 5-6 exactly: no holds, closed ends, no step or curvature penalty, "
+                        "T chosen per frame (the default follows real performers: see docs)")
     p.add_argument("--no-cache", action="store_true", help="recompute every stage (ignore DIR/cache)")
     p.add_argument("--no-blend", action="store_true", help="do not write result.blend")
     p.add_argument("--no-export", action="store_true", help="do not write comparison.fbx / comparison.glb")
@@ -104,7 +111,7 @@ def build_job(args):
         truth_dir=args.truth, bvh_scale_m_per_unit=args.bvh_scale,
         camera=DefaultCameraParams(distance_m=args.camera_distance_m, width_px=args.image_size[0],
                                    height_px=args.image_size[1]),
-        alignment=AlignmentParams(k=1.5), registration=RegistrationParams(n_workers=max(args.workers, 1)),
+        alignment=AlignmentParams.paper() if args.paper_timing else AlignmentParams(), registration=RegistrationParams(n_workers=max(args.workers, 1)),
         last_stage=args.stages, max_video_frames=args.max_video_frames, save_blend=not args.no_blend,
         camera_id=args.camera_id, reference_armature=args.reference_armature, use_cache=not args.no_cache,
         export_comparison=not args.no_export, clean_plate_path=args.clean_plate)
@@ -118,6 +125,8 @@ def build_job(args):
     overrides = {k: v for k, v in (("k", args.k), ("initial_yaw_deg", args.yaw_deg)) if v is not None}
     if overrides:
         job = dataclasses.replace(job, alignment=dataclasses.replace(job.alignment, **overrides))
+    if args.body is not None:
+        job = dataclasses.replace(job, body_model=args.body)
     return job
 
 

@@ -23,6 +23,10 @@ DP (``core.registration``). Then what the user gets back: ``report.json``, array
   with status "failed" and a message naming the input at fault.
 * Frames whose mask is (nearly) empty are skipped by stages 2-4; the report lists them, their C is
   interpolated, their posture held from the nearest registered frame, their errors left empty.
+* Body model H of stages 2-4: ``job.body_model`` (``core.body_asset.make_body``), by default the MPFB2 solver
+  body (3,500 triangles) fitted to the reference skeleton from the asset shipped in ``core/assets``; built once
+  per run, listed under "body_model" in the report. A skeleton the MPFB2 body cannot be bound to (CMU joints
+  missing) falls back to the mannequin with a warning. ``result.blend`` shows the mannequin.
 """
 
 import hashlib
@@ -35,11 +39,12 @@ from pathlib import Path
 import numpy as np
 
 from ..core.alignment import AlignmentParams, AlignmentResult, align_time
+from ..core.body_asset import BODY_KINDS, default_body_asset_path, make_body
 from ..core.body_model import mannequin
 from ..core.camera import look_at_camera
 from ..core.camera_io import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
 from ..core.candidates import CandidateSet
-from ..core.errors import InputFileError, ParameterError, SportregError
+from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
 from ..core.joint_limits import cmu_default_limits
 from ..core.performer_case import load_truth
 from ..core.posture_error import posture_error_deg
@@ -56,6 +61,8 @@ from .result_files import (input_entry, write_alignment, write_error_tables, wri
                            write_report)
 
 log = logging.getLogger(__name__)
+
+MIN_REFERENCE_TRAVEL_M = 0.02  # a reference whose joints all stay within this of their first-frame place is static
 
 @dataclass(frozen=True)
 class DefaultCameraParams:
@@ -102,8 +109,11 @@ class RegistrationJob:
     export_comparison: bool = True  # comparison.fbx and comparison.glb (needs stages 3-4)
     min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
     plot_frames: int = 5  # video frames shown in registration_frames.png
+    body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"
 
     def __post_init__(self):
+        if self.body_model not in BODY_KINDS:
+            raise ParameterError(f"`body_model` must be one of {', '.join(BODY_KINDS)}, got {self.body_model!r}.")
         if self.last_stage not in (1, 2, 4):
             raise ParameterError(f"`last_stage` must be 1, 2 or 4, got {self.last_stage}.")
         if self.max_video_frames is not None and self.max_video_frames < 1:
@@ -260,6 +270,11 @@ def _run_stages(run):
         raise InputFileError(job.reference_path, f"the reference has {ref.postures.n_frames} frame; a motion "
                                                  "needs at least 2.")
     fk = forward_kinematics(ref.skeleton, ref.postures)
+    travel_m = float(np.linalg.norm(fk.joint_xyz_m - fk.joint_xyz_m[:1], axis=-1).max())
+    if travel_m < MIN_REFERENCE_TRAVEL_M:
+        raise InputFileError(job.reference_path, f"the reference does not move: no joint gets farther than "
+                                                 f"{travel_m * 1000:.1f} mm from where it is in the first frame "
+                                                 "(its animation is missing or static).")
     cmu = "LeftUpLeg" in ref.skeleton.joint_names and "RightUpLeg" in ref.skeleton.joint_names
     limits = cmu_default_limits(ref.skeleton) if cmu else None
     violation = limits.violation_deg(ref.postures.local_rotations_wxyz) if limits is not None else None
@@ -305,6 +320,7 @@ def _run_stages(run):
     if not cmu:
         raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
                              "for its body model.")
+    run.body = _solver_body(run, ref)
     masks, valid = _read_masks(run, camera, video, ref, info)
     stage2 = _stage2(run, ref, camera, masks, valid, video)
     reg = None
@@ -394,6 +410,9 @@ def _read_masks(run, camera, video, ref, info):
     if not valid.any():
         raise InputFileError(mask_file, f"no mask holds a body region (all {len(masks)} frames have fewer than "
                                              f"{max(job.min_mask_area_px, 1)} pixels).")
+    if valid.sum() < 2:
+        raise InputFileError(mask_file, f"{int(valid.sum())} of {len(masks)} video frames hold a body region: "
+                                        "registration needs a video of at least 2 frames.")
     if len(masks) - valid.sum() > 0:
         log.warning("%s: %d frames with an empty mask are skipped: %s", mask_file, int((~valid).sum()),
                     np.nonzero(~valid)[0].tolist())
@@ -415,17 +434,15 @@ def _read_masks(run, camera, video, ref, info):
 
 def _stage2(run, ref, camera, masks, valid, video):
     job = run.job
-    body = mannequin(ref.skeleton)
+    body = run.body
     params = job.alignment
-    if job.max_video_frames is not None and job.max_video_frames < run.report["video"]["n_frames_in_input"]:
-        params = replace(params, open_end=True)  # a cut video ends inside the reference motion
     run.stage2_params = params
     masks_digest = stage_key("masks", masks.shape, _array_digest(np.packbits(masks)))
     run.masks_key = masks_digest
     run.ref_key = stage_key("reference", run.report["inputs"]["reference"]["sha256"], job.bvh_scale_m_per_unit,
                             job.reference_armature)
     run.camera_key = stage_key("camera", camera.to_dict())
-    key = stage_key("stage2", run.ref_key, run.camera_key, masks_digest, valid, params)
+    key = stage_key("stage2", run.ref_key, run.camera_key, masks_digest, valid, params, run.body_key)
     run.stage2_key = key
     res = run.cache.load("stage2", key, [AlignmentResult])
     run.begin("stage 2: temporal correspondence", 0, len(params.yaw_offsets_deg))
@@ -456,6 +473,27 @@ def _stage2(run, ref, camera, masks, valid, video):
     return res
 
 
+def _solver_body(run, ref):
+    """Body H of stages 2-4 (``job.body_model``), once per run; the MPFB2 body falls back to the mannequin, with a
+    warning, on a skeleton that lacks joints it needs. Sets ``run.body_key`` (stage 2's cache key takes the body)."""
+    kind = run.job.body_model
+    source = default_body_asset_path() if kind == "mpfb2_solver" else None
+    run.begin("body model")
+    try:
+        body = run.timed("body model", make_body, ref.skeleton, kind, source)
+    except SkeletonMismatchError as exc:
+        run.warn(f"{run.job.reference_path}: the {kind} body cannot be bound to this skeleton, stages 2-4 use the "
+                 f"mannequin instead: {exc}")
+        kind, source = "mannequin", None
+        body = make_body(ref.skeleton, kind)
+    run.report["body_model"] = {"name": kind, "requested": run.job.body_model, "body": body.name,
+                                "n_triangles": body.n_triangles, "n_parts": body.n_parts,
+                                "source": str(source) if source else "procedural (core.body_model.mannequin)"}
+    run.body_key = stage_key("body", kind, body.part_names, _array_digest(body.vertices_local_m),
+                             _array_digest(body.triangles))
+    return body
+
+
 def _array_digest(a):
     return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
 
@@ -484,8 +522,8 @@ def _nan_frames(values, valid):
 def _stages34(run, ref, camera, masks, valid, stage2):
     """Candidates per frame (cached per frame) and the refinement DP."""
     job = run.job
-    body = mannequin(ref.skeleton)
-    reg_params = replace(job.registration, k=run.stage2_params.k, open_end=run.stage2_params.open_end)
+    body = run.body
+    reg_params = job.registration
     key3 = stage_key("stage3", run.stage2_key, reg_params.bp, reg_params.n_candidates)
     store = run.cache.frames("stage3", key3, [CandidateSet, PostureSequence])
     n = int(valid.sum())

@@ -1,11 +1,11 @@
 """The add-on's settings and state: one PropertyGroup at ``Scene.sportreg``.
 
-Defaults of solver settings are read from the core parameter dataclasses, except the stage-2
-window factor k, whose default is the batch CLI's (1.5), so that the UI and the batch agree.
+Defaults of solver settings are read from the core parameter dataclasses, so that the UI and the batch agree.
 """
 
 import bpy
 
+from ..core.alignment import AlignmentParams
 from ..core.registration import RegistrationParams
 
 _REG = RegistrationParams()
@@ -91,7 +91,7 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
                     "frames and degrees")
     # --- Solver settings
     window_factor_k: bpy.props.FloatProperty(
-        name="Window Factor k", default=1.5, min=0.1, soft_max=5.0,
+        name="Window Factor k", default=AlignmentParams().k, min=0.1, soft_max=5.0,
         description="Stage 2 window factor k (a ratio, no unit): each video frame may match reference frames "
                     "within w = ceil(k L / L') frames")
     initial_yaw_deg: bpy.props.FloatProperty(
@@ -120,6 +120,14 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         name="Deviation Smoothing", default=_REG.deviation_smoothing_frames, min=0.0, soft_max=5.0, precision=2,
         description="Smooth the performer's deviation from the expert over video frames (Gaussian std, in video "
                     "frames) against per-frame estimation noise; 0 keeps each frame's chosen candidate as it is")
+    body_model: bpy.props.EnumProperty(
+        name="Body Model",
+        items=(("mpfb2_solver", "MPFB2 Body", "The MakeHuman (MPFB2) body fitted to the reference skeleton and "
+                                              "decimated to 3,500 triangles, the body the benchmarks measure"),
+               ("mannequin", "Mannequin", "Capsules around the bones: coarser, for comparison")),
+        default="mpfb2_solver",
+        description="The body whose silhouette stages 2-4 compare with the performer's; the MPFB2 body needs a "
+                    "CMU-named skeleton (others fall back to the mannequin with a warning)")
     save_blend: bpy.props.BoolProperty(
         name="Save result.blend", default=True,
         description="Also write result.blend (armatures, bodies, camera) into the output folder")

@@ -97,7 +97,8 @@ def job_settings(context, last_stage):
             "k": props.window_factor_k, "initial_yaw_deg": props.initial_yaw_deg, "last_stage": last_stage,
             "max_video_frames": props.max_video_frames or None, "n_candidates": props.n_candidates,
             "smoothness_per_deg": props.smoothness_per_deg,
-            "deviation_smoothing_frames": props.deviation_smoothing_frames, "save_blend": props.save_blend}
+            "deviation_smoothing_frames": props.deviation_smoothing_frames, "save_blend": props.save_blend,
+            "body_model": props.body_model}
 
 
 class RunDriver:

@@ -41,7 +41,8 @@ def test_main_job_on_the_sample(tmp_path):
     assert abs(stage2["median_yaw_deg"] - 15.0) <= 15.0  # the case turned the performer by 15 deg
     assert stage2["mean_abs_correspondence_error_frames"] < 6.0
     aligned = np.load(out / "alignment.npz")
-    assert np.all(np.diff(aligned["correspondence"]) > 0)
+    assert np.all(np.diff(aligned["correspondence"]) >= 0)  # monotone; holds are admitted (the sample holds too)
+    assert len(np.unique(aligned["yaw_deg"])) == 1
     for name in ("result.blend", "reference_skeleton.png", "alignment_overlay.png"):
         assert (out / name).stat().st_size > 0
 
@@ -57,7 +58,7 @@ def test_stages_3_and_4_on_the_first_sample_frames(tmp_path):
     assert fig["stages34"]["status"] == "ok" and fig["stage2"]["n_video_frames"] == 4
     assert fig["stages34"]["posture_vs_truth_deg"] < 15.0
     reg = np.load(out / "registration.npz")
-    assert reg["per_bone_error_deg"].shape == (4, 31) and np.all(np.diff(reg["correspondence"]) > 0)
+    assert reg["per_bone_error_deg"].shape == (4, 31) and np.all(np.diff(reg["correspondence"]) >= 0)
     rows = (out / "posture_error_per_bone.csv").read_text().splitlines()
     assert rows[0].startswith("video_frame,reference_frame,mean_deg,") and len(rows) == 5
     # Stage 3 ran in forked workers; Blender in this process still saves and exports afterwards.
@@ -115,3 +116,51 @@ def test_sample_scene_regenerates_identically(tmp_path):
     assert all(a == b for x, y, a, b in pairs if x is None or y is None)
     # Written with 6 decimals: allow rounding flips ("-0.000000" vs "0.000000", last digit).
     assert max(abs(x - y) for x, y, _, _ in pairs if x is not None and y is not None) < 2e-6
+
+
+def _static_copy(src, dst):
+    """``src`` with every frame replaced by its first: an animation that does not move."""
+    lines = src.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.strip() == "MOTION")
+    frames = lines[at + 3:]
+    dst.write_text("\n".join(lines[:at + 3] + [frames[0]] * len(frames)) + "\n")
+    return dst
+
+
+def test_a_reference_without_motion_is_refused(tmp_path):
+    static = _static_copy(SAMPLE, tmp_path / "static.bvh")
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(static), "--out", str(tmp_path / "o"),
+               "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"), "--no-blend"], tmp_path)
+    assert res.returncode == 2 and "static.bvh" in res.stderr and "does not move" in res.stderr
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert report["status"] == "failed" and "does not move" in report["message"]
+
+
+def test_a_one_frame_video_is_refused(tmp_path):
+    masks = np.load(CASE / "truth.npz")["silhouettes"][:1]
+    np.savez(tmp_path / "one.npz", silhouettes=masks)
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(tmp_path / "o"),
+               "--masks", str(tmp_path / "one.npz"), "--camera", str(CASE / "case.json"), "--no-blend"], tmp_path)
+    assert res.returncode == 2 and "one.npz" in res.stderr and "at least 2 frames" in res.stderr
+    assert json.loads((tmp_path / "o" / "report.json").read_text())["status"] == "failed"
+
+
+def test_paper_timing_and_the_default_both_run(tmp_path):
+    """``--paper-timing``: eq. 6 exactly (closed ends, strictly increasing C); the default may hold and start late."""
+    outs = {}
+    for name, extra in (("paper", ["--paper-timing"]), ("default", [])):
+        out = outs[name] = tmp_path / name
+        res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
+                   "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"), "--truth", str(CASE),
+                   "--stages", "2", "--no-blend", *extra], tmp_path)
+        assert res.returncode == 0, res.stderr
+    paper = json.loads((outs["paper"] / "report.json").read_text())
+    assert paper["parameters"]["alignment"]["allow_holds"] is False
+    assert paper["parameters"]["alignment"]["open_begin"] is False
+    c = np.load(outs["paper"] / "alignment.npz")["correspondence"]
+    assert c[0] == 0 and c[-1] == 119 and np.all(np.diff(c) > 0)
+    default = json.loads((outs["default"] / "report.json").read_text())
+    assert default["parameters"]["alignment"]["allow_holds"] is True
+    assert len(np.unique(np.load(outs["default"] / "alignment.npz")["yaw_deg"])) == 1  # one T for the clip
+    for report in (paper, default):
+        assert report["figures"]["stage2"]["mean_abs_correspondence_error_frames"] < 6.0

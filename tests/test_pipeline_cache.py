@@ -86,6 +86,20 @@ def test_killed_run_resumes_and_matches_an_uninterrupted_run(tmp_path):
     stage3 = batch(out, config, tmp_path)
     assert stage3["cache"] == {"stage2": "reused", "stage3": f"0 of {N_FRAMES} frames reused"}
 
+    # The body model (MPFB2 by default) is part of stage 2's key: the mannequin, set in the config, recomputes
+    # stages 2 and 3; --body on the command line wins over the config and finds the MPFB2 entries again.
+    assert stage3["body_model"]["name"] == "mpfb2_solver"
+    config.write_text('body_model = "mannequin"\n' + CONFIG.replace("n_iterations = 4", "n_iterations = 2"))
+    other_body = batch(out, config, tmp_path)
+    assert other_body["cache"] == {"stage2": "computed", "stage3": f"0 of {N_FRAMES} frames reused"}
+    assert other_body["body_model"]["name"] == other_body["parameters"]["body_model"] == "mannequin"
+    res = subprocess.run(command(out, config) + ["--body", "mpfb2_solver"], capture_output=True, text=True,
+                         timeout=300, env=env(tmp_path), cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    again = json.loads((out / "report.json").read_text())
+    assert again["body_model"]["name"] == "mpfb2_solver"
+    assert again["cache"] == {"stage2": "reused", "stage3": f"{N_FRAMES} of {N_FRAMES} frames reused"}
+
 
 def test_unknown_config_setting_is_refused(tmp_path):
     config = tmp_path / "bad.toml"

@@ -40,10 +40,10 @@ def test_committed_sample_case_is_what_the_generator_makes(clean_scene):
     """sample_scenes/performer matches a regeneration of its truth from the committed BVH."""
     import sys
     sys.path.insert(0, str(REPO / "scripts"))
-    from make_sample_scene import SAMPLE_CASE
+    from make_sample_scene import SAMPLE_CASE, sample_body
     ref = load_reference(SAMPLE / "sample_swing.bvh")
     case = make_performer_case(ref.skeleton, ref.postures, PerformerCaseParams(**SAMPLE_CASE),
-                               body=mannequin(ref.skeleton))
+                               body=sample_body(ref.skeleton))
     truth, meta = load_truth(SAMPLE / "performer")
     np.testing.assert_array_equal(truth["correspondence"], case.correspondence)
     np.testing.assert_allclose(truth["performer_local_rotations_wxyz"], case.performer.local_rotations_wxyz,

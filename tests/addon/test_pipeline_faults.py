@@ -1,11 +1,13 @@
 """Bad input and faults: each ends with status "failed", one message naming the input at fault, and the
-stages finished before it kept; empty segmentation frames are skipped and reported, not a crash."""
+stages finished before it kept; empty segmentation frames are skipped and reported, not a crash; a skeleton the
+MPFB2 body cannot be bound to runs on the mannequin, with a warning."""
 
 import errno
 import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -99,6 +101,22 @@ def test_all_masks_empty_is_a_clear_failure(clean_scene, tmp_path):
     np.savez(masks, silhouettes=np.zeros((40, 240, 320), bool))
     out = tmp_path / "out"
     assert_failed(run(small_job(out, masks_path=str(masks))), out, masks, "no mask holds a body region")
+
+
+def test_a_skeleton_the_mpfb2_body_cannot_bind_falls_back_to_the_mannequin(clean_scene, tmp_path):
+    """A CMU-like reference whose thumbs have other names: stage 2 runs on the mannequin and the report says why."""
+    bvh = tmp_path / "renamed_thumbs.bvh"
+    bvh.write_text(SAMPLE.read_text().replace("JOINT LThumb", "JOINT LeftThumb").replace("JOINT RThumb",
+                                                                                         "JOINT RightThumb"))
+    out = tmp_path / "out"
+    result = run(replace(small_job(out, last_stage=2, save_blend=False), reference_path=str(bvh)))
+    assert result.status == "ok", result.message
+    saved = report(out)
+    assert saved["body_model"]["name"] == "mannequin" and saved["body_model"]["requested"] == "mpfb2_solver"
+    assert saved["body_model"]["body"] == "mannequin"
+    warning = next(w for w in saved["warnings"] if "mannequin" in w)
+    assert str(bvh) in warning and "LThumb" in warning and "RThumb" in warning
+    assert saved["figures"]["stage2"]["status"] == "ok"
 
 
 def test_output_folder_not_writable(clean_scene, tmp_path):

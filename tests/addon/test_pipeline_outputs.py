@@ -56,6 +56,13 @@ def test_report_tables_and_progress(finished):
     assert set(report["per_bone_error_deg"]) == set(report["per_bone_summary"])
     assert "LeftArm" in report["per_bone_error_deg"] and "LeftHandIndex1" not in report["per_bone_error_deg"]
     assert report["timings_s"]["stages 3-4"] > 0 and report["cache"]["stage3"] == f"0 of {N_FRAMES} frames reused"
+    # Stages 2-4 ran on the MPFB2 solver body from the asset in the package (the default body model).
+    from sportreg.core.body_asset import default_body_asset_path
+    body = report["body_model"]
+    assert (body["name"], body["requested"], body["body"]) == ("mpfb2_solver", "mpfb2_solver", "mpfb2_solver")
+    assert abs(body["n_triangles"] - 3500) < 70 and body["n_parts"] == 31
+    assert body["source"] == str(default_body_asset_path()) and report["parameters"]["body_model"] == "mpfb2_solver"
+    assert not report["warnings"] and report["timings_s"]["body model"] < 5
     rows = list(csv.DictReader((out / "posture_error_per_frame.csv").open()))
     assert len(rows) == N_FRAMES
     np.testing.assert_allclose([float(r["posture_error_deg"]) for r in rows], eps, atol=1e-3)

@@ -274,6 +274,13 @@ def test_bad_solver_settings_are_refused_before_the_child_starts(registered, tmp
     with pytest.raises(sportreg.core.errors.ParameterError, match="`k` must be positive"):
         background_job.BackgroundJob(settings, run_driver.PACKAGE)
     assert not (tmp_path / background_job.JOB_FILE).exists()
+    # The panel's body model reaches the job; an unknown one is refused by the job, naming the setting.
+    settings = run_driver.job_settings(bpy.context, 2)
+    assert settings["body_model"] == "mpfb2_solver"
+    registered.sportreg.body_model = "mannequin"
+    assert background_job.job_from_settings(run_driver.job_settings(bpy.context, 2)).body_model == "mannequin"
+    with pytest.raises(sportreg.core.errors.ParameterError, match="`body_model` must be one of mpfb2_solver, "):
+        background_job.BackgroundJob(settings | {"body_model": "capsules"}, run_driver.PACKAGE)
 
 
 def _load(scene, ui_run):

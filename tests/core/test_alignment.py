@@ -4,10 +4,11 @@ import pytest
 from sportreg.core.alignment import AlignmentParams, _Observed, _pair_costs, align_time
 from sportreg.core.body_model import mannequin
 from sportreg.core.camera import look_at_camera
+from sportreg.core.errors import ParameterError
 from sportreg.core.raster import rasterize_mask
 from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
 from sportreg.core.silhouette import SilhouetteDistanceParams, silhouette_distance
-from sportreg.core.skeleton import forward_kinematics, transform_postures, yaw_matrix
+from sportreg.core.skeleton import forward_kinematics, resample_postures, transform_postures, yaw_matrix
 
 
 def shifted(mask, dr, dc):
@@ -90,3 +91,78 @@ def test_alignment_with_an_empty_video_frame(swing_case):
     res = align_time(sk, body, ref, masks, cam, AlignmentParams(yaw_offsets_deg=(0, 10)))
     assert res.status == "ok" and np.all(np.isfinite(res.frame_cost))
     assert np.abs(res.correspondence - truth).mean() <= 1.5
+
+
+def _render_case(sk, body, ref, truth, yaw_deg=10.0, shift=(0.3, 0.5, 0.0)):
+    fk_ref = forward_kinematics(sk, ref)
+    pivot = np.array([*fk_ref.joint_xyz_m[:, 0, :2].mean(axis=0), fk_ref.joint_xyz_m[..., 2].min()])
+    perf = transform_postures(sk, ref.select(truth), yaw_matrix(np.radians(yaw_deg)), np.array(shift), pivot)
+    cam = look_at_camera([1.5, -5.0, 1.3], [0.3, 0.5, 0.9], fov_x_deg=40, width_px=160, height_px=120)
+    verts = body.posed_vertices(forward_kinematics(sk, perf))
+    return np.stack([rasterize_mask(v, body.triangles, cam) for v in verts]), cam
+
+
+@pytest.fixture(scope="module")
+def held_case():
+    """A performer who holds the top of the swing for 8 frames, in a clip that starts late and ends early."""
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    ref = procedural_swing(sk, 90)
+    truth = np.concatenate([np.arange(6, 40, 2), np.full(8, 40), np.arange(41, 80, 2)])  # 6 .. 79 of 0 .. 89
+    masks, cam = _render_case(sk, body, ref, truth)
+    return sk, body, ref, masks, cam, truth
+
+
+def test_alignment_follows_a_hold_and_open_ends(held_case):
+    sk, body, ref, masks, cam, truth = held_case
+    res = align_time(sk, body, ref, masks, cam, AlignmentParams(yaw_offsets_deg=(0, 10, 20)))
+    assert res.status == "ok"
+    err = np.abs(res.correspondence - truth)
+    assert err.mean() <= 1.0, err
+    hold = slice(17, 25)
+    assert np.abs(res.correspondence[hold] - 40).max() <= 2, res.correspondence[hold]
+    assert res.correspondence[0] >= 3 and res.correspondence[-1] <= 83  # neither end forced onto the reference's
+    # One yaw for the clip, the one tried nearest the truth; its translation varies smoothly.
+    assert np.unique(res.yaw_deg).size == 1 and abs(res.yaw_deg[0] - 10.0) <= 7.5
+    assert set(res.yaw_mean_cost) >= {0.0, 10.0, 20.0}
+    assert np.abs(np.diff(res.translation_m, axis=0)).max() < 0.05
+    assert (res.k, res.allow_repeats, res.open_begin, res.open_end) == (1.5, True, True, True)
+
+
+def test_paper_exact_alignment_cannot_hold(held_case):
+    """Eq. 6 as written: closed ends and a strictly increasing C, so the hold and the late start are missed."""
+    sk, body, ref, masks, cam, truth = held_case
+    paper = AlignmentParams.paper(yaw_offsets_deg=(0, 10, 20))
+    assert (paper.step_penalty, paper.curvature_penalty, paper.one_yaw, paper.allow_repeats) == (0, 0, False, None)
+    res = align_time(sk, body, ref, masks, cam, paper)
+    assert res.status == "ok"
+    assert res.correspondence[0] == 0 and res.correspondence[-1] == ref.n_frames - 1
+    assert np.all(np.diff(res.correspondence) >= 1)
+    default = align_time(sk, body, ref, masks, cam, AlignmentParams(yaw_offsets_deg=(0, 10, 20)))
+    assert np.abs(res.correspondence - truth).mean() > np.abs(default.correspondence - truth).mean() + 1.0
+
+
+def test_alignment_params_are_checked_where_they_are_built():
+    for bad in ({"k": 0}, {"yaw_offsets_deg": ()}, {"step_penalty": -1}, {"translation_smoothing_frames": np.nan},
+                {"yaw_refine_deg": -2}, {"shift_search_px": -1}, {"min_mean_step": -1}):
+        with pytest.raises(ParameterError, match=next(iter(bad))):
+            AlignmentParams(**bad)
+
+
+def test_a_clip_at_twice_the_reference_frame_rate():
+    """L' > L: matched against the reference resampled to sub-frames, C mapped back (error <= 0.5)."""
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    ref = procedural_swing(sk, 45)
+    perf = resample_postures(ref, 89)  # the same motion filmed at twice the rate: C(t') = t' / 2
+    truth = np.arange(89) / 2
+    cam = look_at_camera([1.5, -5.0, 1.3], [0.0, 0.0, 0.9], fov_x_deg=40, width_px=160, height_px=120)
+    verts = body.posed_vertices(forward_kinematics(sk, perf))
+    masks = np.stack([rasterize_mask(v, body.triangles, cam) for v in verts])
+    res = align_time(sk, body, ref, masks, cam, AlignmentParams(yaw_offsets_deg=(0,)))
+    assert res.status == "ok" and res.cost.shape == (89, 45)
+    assert np.abs(res.correspondence - truth).max() <= 0.5
+    assert np.all(np.diff(res.correspondence) >= 0) and res.correspondence.max() <= 44
+    # Without the resampling the curvature penalty makes C hold, then lag (integer steps below 1 must alternate).
+    plain = align_time(sk, body, ref, masks, cam, AlignmentParams(yaw_offsets_deg=(0,), min_mean_step=0))
+    assert np.abs(plain.correspondence - truth).mean() > 1.0

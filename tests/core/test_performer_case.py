@@ -86,3 +86,17 @@ def test_save_and_load(case, tmp_path):
     np.testing.assert_array_equal(truth["correspondence"], case.correspondence)
     assert meta["n_video_frames"] == 40 and meta["camera"]["width_px"] == 160
     assert truth["silhouettes"].shape == (40, 120, 160)
+
+
+def test_holds_repeat_the_reference_frame_and_keep_the_video_length():
+    sk = cmu_like_skeleton()
+    ref = procedural_swing(sk, 120)
+    params = PerformerCaseParams(n_video_frames=40, holds=((0.6, 5), (1.0, 4)), width_px=80, height_px=60, seed=2)
+    c = make_performer_case(sk, ref, params).correspondence
+    assert len(c) == 40 and c[0] == 0 and c[-1] == 119 and np.all(np.diff(c) >= 0)
+    runs = np.split(c, np.flatnonzero(np.diff(c)) + 1)
+    held = sorted(((len(r), int(r[0])) for r in runs if len(r) > 1), reverse=True)
+    assert held[0] == (6, held[0][1]) and abs(held[0][1] - 71) <= 3  # 5 extra frames near 0.6 of 119
+    assert (5, 119) in held  # the longer finish
+    with pytest.raises(ParameterError, match="holds"):
+        PerformerCaseParams(n_video_frames=10, holds=((0.5, 9),))

@@ -53,7 +53,7 @@ def assert_matches_oracle(res, oracle, lam):
     np.testing.assert_array_equal(res.correspondence, path)
     np.testing.assert_array_equal(res.candidate, cands)
     assert res.total_cost_deg == pytest.approx(total)
-    assert res.total_cost_deg == pytest.approx(res.posture_cost_deg + lam * res.smoothness_deg2)
+    assert res.total_cost_deg == pytest.approx(res.posture_cost_deg + lam * res.smoothness_deg2 + res.stage2_pull_deg)
 
 
 @pytest.mark.parametrize("method", ["naive", "envelope"])
@@ -294,3 +294,16 @@ def test_degenerate_inputs_have_defined_answers():
     assert res.status == "no_path" and not np.isnan(res.e_f_deg)
     res = refinement_dp(np.ones((3, 9, 1)), stage2_correspondence=[0, 8, 8], band_half_width=1, k=1.0)
     assert res.status == "no_path" and "[1]" in res.message  # band and reach do not meet at frame 1
+
+
+def test_holds_and_open_ends_with_fewer_video_frames_equal_enumeration():
+    """Stage 4 with stage 2's default rules: holds although L' < L, open ends, a band and the pull."""
+    rng = np.random.default_rng(17)
+    for trial in range(6):
+        eps = random_eps(rng, (4, 6, 2), integer=trial % 2 == 0, missing=trial % 3 == 0)
+        c2 = np.array([0, 1, 1, 3])
+        for kwargs, oracle_kw in (({}, {}),
+                                  ({"stage2_correspondence": c2, "band_half_width": 2, "stage2_pull_deg_per_frame": 0.3},
+                                   {"c2": c2, "half_width": 2, "mu": 0.3})):
+            res = refinement_dp(eps, 0.5, 1.0, True, True, True, **kwargs)
+            assert_matches_oracle(res, brute_force(eps, 0.5, 1.0, True, True, True, **oracle_kw), 0.5)

@@ -146,3 +146,35 @@ def test_one_video_frame_and_infinite_costs_are_defined():
     inf = np.full((3, 5), np.inf)
     res = correspondence_dp(inf)
     assert res.status == "no_path" and not np.isnan(res.total_cost)
+
+
+@pytest.mark.parametrize("n_video,n_ref,k", [(4, 7, 1.0), (5, 8, 1.5), (4, 9, 1.5)])
+def test_holds_with_fewer_video_frames_equal_enumeration(n_video, n_ref, k):
+    """Stage 2's defaults: holds admitted although L' < L, open ends, both penalties."""
+    rng = np.random.default_rng(n_video * 10 + n_ref)
+    n_holding = 0
+    for trial in range(8):
+        cost = rng.random((n_video, n_ref))
+        # Integer costs (many exact ties) only without penalties: with them, ties are float noise.
+        rules = [(True, True, 0.02, 0.3), (True, False, 0.1, 0.0)] if trial % 2 else [(False, False, 0.0, 0.0),
+                                                                                       (True, True, 0.0, 0.0)]
+        if not trial % 2:
+            cost = np.round(cost * 2)
+        for ob, oe, sp, cp in rules:
+            res = correspondence_dp(cost, k, ob, oe, allow_repeats=True, step_penalty=sp, curvature_penalty=cp)
+            path, _ = brute_force(cost, k, ob, oe, repeats=True, step_penalty=sp, curvature_penalty=cp)
+            np.testing.assert_array_equal(res.correspondence, path)
+            n_holding += bool(np.any(np.diff(path) == 0))
+    assert n_holding > 0  # the enumeration did exercise holds
+
+
+def test_a_hold_is_followed_only_when_admitted():
+    """A performer holding reference frame 2 for three video frames: the hold is the zero-cost path."""
+    truth = np.array([0, 2, 4, 4, 4, 6, 8])  # fewer video frames (7) than reference frames (9)
+    cost = np.ones((7, 9))
+    cost[np.arange(7), truth] = 0.0
+    held = correspondence_dp(cost, 1.0, allow_repeats=True)
+    np.testing.assert_array_equal(held.correspondence, truth)
+    assert held.total_cost == 0.0
+    strict = correspondence_dp(cost, 1.0, allow_repeats=False)
+    assert strict.status == "ok" and np.all(np.diff(strict.correspondence) >= 1) and strict.total_cost >= 2.0

@@ -1,0 +1,285 @@
+"""Benchmark the product on real expert-vs-performer pairs (CMU captures), against the simplest alternatives.
+
+Cases: an expert trial and a different real performance (another golfer's swing, the batter's other swing,
+a real pitch retimed with a longer set, a held leg lift and a faster stride), each filmed by a virtual camera
+from the performer's front and from other azimuths and heights: the performer's own motion on the full MPFB2
+body, rendered in Blender (Workbench) through ``sportreg_addon.video``, on a plain backdrop (the render's
+exact masks given to the product) or on a real plate (the product segments the video, given the plate).
+Variants: a clip that starts late and ends early, and one filmed at twice the reference's frame rate (L' > L).
+The product is the batch's own job (``pipeline.run_job``, every default), on the expert's BVH.
+
+Truth: the performer's capture. C_oracle (``core.real_pairs.oracle_correspondence``): the monotone path
+through the matrix of d_B between the performer's true posture and every expert frame, holds allowed, open
+ends, least total d_B. "Moving" frames are those where the expert at C_oracle moves (``STILL_MM_PER_FRAME``).
+
+Per case and in ``overall`` (means over the cases):
+* ``moving_mean_abs_error_vs_oracle_frames``, ``mean_abs_error_vs_oracle_frames``: |C - C_oracle| of the product's
+  final C (``stage2_...``: stage 2's C), in reference frames;
+* ``posture_error_deg``: the product's recovered posture against the truth (d_B, mean over frames), and in the
+  same run ``uniform_replay_deg`` (the expert resampled uniformly onto the clip), ``oracle_replay_deg`` (the
+  expert at C_oracle) and ``product_c_replay_deg`` (the expert at the product's own C);
+* ``stage2_mean_cost`` (E_C of the match), ``seconds`` per case.
+Mismatched pairs (``--mismatch``: a swing against the golfer standing at address or bending down, a lay-up
+against the golf expert) run stage 2 only and report their E_C and the product's warning.
+"""
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
+
+GOLF, GOLF2 = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh", SHARED_DATA / "cmu_golf" / "64_04_30fps.bvh"
+BAT, PITCH = SHARED_DATA / "cmu_baseball" / "124_07_30fps.bvh", SHARED_DATA / "cmu_baseball" / "124_01_30fps.bvh"
+STILL, BEND = SHARED_DATA / "cmu_golf" / "63_15_30fps.bvh", SHARED_DATA / "cmu_golf" / "63_16_30fps.bvh"
+LAYUP = SHARED_DATA / "cmu_misc" / "124_06_30fps.bvh"
+PLATE_VIDEO = SHARED_DATA / "pose2sim_single" / "cam02.mp4"
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    expert: Path
+    performer: Path
+    expert_frames: tuple | None = None  # (first, last) of the expert's file; None: all
+    performer_frames: tuple | None = None  # (first, last) of the performer's file
+    warp: tuple | None = None  # (knots_out, knots_src) retiming the performer's frames (after the cut)
+    fps_factor: int = 1  # the clip filmed at this multiple of the capture's rate (slerp between frames)
+    azimuth_deg: float = 0.0  # camera azimuth from the performer's front (90: their left)
+    elevation_deg: float = 5.0
+    distance_m: float = 5.5
+    plate: bool = False  # a real background plate, segmented by the product; False: plain, exact masks
+    mismatch: bool = False  # not the same motion: stage 2 only, a warning expected
+
+
+# The pitch retimed: a longer set, the leg lift held 4 frames, a faster stride (source frames of 124_01).
+PITCH_WARP = ((0, 26, 68, 80, 84, 98, 112, 129), (20, 37, 79, 91, 91, 109, 123, 140))
+CASES = (
+    Case("golf_64_04_face_on", GOLF, GOLF2),
+    Case("golf_64_04_down_the_line_plate", GOLF, GOLF2, azimuth_deg=90.0, elevation_deg=15.0, plate=True),
+    Case("golf_64_04_late_start_early_end", GOLF, GOLF2, performer_frames=(18, 84), azimuth_deg=30.0),
+    Case("golf_64_04_60fps", GOLF, GOLF2, performer_frames=(10, 95), fps_factor=2, azimuth_deg=-30.0),
+    Case("bat_124_07_face_on", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272)),
+    Case("bat_124_07_side_plate", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272),
+         azimuth_deg=-70.0, elevation_deg=20.0, plate=True),
+    Case("pitch_124_01_retimed_face_on", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP, distance_m=7.0),
+    Case("pitch_124_01_retimed_side_plate", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP,
+         azimuth_deg=90.0, elevation_deg=10.0, distance_m=7.0, plate=True),
+)
+MISMATCHES = (
+    Case("golf_swing_vs_still_address", STILL, GOLF2, mismatch=True),
+    Case("golf_swing_vs_bending", BEND, GOLF2, mismatch=True),
+    Case("layup_vs_golf", GOLF, LAYUP, distance_m=11.0, azimuth_deg=90.0, mismatch=True),
+)
+
+
+def trim_bvh(src, dst, first, last):
+    """A copy of a BVH file holding only frames first..last (inclusive)."""
+    lines = Path(src).read_text().splitlines()
+    at = next(i for i, line in enumerate(lines) if line.strip().upper() == "MOTION")
+    frames = lines[at + 3:]
+    body = [ln for ln in frames if ln.strip()][first:last + 1]
+    Path(dst).write_text("\n".join(lines[:at + 1] + [f"Frames: {len(body)}", lines[at + 2]] + body) + "\n")
+    return Path(dst)
+
+
+def plate_image(width, height):
+    """A real background: the median of a real lab video (people move, so they mostly drop out), cropped to the
+    clip's aspect and resized."""
+    import cv2
+    from sportreg.core.video_io import read_video
+    frames, _ = read_video(PLATE_VIDEO, max_frames=100)
+    plate = np.median(frames, axis=0).astype(np.uint8)
+    h, w = plate.shape[:2]
+    crop_h = int(round(w * height / width))
+    top = max((h - crop_h) // 2, 0)
+    return cv2.resize(plate[top:top + crop_h], (width, height), interpolation=cv2.INTER_AREA)
+
+
+def case_camera(sk, performer, case, size):
+    from sportreg.core.camera import look_at_camera
+    from sportreg.core.skeleton import facing_azimuth_rad, forward_kinematics
+    x = forward_kinematics(sk, performer).joint_xyz_m
+    centre = x[:, 0].mean(axis=0)
+    target = np.array([centre[0], centre[1], 0.5 * (x[..., 2].min() + x[..., 2].max())])
+    az = facing_azimuth_rad(sk, performer) + np.radians(case.azimuth_deg)
+    el = np.radians(case.elevation_deg)
+    eye = target + case.distance_m * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return look_at_camera(eye, target, fov_x_deg=40.0, width_px=size[0], height_px=size[1])
+
+
+def case_motions(case, work):
+    """(expert BVH path, skeleton, expert postures, the performer's true postures) of a case."""
+    from sportreg.core.real_pairs import warped_motion
+    from sportreg.core.skeleton import resample_postures
+    from sportreg.sportreg_addon.adapter import load_reference
+    work.mkdir(parents=True, exist_ok=True)
+    expert_path = case.expert if case.expert_frames is None else trim_bvh(case.expert, work / "expert.bvh",
+                                                                          *case.expert_frames)
+    expert = load_reference(expert_path)
+    perf = load_reference(case.performer)
+    sk = expert.skeleton
+    if perf.skeleton.joint_names != sk.joint_names or not np.allclose(perf.skeleton.rest_offsets_m,
+                                                                       sk.rest_offsets_m, atol=1e-3):
+        raise SystemExit(f"{case.name}: the performer's skeleton differs from the expert's")
+    truth = perf.postures
+    if case.performer_frames is not None:
+        truth = truth.select(np.arange(case.performer_frames[0], case.performer_frames[1] + 1))
+    if case.warp is not None:
+        truth, _ = warped_motion(truth, *case.warp)
+    if case.fps_factor > 1:
+        truth = resample_postures(truth, (truth.n_frames - 1) * case.fps_factor + 1)
+    return expert_path, sk, expert, truth
+
+
+def make_case(case, work, size, body, plate):
+    """The case's files: expert BVH, video, masks, camera; and the performer's truth."""
+    from sportreg.sportreg_addon.video import VideoParams, render_performer_video
+    expert_path, sk, expert, truth = case_motions(case, work)
+    fps = expert.postures.fps * case.fps_factor
+    camera = case_camera(sk, truth, case, size)
+    (work / "camera.json").write_text(json.dumps(camera.to_dict()))
+    video = render_performer_video(sk, body, truth, camera, work / "video.mp4", VideoParams(fps=fps),
+                                   background=plate if case.plate else None, rng=0)
+    np.savez_compressed(work / "masks.npz", silhouettes=video.silhouettes)
+    if case.plate:
+        import cv2
+        cv2.imwrite(str(work / "plate.png"), plate)
+    return expert_path, sk, expert.postures, truth, video.silhouettes
+
+
+def run_case(case, work, size, body, plate, workers):
+    from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame, oracle_correspondence
+    from sportreg.core.registration import RegistrationParams
+    from sportreg.core.skeleton import PostureSequence
+    from sportreg.sportreg_addon.pipeline import RegistrationJob, run_job
+    t0 = time.perf_counter()
+    expert_path, sk, expert, truth, true_masks = make_case(case, work, size, body, plate)
+    t_made = time.perf_counter()
+    job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
+                          video_path=str(work / "video.mp4"),
+                          masks_path=None if case.plate else str(work / "masks.npz"),
+                          clean_plate_path=str(work / "plate.png") if case.plate else None,
+                          registration=RegistrationParams(n_workers=workers), last_stage=2 if case.mismatch else 4,
+                          save_blend=False, export_comparison=False)
+    res = run_job(job)
+    seconds = time.perf_counter() - t_made
+    report = json.loads((work / "out" / "report.json").read_text())
+    fig = {"n_video_frames": truth.n_frames, "n_expert_frames": expert.n_frames, "status": res.status,
+           "message": res.message, "warnings": report.get("warnings", []), "case_seconds": seconds,
+           "make_case_seconds": t_made - t0}
+    if res.status != "ok":
+        return fig
+    align = np.load(work / "out" / "alignment.npz")
+    fig["stage2_mean_cost"] = float(res.figures["stage2"]["mean_cost"])
+    if case.plate:
+        masks = np.load(work / "out" / "masks.npz")["silhouettes"]
+        inter = (masks & true_masks).reshape(len(masks), -1).sum(1)
+        union = (masks | true_masks).reshape(len(masks), -1).sum(1)
+        fig["mask_iou_median"] = float(np.median(inter / np.maximum(union, 1)))
+    if case.mismatch:
+        return fig
+    oracle = oracle_correspondence(sk, expert, truth)
+    c_or = oracle.correspondence
+    moving = expert_speed_mm_per_frame(sk, expert)[c_or] >= STILL_MM_PER_FRAME
+    reg = np.load(work / "out" / "registration.npz")
+    c_prod, c2 = reg["correspondence"], align["correspondence"]
+    product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
+
+    def replay(c):
+        return float(np.mean(posture_error_deg(sk, truth, expert.select(np.asarray(c))).mean_deg))
+    uniform = np.round(np.linspace(0, expert.n_frames - 1, truth.n_frames)).astype(int)
+    err, err2 = np.abs(c_prod - c_or), np.abs(c2 - c_or)
+    fig.update({
+        "moving_mean_abs_error_vs_oracle_frames": float(err[moving].mean()) if moving.any() else float("nan"),
+        "mean_abs_error_vs_oracle_frames": float(err.mean()),
+        "stage2_moving_mean_abs_error_vs_oracle_frames": float(err2[moving].mean()) if moving.any() else float("nan"),
+        "stage2_mean_abs_error_vs_oracle_frames": float(err2.mean()),
+        "n_moving_frames": int(moving.sum()),
+        "posture_error_deg": float(np.mean(posture_error_deg(sk, truth, product).mean_deg)),
+        "uniform_replay_deg": replay(uniform), "oracle_replay_deg": replay(c_or),
+        "product_c_replay_deg": replay(c_prod), "stage2_c_replay_deg": replay(c2),
+        "yaw_deg": float(np.median(align["yaw_deg"])), "yaw_distinct": int(len(np.unique(align["yaw_deg"]))),
+        "oracle_c_first_last": [int(c_or[0]), int(c_or[-1])], "product_c_first_last": [int(c_prod[0]), int(c_prod[-1])],
+        "timings_s": {h: v for h, v in report.get("timings_s", {}).items()}})
+    np.savez_compressed(work / "bench.npz", oracle=c_or, product=c_prod, stage2=c2, moving=moving)
+    return fig
+
+
+KEYS = ("moving_mean_abs_error_vs_oracle_frames", "mean_abs_error_vs_oracle_frames",
+        "stage2_moving_mean_abs_error_vs_oracle_frames", "stage2_mean_abs_error_vs_oracle_frames",
+        "posture_error_deg", "uniform_replay_deg", "oracle_replay_deg", "product_c_replay_deg",
+        "stage2_c_replay_deg", "stage2_mean_cost", "case_seconds")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="video size in px")
+    p.add_argument("--cases", default=None, help="comma-separated case names (default: all)")
+    p.add_argument("--mismatch", action="store_true", help="also run the mismatched pairs (stage 2 only)")
+    p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    p.add_argument("--work", default=None, help="folder for the cases' files (default: a temporary one)")
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
+    load_sportreg()
+    import bpy
+    from sportreg.core.mpfb2_body import mpfb2_body
+    from sportreg.sportreg_addon.adapter import load_reference
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    cases = list(CASES) + (list(MISMATCHES) if args.mismatch else [])
+    if args.cases:
+        wanted = args.cases.split(",")
+        unknown = set(wanted) - {c.name for c in list(CASES) + list(MISMATCHES)}
+        if unknown:
+            p.error(f"unknown case(s) {sorted(unknown)}")
+        cases = [c for c in list(CASES) + list(MISMATCHES) if c.name in wanted]
+    work = Path(args.work or tempfile.mkdtemp(prefix="sportreg-real-pairs-"))
+    sk = load_reference(GOLF).skeleton
+    body = mpfb2_body(sk, SHARED_DATA / "mpfb2")  # the full body films the performer; the product has its own
+    plate = plate_image(*args.size)
+    figures = {}
+    for case in cases:
+        f = figures[case.name] = run_case(case, work / case.name, args.size, body, plate, args.workers)
+        if f["status"] != "ok":
+            print(f"{case.name}: {f['status']}: {f['message']}")
+        elif case.mismatch:
+            print(f"{case.name}: E_C {f['stage2_mean_cost']:.3f}, warnings {f['warnings']}")
+        else:
+            print(f"{case.name} ({f['n_video_frames']} frames, expert {f['n_expert_frames']}): |C - C_oracle| "
+                  f"{f['moving_mean_abs_error_vs_oracle_frames']:.2f} moving / {f['mean_abs_error_vs_oracle_frames']:.2f} "
+                  f"all (stage 2 {f['stage2_moving_mean_abs_error_vs_oracle_frames']:.2f} / "
+                  f"{f['stage2_mean_abs_error_vs_oracle_frames']:.2f}); posture {f['posture_error_deg']:.1f} deg vs "
+                  f"replays: uniform {f['uniform_replay_deg']:.1f}, oracle {f['oracle_replay_deg']:.1f}, product C "
+                  f"{f['product_c_replay_deg']:.1f} (stage-2 C {f['stage2_c_replay_deg']:.1f}); E_C "
+                  f"{f['stage2_mean_cost']:.3f}; yaw {f['yaw_deg']:.1f}"
+                  + (f"; masks IoU {f['mask_iou_median']:.2f}" if "mask_iou_median" in f else "")
+                  + f"; {f['case_seconds']:.0f} s")
+    done = [n for n, f in figures.items() if f["status"] == "ok" and "posture_error_deg" in f]
+    if done:
+        o = figures["overall"] = {k: float(np.mean([figures[n][k] for n in done])) for k in KEYS}
+        o["median_posture_error_deg"] = float(np.median([figures[n]["posture_error_deg"] for n in done]))
+        o["n_cases"] = len(done)
+        o["product_c_minus_oracle_replay_deg"] = o["product_c_replay_deg"] - o["oracle_replay_deg"]
+        print(f"overall ({len(done)} cases): |C - C_oracle| {o['moving_mean_abs_error_vs_oracle_frames']:.2f} moving "
+              f"(target <= 1.0) / {o['mean_abs_error_vs_oracle_frames']:.2f} all (target <= 2.0); posture "
+              f"{o['posture_error_deg']:.1f} deg (median {o['median_posture_error_deg']:.1f}) vs replays: uniform "
+              f"{o['uniform_replay_deg']:.1f}, oracle {o['oracle_replay_deg']:.1f}, product C "
+              f"{o['product_c_replay_deg']:.1f} (target within 0.5 of the oracle's)")
+    print(f"case files in {work}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=2))
+    return figures
+
+
+if __name__ == "__main__":
+    main()
