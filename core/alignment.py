@@ -24,6 +24,7 @@ T_t' -> ``yaw_deg`` + ``translation_m`` per video frame. Pixel arrays are (row, 
 
 import logging
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -117,6 +118,7 @@ class AlignmentResult:
     open_begin: bool = False
     open_end: bool = False
     yaw_mean_cost: dict = field(default_factory=dict)  # with one_yaw: E_C of the DP at each yaw tried
+    motion_contrast: float = float("nan")  # see ``motion_contrast``; ~0: the reference explains none of the motion
 
     def transformed_postures(self, skeleton, ref_postures):
         """T_t'(B_C(t')) for every video frame, as one PostureSequence."""
@@ -368,6 +370,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
             if progress:
                 progress("stage 2 costs", min(len(passes), n_passes), n_passes)
         chosen = best_yaw()
+        full_cost = passes[chosen if chosen in grid else centre][0]  # refining yaws hold a band only
         cost, shifts, base = passes[chosen]
         dp = paths[chosen]
         yaw_mean_cost = {float(y): float(r.mean_cost) for y, r in sorted(paths.items())}
@@ -378,7 +381,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     else:
         stack = np.stack([passes[y][0] for y in grid])  # (Y, n_video, n_ref)
         pick = np.argmin(stack, axis=0)  # per pair, the first of equal yaws
-        cost = np.take_along_axis(stack, pick[None], axis=0)[0]
+        cost = full_cost = np.take_along_axis(stack, pick[None], axis=0)[0]
         dp = path(cost)
         ok = dp.status != "no_path"
         pair_yaw = pick[tv, dp.correspondence] if ok else np.zeros(n_video, dtype=int)
@@ -387,6 +390,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
         shift_px = (np.array([passes[grid[i]][1][f, dp.correspondence[f]] for f, i in enumerate(pair_yaw)]) if ok
                     else np.zeros((n_video, 2)))
     corr = dp.correspondence
+    contrast = motion_contrast(full_cost, corr) if ok else float("nan")
     if ok:
         translation = base_out + _shift_to_world(shift_px, fk, corr, yaw_out, base_out, pivot, camera)
         if params.translation_smoothing_frames > 0 and n_video > 1:
@@ -401,7 +405,29 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     timings["total"] = time.perf_counter() - t0
     return AlignmentResult(dp.status, dp.message, corr, yaw_out, translation, pivot, dp.frame_cost, dp.mean_cost,
                            cost, timings, k=params.k, allow_repeats=params.allow_repeats,
-                           open_begin=params.open_begin, open_end=params.open_end, yaw_mean_cost=yaw_mean_cost)
+                           open_begin=params.open_begin, open_end=params.open_end, yaw_mean_cost=yaw_mean_cost,
+                           motion_contrast=contrast)
+
+
+def motion_contrast(cost, correspondence, quantile=90.0):
+    """How much of the video's motion the matched reference explains: the mean over video frames t' of
+    (the ``quantile`` of d(t', C(t'')) over the other frames t'') - d(t', C(t')).
+
+    Each frame's matched reference frame should fit it better than the reference frames matched to other, different
+    frames of the clip. A reference that stands still (or whose one matched phase looks alike) gives ~0 whatever the
+    silhouettes' quality; the upper quantile keeps a clip that is mostly still (a long address) above 0."""
+    c = np.asarray(correspondence)
+    if len(c) < 2:
+        return float("nan")
+    p = np.asarray(cost)[:, c]
+    diag = np.diag(p).copy()
+    np.fill_diagonal(p, np.nan)
+    p[~np.isfinite(p)] = np.nan
+    with warnings.catch_warnings():  # a frame whose other pairs were all pruned has no quantile
+        warnings.simplefilter("ignore", RuntimeWarning)
+        gain = np.nanpercentile(p, quantile, axis=1) - diag
+    gain = gain[np.isfinite(gain)]
+    return float(gain.mean()) if len(gain) else float("nan")
 
 
 def _to_reference_frames(cost, scale, n_ref):

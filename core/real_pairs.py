@@ -11,15 +11,21 @@ start and end anywhere in the expert's motion). Where the expert stands still (t
 ``step_penalty``), picks the evenly paced path. It is a tenth of a typical d_B change between moving
 expert frames (2-5 deg), so it decides only where d_B cannot.
 
+``with_faults`` adds coaching faults (``JointFault``: one joint's anatomical angle changed over a window)
+to a real performance, so a retimed copy of the expert's own trial still differs from it.
+
 ``expert_speed_mm_per_frame`` says where that is: the mean joint speed around each expert frame;
 frames under ``STILL_MM_PER_FRAME`` are "still" (C cannot be observed there, by any method).
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .errors import ParameterError
+from .joint_limits import COMPONENTS, cmu_default_limits
 from .posture_error import pairwise_posture_error_deg
-from .skeleton import forward_kinematics, sample_postures
+from .skeleton import PostureSequence, forward_kinematics, sample_postures
 from .temporal import correspondence_dp
 
 ORACLE_WINDOW_FACTOR = 3.0
@@ -56,3 +62,49 @@ def warped_motion(postures, knots_out, knots_src, n_out=None):
     n_out = int(knots_out[-1]) + 1 if n_out is None else int(n_out)
     times = np.interp(np.arange(n_out), knots_out, knots_src)
     return sample_postures(postures, times), times
+
+
+@dataclass(frozen=True)
+class JointFault:
+    """A coaching fault as one joint's change: ``delta_deg`` added to one swing-twist component (``joint_limits``:
+    "swing_a", "twist" or "swing_b", in the joint's anatomical frame) on frames first..last, ramped in and out
+    over ``ramp_frames`` by a raised cosine; the result is kept within the joint's human limits."""
+
+    name: str
+    joint: str
+    component: str
+    delta_deg: float
+    first: int
+    last: int
+    ramp_frames: int = 5
+
+    def __post_init__(self):
+        if self.component not in COMPONENTS:
+            raise ParameterError(f"`component` must be one of {COMPONENTS}, got {self.component!r}.")
+        if not 0 <= self.first <= self.last or self.ramp_frames < 0:
+            raise ParameterError(f"fault '{self.name}': needs 0 <= first <= last and ramp_frames >= 0.")
+
+
+def fault_profile(n_frames, first, last, ramp_frames):
+    """(n_frames,) weights: 1 on first..last, raised-cosine ramps of ``ramp_frames`` outside, 0 elsewhere."""
+    t = np.arange(n_frames, dtype=float)
+    gap = np.maximum(np.maximum(first - t, t - last), 0.0)
+    if ramp_frames == 0:
+        return (gap == 0).astype(float)
+    return np.where(gap < ramp_frames, 0.5 * (1 + np.cos(np.pi * gap / ramp_frames)), 0.0)
+
+
+def with_faults(skeleton, postures, faults, limits=None):
+    """``postures`` with the ``faults`` (JointFault) applied; the root's placement is kept (contacts are not)."""
+    limits = cmu_default_limits(skeleton) if limits is None else limits
+    comps = limits.components_deg(postures.local_rotations_wxyz)
+    for f in faults:
+        if f.last >= postures.n_frames:
+            raise ParameterError(f"fault '{f.name}' ends at frame {f.last}, after the motion's {postures.n_frames}.")
+        comps[:, skeleton.index(f.joint), COMPONENTS.index(f.component)] += f.delta_deg * fault_profile(
+            postures.n_frames, f.first, f.last, f.ramp_frames)
+    changed = sorted({skeleton.index(f.joint) for f in faults})
+    recomposed = limits.from_components_deg(np.clip(comps, limits.lower_deg, limits.upper_deg))
+    local = np.array(postures.local_rotations_wxyz)
+    local[:, changed] = recomposed[:, changed]  # the other joints keep their rotations exactly
+    return PostureSequence(postures.root_translation_m, local, postures.fps, postures.start_frame)

@@ -1,7 +1,7 @@
 """Benchmark the product on real expert-vs-performer pairs (CMU captures), against the simplest alternatives.
 
 Cases: an expert trial and a different real performance (another golfer's swing, the batter's other swing,
-a real pitch retimed with a longer set, a held leg lift and a faster stride), each filmed by a virtual camera
+a real pitch retimed with a longer set, a held leg lift and a faster stride, with three coaching faults), each filmed by a virtual camera
 from the performer's front and from other azimuths and heights: the performer's own motion on the full MPFB2
 body, rendered in Blender (Workbench) through ``sportreg_addon.video``, on a plain backdrop (the render's
 exact masks given to the product) or on a real plate (the product segments the video, given the plate).
@@ -18,7 +18,8 @@ Per case and in ``overall`` (means over the cases):
 * ``posture_error_deg``: the product's recovered posture against the truth (d_B, mean over frames), and in the
   same run ``uniform_replay_deg`` (the expert resampled uniformly onto the clip), ``oracle_replay_deg`` (the
   expert at C_oracle) and ``product_c_replay_deg`` (the expert at the product's own C);
-* ``stage2_mean_cost`` (E_C of the match), ``seconds`` per case.
+* ``stage2_mean_cost`` (E_C of the match), ``stage2_motion_contrast`` (``core.alignment.motion_contrast``),
+  ``case_seconds`` (the product's run) per case.
 Mismatched pairs (``--mismatch``: a swing against the golfer standing at address or bending down, a lay-up
 against the golf expert) run stage 2 only and report their E_C and the product's warning.
 """
@@ -52,6 +53,7 @@ class Case:
     expert_frames: tuple | None = None  # (first, last) of the expert's file; None: all
     performer_frames: tuple | None = None  # (first, last) of the performer's file
     warp: tuple | None = None  # (knots_out, knots_src) retiming the performer's frames (after the cut)
+    faults: tuple = ()  # core.real_pairs.JointFault specs (name, joint, component, delta_deg, first, last), after the warp
     fps_factor: int = 1  # the clip filmed at this multiple of the capture's rate (slerp between frames)
     azimuth_deg: float = 0.0  # camera azimuth from the performer's front (90: their left)
     elevation_deg: float = 5.0
@@ -62,6 +64,11 @@ class Case:
 
 # The pitch retimed: a longer set, the leg lift held 4 frames, a faster stride (source frames of 124_01).
 PITCH_WARP = ((0, 26, 68, 80, 84, 98, 112, 129), (20, 37, 79, 91, 91, 109, 123, 140))
+# Coaching faults on the retimed pitch (its frames: stride 84-98, foot plant ~98, release ~100); each moves its bone
+# by 15-20 deg (RightArm swing_a +20 lowers the elbow by 10 cm at foot plant; LeftLeg swing_a is knee flexion).
+PITCH_FAULTS = (("early_trunk_rotation", "Spine", "twist", 15.0, 86, 96),
+                ("low_throwing_elbow", "RightArm", "swing_a", 20.0, 94, 102),
+                ("collapsing_front_knee", "LeftLeg", "swing_a", 20.0, 98, 110))
 CASES = (
     Case("golf_64_04_face_on", GOLF, GOLF2),
     Case("golf_64_04_down_the_line_plate", GOLF, GOLF2, azimuth_deg=90.0, elevation_deg=15.0, plate=True),
@@ -70,9 +77,10 @@ CASES = (
     Case("bat_124_07_face_on", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272)),
     Case("bat_124_07_side_plate", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272),
          azimuth_deg=-70.0, elevation_deg=20.0, plate=True),
-    Case("pitch_124_01_retimed_face_on", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP, distance_m=7.0),
-    Case("pitch_124_01_retimed_side_plate", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP,
-         azimuth_deg=90.0, elevation_deg=10.0, distance_m=7.0, plate=True),
+    Case("pitch_124_01_retimed_faults_face_on", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP,
+         faults=PITCH_FAULTS, distance_m=7.0),
+    Case("pitch_124_01_retimed_faults_side_plate", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP,
+         faults=PITCH_FAULTS, azimuth_deg=90.0, elevation_deg=10.0, distance_m=7.0, plate=True),
 )
 MISMATCHES = (
     Case("golf_swing_vs_still_address", STILL, GOLF2, mismatch=True),
@@ -118,7 +126,7 @@ def case_camera(sk, performer, case, size):
 
 def case_motions(case, work):
     """(expert BVH path, skeleton, expert postures, the performer's true postures) of a case."""
-    from sportreg.core.real_pairs import warped_motion
+    from sportreg.core.real_pairs import JointFault, warped_motion, with_faults
     from sportreg.core.skeleton import resample_postures
     from sportreg.sportreg_addon.adapter import load_reference
     work.mkdir(parents=True, exist_ok=True)
@@ -127,27 +135,38 @@ def case_motions(case, work):
     expert = load_reference(expert_path)
     perf = load_reference(case.performer)
     sk = expert.skeleton
-    if perf.skeleton.joint_names != sk.joint_names or not np.allclose(perf.skeleton.rest_offsets_m,
-                                                                       sk.rest_offsets_m, atol=1e-3):
-        raise SystemExit(f"{case.name}: the performer's skeleton differs from the expert's")
+    same = perf.skeleton.joint_names == sk.joint_names and np.allclose(perf.skeleton.rest_offsets_m,
+                                                                       sk.rest_offsets_m, atol=1e-3)
+    if not same and not case.mismatch:  # the truth is compared bone by bone with the expert
+        raise ValueError(f"{case.name}: the performer's skeleton differs from the expert's")
     truth = perf.postures
     if case.performer_frames is not None:
         truth = truth.select(np.arange(case.performer_frames[0], case.performer_frames[1] + 1))
     if case.warp is not None:
         truth, _ = warped_motion(truth, *case.warp)
+    if case.faults:
+        truth = with_faults(sk, truth, [JointFault(*f) for f in case.faults])
     if case.fps_factor > 1:
         truth = resample_postures(truth, (truth.n_frames - 1) * case.fps_factor + 1)
-    return expert_path, sk, expert, truth
+    return expert_path, sk, expert, truth, perf.skeleton
+
+
+def body_for(skeleton):
+    """The full MPFB2 body on ``skeleton``: it films the performer (the product solves with its own body)."""
+    from sportreg.core.mpfb2_body import mpfb2_body
+    return mpfb2_body(skeleton, SHARED_DATA / "mpfb2")
 
 
 def make_case(case, work, size, body, plate):
     """The case's files: expert BVH, video, masks, camera; and the performer's truth."""
     from sportreg.sportreg_addon.video import VideoParams, render_performer_video
-    expert_path, sk, expert, truth = case_motions(case, work)
+    expert_path, sk, expert, truth, perf_sk = case_motions(case, work)
     fps = expert.postures.fps * case.fps_factor
-    camera = case_camera(sk, truth, case, size)
+    camera = case_camera(perf_sk, truth, case, size)
     (work / "camera.json").write_text(json.dumps(camera.to_dict()))
-    video = render_performer_video(sk, body, truth, camera, work / "video.mp4", VideoParams(fps=fps),
+    if perf_sk is not sk and not np.allclose(perf_sk.rest_offsets_m, sk.rest_offsets_m, atol=1e-3):
+        body = body_for(perf_sk)  # another subject: the MPFB2 body fitted to the performer's own skeleton
+    video = render_performer_video(perf_sk, body, truth, camera, work / "video.mp4", VideoParams(fps=fps),
                                    background=plate if case.plate else None, rng=0)
     np.savez_compressed(work / "masks.npz", silhouettes=video.silhouettes)
     if case.plate:
@@ -181,6 +200,7 @@ def run_case(case, work, size, body, plate, workers):
         return fig
     align = np.load(work / "out" / "alignment.npz")
     fig["stage2_mean_cost"] = float(res.figures["stage2"]["mean_cost"])
+    fig["stage2_motion_contrast"] = float(res.figures["stage2"]["motion_contrast"])
     if case.plate:
         masks = np.load(work / "out" / "masks.npz")["silhouettes"]
         inter = (masks & true_masks).reshape(len(masks), -1).sum(1)
@@ -233,7 +253,6 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.mpfb2_body import mpfb2_body
     from sportreg.sportreg_addon.adapter import load_reference
     bpy.ops.wm.read_factory_settings(use_empty=True)
     cases = list(CASES) + (list(MISMATCHES) if args.mismatch else [])
@@ -245,7 +264,7 @@ def main(argv=None):
         cases = [c for c in list(CASES) + list(MISMATCHES) if c.name in wanted]
     work = Path(args.work or tempfile.mkdtemp(prefix="sportreg-real-pairs-"))
     sk = load_reference(GOLF).skeleton
-    body = mpfb2_body(sk, SHARED_DATA / "mpfb2")  # the full body films the performer; the product has its own
+    body = body_for(sk)
     plate = plate_image(*args.size)
     figures = {}
     for case in cases:
@@ -253,7 +272,8 @@ def main(argv=None):
         if f["status"] != "ok":
             print(f"{case.name}: {f['status']}: {f['message']}")
         elif case.mismatch:
-            print(f"{case.name}: E_C {f['stage2_mean_cost']:.3f}, warnings {f['warnings']}")
+            print(f"{case.name}: E_C {f['stage2_mean_cost']:.3f}, motion contrast {f['stage2_motion_contrast']:.3f}, "
+                  f"warnings {f['warnings']}")
         else:
             print(f"{case.name} ({f['n_video_frames']} frames, expert {f['n_expert_frames']}): |C - C_oracle| "
                   f"{f['moving_mean_abs_error_vs_oracle_frames']:.2f} moving / {f['mean_abs_error_vs_oracle_frames']:.2f} "
@@ -261,7 +281,7 @@ def main(argv=None):
                   f"{f['stage2_mean_abs_error_vs_oracle_frames']:.2f}); posture {f['posture_error_deg']:.1f} deg vs "
                   f"replays: uniform {f['uniform_replay_deg']:.1f}, oracle {f['oracle_replay_deg']:.1f}, product C "
                   f"{f['product_c_replay_deg']:.1f} (stage-2 C {f['stage2_c_replay_deg']:.1f}); E_C "
-                  f"{f['stage2_mean_cost']:.3f}; yaw {f['yaw_deg']:.1f}"
+                  f"{f['stage2_mean_cost']:.3f}, motion contrast {f['stage2_motion_contrast']:.3f}; yaw {f['yaw_deg']:.1f}"
                   + (f"; masks IoU {f['mask_iou_median']:.2f}" if "mask_iou_median" in f else "")
                   + f"; {f['case_seconds']:.0f} s")
     done = [n for n, f in figures.items() if f["status"] == "ok" and "posture_error_deg" in f]

@@ -62,6 +62,9 @@ from .result_files import (input_entry, write_alignment, write_error_tables, wri
 
 log = logging.getLogger(__name__)
 
+# Below this stage 2's motion contrast (core.alignment.motion_contrast) is a poor match: real pairs of one motion
+# gave 0.17-0.62, a swing against the golfer standing at address 0.03, bending down 0.09 (bench_real_pairs).
+MIN_MOTION_CONTRAST = 0.12
 MIN_REFERENCE_TRAVEL_M = 0.02  # a reference whose joints all stay within this of their first-frame place is static
 
 @dataclass(frozen=True)
@@ -467,6 +470,12 @@ def _stage2(run, ref, camera, masks, valid, video):
             err = np.abs(full_c - c_true)
             fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
                        max_abs_correspondence_error_frames=int(err.max()))
+    fig["motion_contrast"] = res.motion_contrast
+    if res.status != "no_path" and not res.motion_contrast >= MIN_MOTION_CONTRAST:
+        run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
+                 f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "
+                 f"the others do (motion contrast {res.motion_contrast:.3f}, below {MIN_MOTION_CONTRAST}; real "
+                 "pairs of one motion measured 0.17-0.62). The registration is kept, but its errors may mean nothing.")
     run.result.figures["stage2"] = fig
     run.report["frames"]["stage2_correspondence"] = full_c.tolist()
     alignment_overlay(run, ref, body, camera, masks, valid, res, video)

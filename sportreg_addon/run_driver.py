@@ -167,5 +167,15 @@ class RunDriver:
             except SportregError as exc:
                 self.report({"ERROR"}, str(exc))
                 return {"CANCELLED"}
+        for warning in _report_warnings(job.out):
+            self.report({"WARNING"}, f"sportreg: {warning}")
         self.report({"INFO"}, f"sportreg: {message}")
         return {"FINISHED"}
+
+
+def _report_warnings(folder):
+    """The "warnings" of a finished run's report.json (a poor match, an estimated camera, several people)."""
+    try:
+        return list(json.loads((Path(folder) / "report.json").read_text()).get("warnings", []))
+    except (OSError, ValueError):
+        return []

@@ -47,3 +47,17 @@ def swing_frame():
     cam = look_at_camera([0.5, -4.0, 1.2], [0, 0, 0.9], fov_x_deg=40, width_px=160, height_px=120)
     obs = rasterize_mask(body.posed_vertices(forward_kinematics(sk, truth), 0), body.triangles, cam)
     return sk, body, truth, cam, obs
+
+
+@pytest.fixture
+def address_only_reference(tmp_path):
+    """The sample reference whose motion is its first 16 frames (the address, before the swing) played back and
+    forth: a reference that moves but does not swing (a poor match for the sample's video)."""
+    src = REPO / "sample_scenes" / "sample_swing.bvh"
+    lines = src.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.strip() == "MOTION")
+    frames = lines[at + 3:]
+    cycle = frames[:16] + frames[14:0:-1]
+    dst = tmp_path / "address.bvh"
+    dst.write_text("\n".join(lines[:at + 3] + [cycle[i % len(cycle)] for i in range(len(frames))]) + "\n")
+    return dst

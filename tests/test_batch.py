@@ -40,6 +40,7 @@ def test_main_job_on_the_sample(tmp_path):
     assert stage2["status"] == "ok" and stage2["n_video_frames"] == 40
     assert abs(stage2["median_yaw_deg"] - 15.0) <= 15.0  # the case turned the performer by 15 deg
     assert stage2["mean_abs_correspondence_error_frames"] < 6.0
+    assert stage2["motion_contrast"] > 0.2 and summary["warnings"] == []  # the sample matches its reference
     aligned = np.load(out / "alignment.npz")
     assert np.all(np.diff(aligned["correspondence"]) >= 0)  # monotone; holds are admitted (the sample holds too)
     assert len(np.unique(aligned["yaw_deg"])) == 1
@@ -164,3 +165,16 @@ def test_paper_timing_and_the_default_both_run(tmp_path):
     assert len(np.unique(np.load(outs["default"] / "alignment.npz")["yaw_deg"])) == 1  # one T for the clip
     for report in (paper, default):
         assert report["figures"]["stage2"]["mean_abs_correspondence_error_frames"] < 6.0
+
+
+def test_a_swing_against_a_reference_that_does_not_swing_is_reported(tmp_path, address_only_reference):
+    still = address_only_reference
+    out = tmp_path / "o"
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(still), "--out", str(out),
+               "--masks", str(CASE / "truth.npz"), "--camera", str(CASE / "case.json"), "--stages", "2", "--no-blend"],
+              tmp_path)
+    assert res.returncode == 0, res.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "ok"
+    assert any("does not match the reference" in w for w in report["warnings"]), report["warnings"]
+    assert report["figures"]["stage2"]["motion_contrast"] < 0.12

@@ -247,6 +247,17 @@ def test_stage_1_through_the_modal_driver(registered, tmp_path):
     np.testing.assert_allclose(ref["camera_K"], load_camera_json(CASE / "case.json").K, atol=1e-6)
 
 
+def test_a_poor_match_reaches_the_user_as_a_warning(registered, tmp_path, address_only_reference):
+    """Stage 2 of the sample's video against a reference that does not swing: the run ends, with a warning."""
+    props = _set_up(registered, tmp_path)
+    props.reference_path = str(address_only_reference)
+    reports = []
+    driver = run_driver.RunDriver(bpy.context, 2, lambda level, msg: reports.append((level, msg))).start()
+    assert _drive(driver) == {"FINISHED"}, reports
+    warnings = [msg for level, msg in reports if level == {"WARNING"}]
+    assert any("does not match the reference" in msg for msg in warnings), reports
+
+
 def test_cancel_stops_the_background_job(registered, tmp_path):
     props = _set_up(registered, tmp_path)
     props.max_video_frames, props.save_blend = 20, False
