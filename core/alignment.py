@@ -61,6 +61,7 @@ class AlignmentParams:
     shift_search_px: int = 1  # also try centroid shifts this many pixels off in each direction
     step_penalty: float = 0.02  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
     curvature_penalty: float = 0.3  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
+    end_penalty: float = 0.05  # an open end's cost per mean step of reference motion it leaves out (temporal)
     allow_holds: bool = True  # False: holds only when the video has more frames than the reference (eq. 6)
     # Stage 2 matches against the reference resampled (slerp) so that C's mean step is at least this many samples,
     # then rounds C back to reference frames. A performer slower than the expert (a 60 fps clip, a slow
@@ -78,7 +79,8 @@ class AlignmentParams:
         if len(self.yaw_offsets_deg) == 0:
             raise ParameterError("`yaw_offsets_deg` is empty: at least one yaw hypothesis is needed.")
         object.__setattr__(self, "yaw_offsets_deg", tuple(float(y) for y in self.yaw_offsets_deg))
-        for name in ("yaw_refine_deg", "translation_smoothing_frames", "step_penalty", "curvature_penalty"):
+        for name in ("yaw_refine_deg", "translation_smoothing_frames", "step_penalty", "curvature_penalty",
+                     "end_penalty"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ParameterError(f"`{name}` must be finite and >= 0, got {value}.")
@@ -90,7 +92,7 @@ class AlignmentParams:
     @classmethod
     def paper(cls, **changes):
         """Eq. 5-6 as written: no step or curvature penalty, no holds (unless L' > L), closed ends, T per pair."""
-        exact = dict(step_penalty=0.0, curvature_penalty=0.0, allow_holds=False, open_begin=False, open_end=False,
+        exact = dict(step_penalty=0.0, curvature_penalty=0.0, end_penalty=0.0, allow_holds=False, open_begin=False, open_end=False,
                      one_yaw=False, yaw_refine_deg=0.0, translation_smoothing_frames=0.0, min_mean_step=0)
         return cls(**{**exact, **changes})
 
@@ -335,7 +337,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     def path(cost):
         a = time.perf_counter()
         res = correspondence_dp(cost, params.k, params.open_begin, params.open_end, params.allow_repeats,
-                                params.step_penalty, params.curvature_penalty)
+                                params.step_penalty, params.curvature_penalty, params.end_penalty)
         timings["dp"] += time.perf_counter() - a
         return res
 

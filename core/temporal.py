@@ -25,6 +25,11 @@ the L1 step penalty lets the path take mean steps and then make up the rest in a
 (every split into steps on one side of r costs the same), while this term spreads the frames evenly
 between the observed ends. The DP state becomes (t, last step): O(L' L w^2).
 
+``end_penalty`` (0 by default) makes an open end pay lambda_e * (reference frames left out) / r: a clip
+that starts late or ends early leaves moving reference frames out and gains far more than that, while
+where the reference holds still (a golfer's address) leaving frames out gains nothing and the path keeps
+the end.
+
 Ties: among equal predecessors the later reference frame (smallest i) wins, and
 with an open end the later final frame wins; so of all least-cost paths the one
 returned is the largest when compared from its last frame backwards.
@@ -79,7 +84,7 @@ def reachable_band(n_video, n_ref, w, repeats, open_begin, open_end):
 
 
 def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0,
-                      curvature_penalty=0.0):
+                      curvature_penalty=0.0, end_penalty=0.0):
     """Least-cost monotone path through ``cost`` (n_video, n_ref); see the module docstring."""
     t_start = time.perf_counter()
     d = np.asarray(cost, dtype=float)
@@ -108,6 +113,8 @@ def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=
         raise ParameterError(f"`step_penalty` must be >= 0, got {step_penalty}.")
     if curvature_penalty < 0:
         raise ParameterError(f"`curvature_penalty` must be >= 0, got {curvature_penalty}.")
+    if not end_penalty >= 0:
+        raise ParameterError(f"`end_penalty` must be >= 0, got {end_penalty}.")
     size = w + (2 if repeats else 1)
     shift = 0 if repeats else 1  # predecessors end at t (repeats) or t - 1
     # Penalty of the predecessor at offset o = t - t_prev (o = shift .. shift + size - 1).
@@ -115,9 +122,13 @@ def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=
     offsets = np.arange(shift, shift + size)
     penalty = step_penalty * np.abs(offsets - mean_step) / max(mean_step, 1e-9)
     lo, hi = reachable_band(n_video, n_ref, w, repeats, open_begin, open_end)
-    first = d[0] if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
+    # An open end pays end_penalty per mean step of reference motion it leaves out.
+    skipped_begin = end_penalty * np.arange(n_ref) / max(mean_step, 1e-9)
+    skipped_end = skipped_begin[::-1]
+    first = d[0] + skipped_begin if open_begin else np.where(np.arange(n_ref) == 0, d[0, 0], np.inf)
     if curvature_penalty > 0:
-        path, t_dp = _curvature_dp(d, first, lo, hi, offsets, penalty, curvature_penalty, mean_step, open_end)
+        path, t_dp = _curvature_dp(d, first, lo, hi, offsets, penalty, curvature_penalty, mean_step, open_end,
+                                   skipped_end)
         return _result(d, path, w, t_start, t_dp)
     acc = np.full((n_video, n_ref), np.inf)
     acc[0] = first
@@ -140,7 +151,7 @@ def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=
                 np.minimum(m, prev[lag:lag + n_out] + penalty[o_index], out=m)
         acc[tv, a:b] = d[tv, a:b] + m
     t_dp = time.perf_counter()
-    last = acc[-1] if open_end else np.where(np.arange(n_ref) == n_ref - 1, acc[-1, -1], np.inf)
+    last = acc[-1] + skipped_end if open_end else np.where(np.arange(n_ref) == n_ref - 1, acc[-1, -1], np.inf)
     if not np.isfinite(last.min()):
         return _no_path(n_video, w, t_start, t_dp)
     path = np.empty(n_video, dtype=int)
@@ -172,7 +183,7 @@ def _result(d, path, w, t_start, t_dp):
                           frame_cost, total, total / n_video, w, timings)
 
 
-def _curvature_dp(d, first, lo, hi, offsets, step_cost, curvature, mean_step, open_end):
+def _curvature_dp(d, first, lo, hi, offsets, step_cost, curvature, mean_step, open_end, skipped_end):
     """The DP over states (t, index j of the step into t); returns (path or None, time after the forward pass).
 
     B[p, j] = min over k of acc(p, k) + curvature ((o_j - o_k) / r)^2 is the best way to leave p by step o_j;
@@ -203,7 +214,7 @@ def _curvature_dp(d, first, lo, hi, offsets, step_cost, curvature, mean_step, op
                 new[a + cut:b, j] = d[tv, a + cut:b] + leave[src_a + cut:src_b, j] + step_cost[j]
         acc = new
     t_dp = time.perf_counter()
-    last = acc if open_end else np.where(np.arange(n_ref)[:, None] == n_ref - 1, acc, np.inf)
+    last = acc + skipped_end[:, None] if open_end else np.where(np.arange(n_ref)[:, None] == n_ref - 1, acc, np.inf)
     if not np.isfinite(last.min()):
         return None, t_dp
     # The later final frame, then the smallest step into it.

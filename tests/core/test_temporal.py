@@ -7,7 +7,8 @@ from sportreg.core.errors import ParameterError
 from sportreg.core.temporal import correspondence_dp, window_size
 
 
-def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_penalty=0.0, curvature_penalty=0.0):
+def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_penalty=0.0, curvature_penalty=0.0,
+                end_penalty=0.0):
     """Every admissible path, by enumeration; ties as documented (largest from the last frame backwards)."""
     n_video, n_ref = cost.shape
     w = window_size(n_ref, n_video, k)
@@ -23,6 +24,7 @@ def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_p
             total = cost[np.arange(n_video), path].sum()
             total += step_penalty * np.abs(np.diff(path) - mean_step).sum() / mean_step
             total += curvature_penalty * ((np.diff(path, n=2) / mean_step) ** 2).sum()
+            total += end_penalty * ((path[0] if open_begin else 0) + (n_ref - 1 - path[-1] if open_end else 0)) / mean_step
             key = (-total, tuple(path[::-1]))
             if best is None or key > best[0]:
                 best = (key, path)
@@ -156,13 +158,15 @@ def test_holds_with_fewer_video_frames_equal_enumeration(n_video, n_ref, k):
     for trial in range(8):
         cost = rng.random((n_video, n_ref))
         # Integer costs (many exact ties) only without penalties: with them, ties are float noise.
-        rules = [(True, True, 0.02, 0.3), (True, False, 0.1, 0.0)] if trial % 2 else [(False, False, 0.0, 0.0),
-                                                                                       (True, True, 0.0, 0.0)]
+        rules = [(True, True, 0.02, 0.3, 0.05), (True, False, 0.1, 0.0, 0.2)] if trial % 2 else [
+            (False, False, 0.0, 0.0, 0.0), (True, True, 0.0, 0.0, 0.0)]
         if not trial % 2:
             cost = np.round(cost * 2)
-        for ob, oe, sp, cp in rules:
-            res = correspondence_dp(cost, k, ob, oe, allow_repeats=True, step_penalty=sp, curvature_penalty=cp)
-            path, _ = brute_force(cost, k, ob, oe, repeats=True, step_penalty=sp, curvature_penalty=cp)
+        for ob, oe, sp, cp, ep in rules:
+            res = correspondence_dp(cost, k, ob, oe, allow_repeats=True, step_penalty=sp, curvature_penalty=cp,
+                                    end_penalty=ep)
+            path, _ = brute_force(cost, k, ob, oe, repeats=True, step_penalty=sp, curvature_penalty=cp,
+                                  end_penalty=ep)
             np.testing.assert_array_equal(res.correspondence, path)
             n_holding += bool(np.any(np.diff(path) == 0))
     assert n_holding > 0  # the enumeration did exercise holds
@@ -178,3 +182,16 @@ def test_a_hold_is_followed_only_when_admitted():
     assert held.total_cost == 0.0
     strict = correspondence_dp(cost, 1.0, allow_repeats=False)
     assert strict.status == "ok" and np.all(np.diff(strict.correspondence) >= 1) and strict.total_cost >= 2.0
+
+
+def test_end_penalty_keeps_the_ends_unless_leaving_frames_out_pays():
+    """Open ends with a penalty: flat costs keep C(0) = 0 and C(L') = L; a clip that starts late still starts late."""
+    flat = np.full((5, 9), 0.3)
+    res = correspondence_dp(flat, 1.0, True, True, allow_repeats=True, end_penalty=0.05)
+    assert res.correspondence[0] == 0 and res.correspondence[-1] == 8
+    late = np.ones((5, 9))
+    late[np.arange(5), [4, 5, 6, 7, 8]] = 0.0  # the clip shows reference frames 4..8
+    res = correspondence_dp(late, 1.0, True, True, allow_repeats=True, end_penalty=0.05)
+    np.testing.assert_array_equal(res.correspondence, [4, 5, 6, 7, 8])
+    with pytest.raises(ParameterError, match="end_penalty"):
+        correspondence_dp(flat, 1.0, True, True, end_penalty=-1.0)
