@@ -65,6 +65,7 @@ log = logging.getLogger(__name__)
 # Below this stage 2's motion contrast (core.alignment.motion_contrast) is a poor match: real pairs of one motion
 # gave 0.17-0.62, a swing against the golfer standing at address 0.03, bending down 0.09 (bench_real_pairs).
 MIN_MOTION_CONTRAST = 0.12
+MIN_FRAMES_MATCH_CHECK = 10  # a clip of a few frames shows too little motion to judge the match by
 MIN_REFERENCE_TRAVEL_M = 0.02  # a reference whose joints all stay within this of their first-frame place is static
 
 @dataclass(frozen=True)
@@ -439,7 +440,6 @@ def _stage2(run, ref, camera, masks, valid, video):
     job = run.job
     body = run.body
     params = job.alignment
-    run.stage2_params = params
     masks_digest = stage_key("masks", masks.shape, _array_digest(np.packbits(masks)))
     run.masks_key = masks_digest
     run.ref_key = stage_key("reference", run.report["inputs"]["reference"]["sha256"], job.bvh_scale_m_per_unit,
@@ -471,7 +471,7 @@ def _stage2(run, ref, camera, masks, valid, video):
             fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
                        max_abs_correspondence_error_frames=int(err.max()))
     fig["motion_contrast"] = res.motion_contrast
-    if res.status != "no_path" and not res.motion_contrast >= MIN_MOTION_CONTRAST:
+    if res.status != "no_path" and valid.sum() >= MIN_FRAMES_MATCH_CHECK and not res.motion_contrast >= MIN_MOTION_CONTRAST:
         run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
                  f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "
                  f"the others do (motion contrast {res.motion_contrast:.3f}, below {MIN_MOTION_CONTRAST}; real "

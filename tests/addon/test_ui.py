@@ -251,6 +251,7 @@ def test_a_poor_match_reaches_the_user_as_a_warning(registered, tmp_path, addres
     """Stage 2 of the sample's video against a reference that does not swing: the run ends, with a warning."""
     props = _set_up(registered, tmp_path)
     props.reference_path = str(address_only_reference)
+    props.max_video_frames = 40  # the whole clip: a few frames show too little motion to judge the match by
     reports = []
     driver = run_driver.RunDriver(bpy.context, 2, lambda level, msg: reports.append((level, msg))).start()
     assert _drive(driver) == {"FINISHED"}, reports
