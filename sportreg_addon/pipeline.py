@@ -30,7 +30,6 @@ DP (``core.registration``). Then what the user gets back: ``report.json``, array
 """
 
 import hashlib
-import inspect
 import logging
 import time
 from dataclasses import dataclass, field, replace
@@ -57,6 +56,7 @@ from ..core.video_io import read_clean_plate, read_masks, read_video
 from .adapter import camera_from_blend, load_reference
 from .figures import alignment_overlay, plots, segmentation_overlay, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
+from .progress import StageProgress
 from .result_files import (input_entry, write_alignment, write_error_tables, write_masks, write_registration,
                            write_report)
 
@@ -165,47 +165,12 @@ def _load_camera(job, video, fk):
                       f"horizontal field of view {job.camera.fov_x_deg:g} deg.")
 
 
-def _accepts_eta(callback):
-    try:
-        inspect.signature(callback).bind("stage", 0, 1, eta_s=None)
-        return True
-    except (TypeError, ValueError):
-        return False
-
-
-class _Progress:
-    """Forwards (stage, i, n) and an ETA from the rate since the stage's first report."""
-
-    def __init__(self, callback):
-        self.callback = callback
-        self.with_eta = callback is not None and _accepts_eta(callback)
-        self.stage, self.t0, self.i0 = None, 0.0, 0
-        self.last = None
-
-    def __call__(self, stage, i, n):
-        if self.callback is None:
-            return
-        if (stage, i, n) == self.last:
-            return  # the same step reported twice (a stage's start and its first sub-step)
-        self.last = (stage, i, n)
-        now = time.perf_counter()
-        if stage != self.stage:
-            self.stage, self.t0, self.i0 = stage, now, i
-        eta = None
-        if i > self.i0:
-            eta = (now - self.t0) / (i - self.i0) * max(n - i, 0)
-        if self.with_eta:
-            self.callback(stage, i, n, eta_s=eta)
-        else:
-            self.callback(stage, i, n)
-
-
 class _Run:
     def __init__(self, job, progress):
         self.job = job
         self.out = Path(job.output_dir)
         self.result = JobResult("ok", "")
-        self.progress = _Progress(progress)
+        self.progress = StageProgress(progress)
         self.cache = StageCache(self.out, job.use_cache)
         self.stage = "start"
         self.report = {"inputs": {}, "cache": {}, "video": {}, "frames": {}, "warnings": []}
