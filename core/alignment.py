@@ -95,7 +95,8 @@ class AlignmentParams:
     @classmethod
     def paper(cls, **changes):
         """Eq. 5-6 as written: no step or curvature penalty, no holds (unless L' > L), closed ends, T per pair."""
-        exact = dict(step_penalty=0.0, curvature_penalty=0.0, end_penalty=0.0, allow_holds=False, open_begin=False, open_end=False,
+        exact = dict(step_penalty=0.0, curvature_penalty=0.0, end_penalty=0.0, allow_holds=False, open_begin=False,
+                     open_end=False,
                      one_yaw=False, yaw_refine_deg=0.0, translation_smoothing_frames=0.0, min_mean_step=0)
         return cls(**{**exact, **changes})
 

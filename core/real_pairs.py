@@ -11,11 +11,11 @@ start and end anywhere in the expert's motion). Where the expert stands still (t
 ``step_penalty``), picks the evenly paced path. It is a tenth of a typical d_B change between moving
 expert frames (2-5 deg), so it decides only where d_B cannot.
 
+``expert_speed_mm_per_frame`` says where the expert stands still: the mean joint speed around each
+expert frame; frames under ``STILL_MM_PER_FRAME`` are "still" (C cannot be observed there, by any method).
+
 ``with_faults`` adds coaching faults (``JointFault``: one joint's anatomical angle changed over a window)
 to a real performance, so a retimed copy of the expert's own trial still differs from it.
-
-``expert_speed_mm_per_frame`` says where that is: the mean joint speed around each expert frame;
-frames under ``STILL_MM_PER_FRAME`` are "still" (C cannot be observed there, by any method).
 """
 
 from dataclasses import dataclass
@@ -33,7 +33,8 @@ ORACLE_STEP_PENALTY_DEG = 0.3
 STILL_MM_PER_FRAME = 5.0  # mean joint speed; below it expert frames cannot be told apart
 
 
-def oracle_correspondence(skeleton, expert, performer, k=ORACLE_WINDOW_FACTOR, step_penalty_deg=ORACLE_STEP_PENALTY_DEG):
+def oracle_correspondence(skeleton, expert, performer, k=ORACLE_WINDOW_FACTOR,
+                          step_penalty_deg=ORACLE_STEP_PENALTY_DEG):
     """C_oracle (see the module docstring): a ``temporal.TemporalResult`` whose ``frame_cost`` is d_B in degrees."""
     cost = pairwise_posture_error_deg(skeleton, expert, performer)
     return correspondence_dp(cost, k, open_begin=True, open_end=True, allow_repeats=True,

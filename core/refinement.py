@@ -248,8 +248,8 @@ def _failed(status, message, n_video, w, lo, hi, method, timings):
                             np.inf, np.inf, np.inf, w, np.stack([lo, hi], 1), method, timings)
 
 
-def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False, allow_repeats=None,
-                  stage2_correspondence=None, band_half_width=None, method="auto", progress=None,
+def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False,
+                  allow_repeats=None, stage2_correspondence=None, band_half_width=None, method="auto", progress=None,
                   stage2_pull_deg_per_frame=0.0):
     """Least-cost (C, l) through ``eps_deg`` (n_video, n_ref, n_cand), eq. 9-13; see the module docstring.
 

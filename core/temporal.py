@@ -83,8 +83,8 @@ def reachable_band(n_video, n_ref, w, repeats, open_begin, open_end):
     return np.maximum(lo, 0), hi
 
 
-def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False, allow_repeats=None, step_penalty=0.0,
-                      curvature_penalty=0.0, end_penalty=0.0):
+def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False, allow_repeats=None,
+                      step_penalty=0.0, curvature_penalty=0.0, end_penalty=0.0):
     """Least-cost monotone path through ``cost`` (n_video, n_ref); see the module docstring."""
     t_start = time.perf_counter()
     d = np.asarray(cost, dtype=float)

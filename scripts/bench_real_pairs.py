@@ -1,10 +1,11 @@
 """Benchmark the product on real expert-vs-performer pairs (CMU captures), against the simplest alternatives.
 
 Cases: an expert trial and a different real performance (another golfer's swing, the batter's other swing,
-a real pitch retimed with a longer set, a held leg lift and a faster stride, with three coaching faults), each filmed by a virtual camera
-from the performer's front and from other azimuths and heights: the performer's own motion on the full MPFB2
-body, rendered in Blender (Workbench) through ``sportreg_addon.video``, on a plain backdrop (the render's
-exact masks given to the product) or on a real plate (the product segments the video, given the plate).
+a real pitch retimed with a longer set, a held leg lift and a faster stride, with three coaching faults), each
+filmed by a virtual camera from the performer's front and from other azimuths and heights: the performer's own
+motion on the full MPFB2 body, rendered in Blender (Workbench) through ``sportreg_addon.video``, on a plain
+backdrop (the render's exact masks given to the product) or on a real plate (the product segments the video,
+given the plate).
 Variants: a clip that starts late and ends early, and one filmed at twice the reference's frame rate (L' > L).
 The product is the batch's own job (``pipeline.run_job``, every default), on the expert's BVH.
 
@@ -53,7 +54,7 @@ class Case:
     expert_frames: tuple | None = None  # (first, last) of the expert's file; None: all
     performer_frames: tuple | None = None  # (first, last) of the performer's file
     warp: tuple | None = None  # (knots_out, knots_src) retiming the performer's frames (after the cut)
-    faults: tuple = ()  # core.real_pairs.JointFault specs (name, joint, component, delta_deg, first, last), after the warp
+    faults: tuple = ()  # core.real_pairs.JointFault specs (name, joint, component, delta_deg, first, last)
     fps_factor: int = 1  # the clip filmed at this multiple of the capture's rate (slerp between frames)
     azimuth_deg: float = 0.0  # camera azimuth from the performer's front (90: their left)
     elevation_deg: float = 5.0
@@ -139,6 +140,7 @@ def case_motions(case, work):
                                                                        sk.rest_offsets_m, atol=1e-3)
     if not same and not case.mismatch:  # the truth is compared bone by bone with the expert
         raise ValueError(f"{case.name}: the performer's skeleton differs from the expert's")
+    perf_sk = sk if same else perf.skeleton
     truth = perf.postures
     if case.performer_frames is not None:
         truth = truth.select(np.arange(case.performer_frames[0], case.performer_frames[1] + 1))
@@ -148,7 +150,7 @@ def case_motions(case, work):
         truth = with_faults(sk, truth, [JointFault(*f) for f in case.faults])
     if case.fps_factor > 1:
         truth = resample_postures(truth, (truth.n_frames - 1) * case.fps_factor + 1)
-    return expert_path, sk, expert, truth, perf.skeleton
+    return expert_path, sk, expert, truth, perf_sk
 
 
 def body_for(skeleton):
@@ -164,7 +166,7 @@ def make_case(case, work, size, body, plate):
     fps = expert.postures.fps * case.fps_factor
     camera = case_camera(perf_sk, truth, case, size)
     (work / "camera.json").write_text(json.dumps(camera.to_dict()))
-    if perf_sk is not sk and not np.allclose(perf_sk.rest_offsets_m, sk.rest_offsets_m, atol=1e-3):
+    if perf_sk is not sk:
         body = body_for(perf_sk)  # another subject: the MPFB2 body fitted to the performer's own skeleton
     video = render_performer_video(perf_sk, body, truth, camera, work / "video.mp4", VideoParams(fps=fps),
                                    background=plate if case.plate else None, rng=0)
@@ -276,12 +278,14 @@ def main(argv=None):
                   f"warnings {f['warnings']}")
         else:
             print(f"{case.name} ({f['n_video_frames']} frames, expert {f['n_expert_frames']}): |C - C_oracle| "
-                  f"{f['moving_mean_abs_error_vs_oracle_frames']:.2f} moving / {f['mean_abs_error_vs_oracle_frames']:.2f} "
+                  f"{f['moving_mean_abs_error_vs_oracle_frames']:.2f} moving / "
+                  f"{f['mean_abs_error_vs_oracle_frames']:.2f} "
                   f"all (stage 2 {f['stage2_moving_mean_abs_error_vs_oracle_frames']:.2f} / "
                   f"{f['stage2_mean_abs_error_vs_oracle_frames']:.2f}); posture {f['posture_error_deg']:.1f} deg vs "
                   f"replays: uniform {f['uniform_replay_deg']:.1f}, oracle {f['oracle_replay_deg']:.1f}, product C "
                   f"{f['product_c_replay_deg']:.1f} (stage-2 C {f['stage2_c_replay_deg']:.1f}); E_C "
-                  f"{f['stage2_mean_cost']:.3f}, motion contrast {f['stage2_motion_contrast']:.3f}; yaw {f['yaw_deg']:.1f}"
+                  f"{f['stage2_mean_cost']:.3f}, motion contrast {f['stage2_motion_contrast']:.3f}; "
+                  f"yaw {f['yaw_deg']:.1f}"
                   + (f"; masks IoU {f['mask_iou_median']:.2f}" if "mask_iou_median" in f else "")
                   + f"; {f['case_seconds']:.0f} s")
     done = [n for n, f in figures.items() if f["status"] == "ok" and "posture_error_deg" in f]

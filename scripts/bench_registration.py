@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_temporal import STILL_MM_PER_FRAME, reference_speed_mm  # noqa: E402
 from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
 CASES = ({"seed": 1, "yaw_deg": 15.0, "camera_azimuth_deg": 0.0},
@@ -56,6 +55,7 @@ def main(argv=None):
     from sportreg.core.body_asset import make_body
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.posture_error import posture_error_deg
+    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
     from sportreg.core.registration import RegistrationParams, register
     from sportreg.core.skeleton import PostureSequence
     from sportreg.sportreg_addon.adapter import load_reference
@@ -64,7 +64,7 @@ def main(argv=None):
     sk, reference = ref.skeleton, ref.postures
     body = make_body(sk, "mpfb2_solver")  # the product's body
     figures = {}
-    speed = reference_speed_mm(sk, reference)
+    speed = expert_speed_mm_per_frame(sk, reference)
     for spec in CASES[:args.cases]:
         params = PerformerCaseParams(n_video_frames=args.video_frames, width_px=160, height_px=120,
                                      max_deviation_deg=args.max_deviation_deg,

@@ -31,21 +31,12 @@ def load_golf():
     return ref.skeleton, ref.postures
 
 
-STILL_MM_PER_FRAME = 5.0  # reference frames moving less than this (mean joint speed) cannot be told apart
-
-
-def reference_speed_mm(skeleton, reference):
-    from sportreg.core.skeleton import forward_kinematics
-    x = forward_kinematics(skeleton, reference).joint_xyz_m
-    step = np.linalg.norm(np.diff(x, axis=0), axis=-1).mean(axis=1) * 1e3
-    return np.maximum(np.concatenate([[step[0]], step]), np.concatenate([step, [step[-1]]]))
-
-
 def accuracy(skeleton, reference, body, n_video, params, holds=()):
     from sportreg.core.alignment import align_time
     from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
     from sportreg.core.posture_error import posture_error_deg
-    speed = reference_speed_mm(skeleton, reference)
+    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
+    speed = expert_speed_mm_per_frame(skeleton, reference)
     cases = {}
     for seed in (1, 2, 3):
         for azimuth in (0.0, 60.0):
@@ -133,7 +124,8 @@ def main(argv=None):
                                                  min_mean_step=0, **yaws), "closed ends, no holds, yaw per pair"),
             ("paper_eq6", AlignmentParams.paper(**yaws), "eq. 5-6 exactly"))
     print(f"1. accuracy: golf reference ({reference.n_frames} frames), {args.video_frames} video frames, MPFB2 body")
-    moving = reference_speed_mm(skeleton, reference) >= STILL_MM_PER_FRAME
+    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
+    moving = expert_speed_mm_per_frame(skeleton, reference) >= STILL_MM_PER_FRAME
     print(f"   {int((~moving).sum())} of {len(moving)} reference frames move less than {STILL_MM_PER_FRAME} mm/frame")
     figures = {}
     for holds, group in (((), ""), (((0.55, 4), (1.0, 4)), "_holds")):

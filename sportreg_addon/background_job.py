@@ -56,7 +56,7 @@ def job_from_settings(settings):
         alignment=AlignmentParams(k=float(s["k"]), initial_yaw_deg=float(s["initial_yaw_deg"] or 0.0)),
         registration=registration, last_stage=last_stage,
         max_video_frames=s["max_video_frames"], save_blend=bool(s["save_blend"]),
-        body_model=s["body_model"] or "mpfb2_solver")
+        body_model=s["body_model"] or RegistrationJob.body_model)
 
 
 def settings_keys():

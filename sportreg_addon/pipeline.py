@@ -436,7 +436,8 @@ def _stage2(run, ref, camera, masks, valid, video):
             fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
                        max_abs_correspondence_error_frames=int(err.max()))
     fig["motion_contrast"] = res.motion_contrast
-    if res.status != "no_path" and valid.sum() >= MIN_FRAMES_MATCH_CHECK and not res.motion_contrast >= MIN_MOTION_CONTRAST:
+    judged = res.status != "no_path" and valid.sum() >= MIN_FRAMES_MATCH_CHECK
+    if judged and not res.motion_contrast >= MIN_MOTION_CONTRAST:
         run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
                  f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "
                  f"the others do (motion contrast {res.motion_contrast:.3f}, below {MIN_MOTION_CONTRAST}; real "
