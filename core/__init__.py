@@ -1,6 +1,7 @@
-"""sportreg core: the science, with numpy, scipy and OpenCV only (never bpy or mathutils)."""
+"""sportreg core: the science, with numpy, scipy and OpenCV only (never bpy or mathutils).
 
-from . import (alignment, body_asset, body_decimation, body_model, bp, bvh_check, camera, candidates,  # noqa: F401
-               errors, joint_limits, mpfb2_body, overlay, performer_case, posture_error, raster, refinement,
-               real_pairs, registration, rotations,
-               sample_motion, silhouette, skeleton, synthetic_protocol, temporal, video_io)
+One subpackage per stage of the paper (camera: 1, temporal: 2, postures: 3, refinement: 4) and what they
+share (body, imaging, segmentation, io, synthetic cases).
+"""
+
+from . import body, camera, errors, imaging, io, postures, refinement, segmentation, synthetic, temporal  # noqa: F401

@@ -1,7 +1,7 @@
 """Benchmark: what the decimated MPFB2 solver body costs in silhouette IoU against the full body.
 
 Poses both bodies on frames of a reference motion (the CMU golf swing by default), rasterises
-them with ``core.raster.rasterize_mask`` from two fixed cameras (front and side of the motion's
+them with ``core.imaging.raster.rasterize_mask`` from two fixed cameras (front and side of the motion's
 mean position) at each image size, and prints the median IoU between the two silhouettes, the
 triangle counts and the median rasterisation time. Loading the BVH needs bpy (Blender's importer).
 ``--json PATH`` writes the figures.
@@ -20,7 +20,7 @@ from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
 
 def cameras(center_m, distance_m, fov_x_deg, width_px, height_px):
-    from sportreg.core.camera import look_at_camera
+    from sportreg.core.camera.pinhole import look_at_camera
     center = np.asarray(center_m, dtype=float)
     views = {"front": (0.0, -1.0, 0.0), "side": (1.0, 0.0, 0.0)}
     return {name: look_at_camera(center + distance_m * np.array(d), center, fov_x_deg=fov_x_deg, width_px=width_px,
@@ -41,10 +41,10 @@ def main(argv=None):
     load_sportreg()
     import bpy
 
-    from sportreg.core.mpfb2_body import mpfb2_body
-    from sportreg.core.body_decimation import decimate_body
-    from sportreg.core.raster import rasterize_mask
-    from sportreg.core.skeleton import forward_kinematics
+    from sportreg.core.body.mpfb2 import mpfb2_body
+    from sportreg.core.body.decimation import decimate_body
+    from sportreg.core.imaging.raster import rasterize_mask
+    from sportreg.core.body.skeleton import forward_kinematics
     from sportreg.sportreg_addon.adapter import load_reference
 
     bpy.ops.wm.read_factory_settings(use_empty=True)

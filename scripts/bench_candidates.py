@@ -51,7 +51,7 @@ def stats(values):
 
 def stage3_params(args, i):
     """BPParams of image i, from the command line (the main run and the basin runs alike)."""
-    from sportreg.core.bp import BPParams
+    from sportreg.core.postures.bp import BPParams
     params = BPParams(seed=args.seed + i, n_starts=args.starts)
     if args.no_polish:
         params = replace(params, polish=None)
@@ -63,10 +63,10 @@ def stage3_params(args, i):
 def run_basin(ref, body, limits, camera, args):
     """Best-candidate d_B by the start's perturbation (the first ``--basin-postures`` postures): how far from the
     truth a start may lie for stage 3 to reach it."""
-    from sportreg.core.bp import run_bp
-    from sportreg.core.candidates import make_candidates
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set
+    from sportreg.core.postures.bp import run_bp
+    from sportreg.core.postures.candidates import make_candidates
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.synthetic.protocol import ProtocolParams, make_protocol_set
     out = {}
     for pert in args.basin_deg:
         ps = make_protocol_set(ref.skeleton, ref.postures, body, camera, ProtocolParams(
@@ -84,13 +84,13 @@ def run_basin(ref, body, limits, camera, args):
 
 
 def run_size(name, ref, body, limits, size, args):
-    from sportreg.core.bp import BodyTree, posture_energy, run_bp
-    from sportreg.core.contour_fit import contour_fit
-    from sportreg.core.polish import polish
-    from sportreg.core.candidates import assemble, depth_signs, make_candidates, segment_ends
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.skeleton import forward_kinematics
-    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
+    from sportreg.core.postures.bp import BodyTree, posture_energy, run_bp
+    from sportreg.core.postures.contour_fit import contour_fit
+    from sportreg.core.postures.polish import polish
+    from sportreg.core.postures.candidates import assemble, depth_signs, make_candidates, segment_ends
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.body.skeleton import forward_kinematics
+    from sportreg.core.synthetic.protocol import ProtocolParams, make_protocol_set, protocol_camera
     sk = ref.skeleton
     camera = protocol_camera(sk, ref.postures, *size, azimuth_deg=args.azimuth_deg)
     ps = make_protocol_set(sk, ref.postures, body, camera, ProtocolParams(n_postures=args.postures, seed=args.seed))
@@ -214,8 +214,8 @@ def main(argv=None):
     p.add_argument("--floor-sweep-px", default="0.25,1,2", help="more noise levels for the floor, comma-separated")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--starts", type=int, default=1, help="BPParams.n_starts: independent BP runs, lowest d_S kept")
-    p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/polish.py)")
-    p.add_argument("--no-contour-fit", action="store_true", help="BP without the contour fit (core/contour_fit.py)")
+    p.add_argument("--no-polish", action="store_true", help="BP without the final descent (core/postures/polish.py)")
+    p.add_argument("--no-contour-fit", action="store_true", help="BP without the contour fit (core/postures/contour_fit.py)")
     p.add_argument("--energy-floor-scales", default="",
                    help="similarity scales for the energy floor (stage 3's steps after BP started at the truth), "
                         "comma-separated, e.g. 0.02,0.005; none by default (each costs ~0.6 s per image)")
@@ -233,8 +233,8 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.joint_limits import cmu_default_limits
-    from sportreg.core.body_asset import make_body
+    from sportreg.core.body.joint_limits import cmu_default_limits
+    from sportreg.core.body.asset import make_body
     from sportreg.sportreg_addon.adapter import load_reference
     figures = {}
     motions = args.motions.split(",")

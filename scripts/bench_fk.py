@@ -26,8 +26,8 @@ def main(argv=None):
     load_sportreg()
     from scipy.spatial.transform import Rotation
 
-    from sportreg.core.sample_motion import cmu_like_skeleton
-    from sportreg.core.skeleton import PostureSequence, forward_kinematics
+    from sportreg.core.synthetic.sample_motion import cmu_like_skeleton
+    from sportreg.core.body.skeleton import PostureSequence, forward_kinematics
 
     sk = cmu_like_skeleton()
     rng = np.random.default_rng(0)

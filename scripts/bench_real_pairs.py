@@ -9,7 +9,7 @@ given the plate).
 Variants: a clip that starts late and ends early, and one filmed at twice the reference's frame rate (L' > L).
 The product is the batch's own job (``pipeline.run_job``, every default), on the expert's BVH.
 
-Truth: the performer's capture. C_oracle (``core.real_pairs.oracle_correspondence``): the monotone path
+Truth: the performer's capture. C_oracle (``core.synthetic.real_pairs.oracle_correspondence``): the monotone path
 through the matrix of d_B between the performer's true posture and every expert frame, holds allowed, open
 ends, least total d_B. "Moving" frames are those where the expert at C_oracle moves (``STILL_MM_PER_FRAME``).
 
@@ -19,7 +19,7 @@ Per case and in ``overall`` (means over the cases):
 * ``posture_error_deg``: the product's recovered posture against the truth (d_B, mean over frames), and in the
   same run ``uniform_replay_deg`` (the expert resampled uniformly onto the clip), ``oracle_replay_deg`` (the
   expert at C_oracle) and ``product_c_replay_deg`` (the expert at the product's own C);
-* ``stage2_mean_cost`` (E_C of the match), ``stage2_motion_contrast`` (``core.alignment.motion_contrast``),
+* ``stage2_mean_cost`` (E_C of the match), ``stage2_motion_contrast`` (``core.temporal.alignment.motion_contrast``),
   ``case_seconds`` (the product's run) per case.
 Mismatched pairs (``--mismatch``: a swing against the golfer standing at address or bending down, a lay-up
 against the golf expert) run stage 2 only and report their E_C and the product's warning.
@@ -54,7 +54,7 @@ class Case:
     expert_frames: tuple | None = None  # (first, last) of the expert's file; None: all
     performer_frames: tuple | None = None  # (first, last) of the performer's file
     warp: tuple | None = None  # (knots_out, knots_src) retiming the performer's frames (after the cut)
-    faults: tuple = ()  # core.real_pairs.JointFault specs (name, joint, component, delta_deg, first, last)
+    faults: tuple = ()  # core.synthetic.real_pairs.JointFault specs (name, joint, component, delta_deg, first, last)
     fps_factor: int = 1  # the clip filmed at this multiple of the capture's rate (slerp between frames)
     azimuth_deg: float = 0.0  # camera azimuth from the performer's front (90: their left)
     elevation_deg: float = 5.0
@@ -104,7 +104,7 @@ def plate_image(width, height):
     """A real background: the median of a real lab video (people move, so they mostly drop out), cropped to the
     clip's aspect and resized."""
     import cv2
-    from sportreg.core.video_io import read_video
+    from sportreg.core.io.video import read_video
     frames, _ = read_video(PLATE_VIDEO, max_frames=100)
     plate = np.median(frames, axis=0).astype(np.uint8)
     h, w = plate.shape[:2]
@@ -114,8 +114,8 @@ def plate_image(width, height):
 
 
 def case_camera(sk, performer, case, size):
-    from sportreg.core.camera import look_at_camera
-    from sportreg.core.skeleton import facing_azimuth_rad, forward_kinematics
+    from sportreg.core.camera.pinhole import look_at_camera
+    from sportreg.core.body.skeleton import facing_azimuth_rad, forward_kinematics
     x = forward_kinematics(sk, performer).joint_xyz_m
     centre = x[:, 0].mean(axis=0)
     target = np.array([centre[0], centre[1], 0.5 * (x[..., 2].min() + x[..., 2].max())])
@@ -127,8 +127,8 @@ def case_camera(sk, performer, case, size):
 
 def case_motions(case, work):
     """(expert BVH path, skeleton, expert postures, the performer's true postures) of a case."""
-    from sportreg.core.real_pairs import JointFault, warped_motion, with_faults
-    from sportreg.core.skeleton import resample_postures
+    from sportreg.core.synthetic.real_pairs import JointFault, warped_motion, with_faults
+    from sportreg.core.body.skeleton import resample_postures
     from sportreg.sportreg_addon.adapter import load_reference
     work.mkdir(parents=True, exist_ok=True)
     expert_path = case.expert if case.expert_frames is None else trim_bvh(case.expert, work / "expert.bvh",
@@ -155,7 +155,7 @@ def case_motions(case, work):
 
 def body_for(skeleton):
     """The full MPFB2 body on ``skeleton``: it films the performer (the product solves with its own body)."""
-    from sportreg.core.mpfb2_body import mpfb2_body
+    from sportreg.core.body.mpfb2 import mpfb2_body
     return mpfb2_body(skeleton, SHARED_DATA / "mpfb2")
 
 
@@ -178,10 +178,10 @@ def make_case(case, work, size, body, plate):
 
 
 def run_case(case, work, size, body, plate, workers):
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame, oracle_correspondence
-    from sportreg.core.registration import RegistrationParams
-    from sportreg.core.skeleton import PostureSequence
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame, oracle_correspondence
+    from sportreg.core.refinement.registration import RegistrationParams
+    from sportreg.core.body.skeleton import PostureSequence
     from sportreg.sportreg_addon.pipeline import RegistrationJob, run_job
     t0 = time.perf_counter()
     expert_path, sk, expert, truth, true_masks = make_case(case, work, size, body, plate)

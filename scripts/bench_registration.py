@@ -51,13 +51,13 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.alignment import AlignmentParams, align_time
-    from sportreg.core.body_asset import make_body
-    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
-    from sportreg.core.registration import RegistrationParams, register
-    from sportreg.core.skeleton import PostureSequence
+    from sportreg.core.temporal.alignment import AlignmentParams, align_time
+    from sportreg.core.body.asset import make_body
+    from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
+    from sportreg.core.refinement.registration import RegistrationParams, register
+    from sportreg.core.body.skeleton import PostureSequence
     from sportreg.sportreg_addon.adapter import load_reference
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ref = load_reference(SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh")

@@ -53,7 +53,7 @@ def parse_args(argv):
 
 
 def median_plate(cam):
-    from sportreg.core.video_io import read_video
+    from sportreg.core.io.video import read_video
     frames, _ = read_video(P2S / f"{cam}.mp4")
     small = np.stack([cv2.resize(f, PLATE_SIZE, interpolation=cv2.INTER_AREA) for f in frames])
     return np.median(small, axis=0).astype(np.uint8)
@@ -61,12 +61,12 @@ def median_plate(cam):
 
 def synthetic_cases(args, out):
     import bpy
-    from sportreg.core.camera import look_at_camera
-    from sportreg.core.mpfb2_body import mpfb2_body
-    from sportreg.core.person_tracks import mask_iou
-    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video
-    from sportreg.core.skeleton import PostureSequence, forward_kinematics, resample_postures
-    from sportreg.core.video_io import read_video
+    from sportreg.core.camera.pinhole import look_at_camera
+    from sportreg.core.body.mpfb2 import mpfb2_body
+    from sportreg.core.segmentation.tracks import mask_iou
+    from sportreg.core.segmentation.segment import SegmentationParams, overlay, segment_video
+    from sportreg.core.body.skeleton import PostureSequence, forward_kinematics, resample_postures
+    from sportreg.core.io.video import read_video
     from sportreg.sportreg_addon.adapter import load_reference
     from sportreg.sportreg_addon.video import VideoParams, render_performer_video
 
@@ -146,7 +146,7 @@ def synthetic_cases(args, out):
 def recorded_clean_plate(plate, path, n_frames=10, noise_sd_u8=2.0, seed=0):
     """The clean plate as a user would record it: a short clip of the empty scene (the plate with the
     renders' sensor noise), encoded like the performer clips, read back, temporal median."""
-    from sportreg.core.video_io import read_video
+    from sportreg.core.io.video import read_video
     rng = np.random.default_rng(seed)
     h, w = plate.shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (w, h))
@@ -171,9 +171,9 @@ def cap_centroid_px(frame):
 
 
 def real_videos(args, out):
-    from sportreg.core.camera_io import camera_info, fov_deg, load_cameras, triangulate
-    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video_file
-    from sportreg.core.video_io import read_video
+    from sportreg.core.camera.sources import camera_info, fov_deg, load_cameras, triangulate
+    from sportreg.core.segmentation.segment import SegmentationParams, overlay, segment_video_file
+    from sportreg.core.io.video import read_video
 
     folder = out / "real"
     folder.mkdir(parents=True, exist_ok=True)

@@ -1,10 +1,10 @@
 """Benchmark: silhouette renders (numpy, Workbench, gpu offscreen) and the one-part sample hot path.
 
 Bodies: the procedural mannequin of the CMU golf skeleton, and the MPFB2 full and solver bodies when
-``core/mpfb2_body.py`` and its data are present. Postures are golf frames, the camera frames the body
+``core/body/mpfb2.py`` and its data are present. Postures are golf frames, the camera frames the body
 to ~80% of the image height. Hot path: N samples of one part (random rotations about its joint), each
-composed with the rest of the body, by ``core.raster.rasterize_part_samples`` and scored by
-``core.silhouette.PartSampleScorer``; baseline in the same run: N separate full renders with
+composed with the rest of the body, by ``core.imaging.raster.rasterize_part_samples`` and scored by
+``core.imaging.silhouette.PartSampleScorer``; baseline in the same run: N separate full renders with
 ``NumpyRenderer``. Prints medians, ratios and whether the targets are met; ``--json PATH`` writes them.
 
     .venv/bin/python scripts/bench_silhouettes.py [--repeats 30] [--json out.json]
@@ -32,7 +32,7 @@ SIZES_PX = ((160, 120), (320, 240))
 TARGET_NUMPY_SOLVER_MS = 1.5  # per binary silhouette of the solver body at 160x120
 TARGET_HOT_PATH_US = 100.0  # per sample at 160x120, N = 100
 HOT_PARTS = ("LeftForeArm", "RightUpLeg", "Spine", "Head")  # a limb, a big limb, the trunk, the head
-DEFAULT_SOLVER_TRIANGLES = 4000  # unless core.mpfb2_body names its own solver size
+DEFAULT_SOLVER_TRIANGLES = 4000  # unless core.body.mpfb2 names its own solver size
 
 
 def median_ms(fn, items, repeats):
@@ -47,7 +47,7 @@ def median_ms(fn, items, repeats):
 
 
 def framing_camera(verts_m, size_px, yaw_deg=30.0, fill=0.8, fov_x_deg=50.0):
-    from sportreg.core.camera import look_at_camera
+    from sportreg.core.camera.pinhole import look_at_camera
     lo, hi = verts_m.min(axis=0), verts_m.max(axis=0)
     centre = 0.5 * (lo + hi)
     w, h = size_px
@@ -60,12 +60,12 @@ def framing_camera(verts_m, size_px, yaw_deg=30.0, fill=0.8, fov_x_deg=50.0):
 
 def load_bodies(skeleton, solver_triangles):
     """{name: BodyModel}: the mannequin, plus the MPFB2 bodies when that module and its data exist."""
-    from sportreg.core.body_model import mannequin
+    from sportreg.core.body.model import mannequin
     bodies = {"mannequin": mannequin(skeleton)}
     try:
-        from sportreg.core import mpfb2_body as mpfb2
+        from sportreg.core.body import mpfb2 as mpfb2
     except ImportError:
-        print("core/mpfb2_body.py not found: MPFB2 bodies skipped")
+        print("core/body/mpfb2.py not found: MPFB2 bodies skipped")
         return bodies
     if not MPFB2_DIR.is_dir():
         print(f"{MPFB2_DIR} not found: MPFB2 bodies skipped")
@@ -78,7 +78,7 @@ def load_bodies(skeleton, solver_triangles):
 
 
 def bench_renders(body, frame_verts, repeats):
-    from sportreg.core.raster import NumpyRenderer
+    from sportreg.core.imaging.raster import NumpyRenderer
     from sportreg.sportreg_addon.render import OffscreenRenderer, WorkbenchRenderer
     out = {"triangles": int(body.n_triangles), "parts": int(body.n_parts)}
     renderers = {"numpy": NumpyRenderer(body), "workbench": WorkbenchRenderer(body),
@@ -110,8 +110,8 @@ def part_samples(skeleton, body, pose, frame, part_name, n, rng):
 
 
 def bench_hot_path(skeleton, body, pose, n_samples, repeats, rng, part_name):
-    from sportreg.core.raster import NumpyRenderer, rasterize_mask, rasterize_part_samples
-    from sportreg.core.silhouette import PartSampleScorer, silhouette_distance
+    from sportreg.core.imaging.raster import NumpyRenderer, rasterize_mask, rasterize_part_samples
+    from sportreg.core.imaging.silhouette import PartSampleScorer, silhouette_distance
     frame = pose.joint_xyz_m.shape[0] // 2
     part = body.part_index(part_name)
     local, tris = body.part_vertices(part)
@@ -192,7 +192,7 @@ def main(argv=None):
     load_sportreg()
     import bpy
 
-    from sportreg.core.skeleton import forward_kinematics
+    from sportreg.core.body.skeleton import forward_kinematics
     from sportreg.sportreg_addon.adapter import load_reference
 
     bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -32,10 +32,10 @@ def load_golf():
 
 
 def accuracy(skeleton, reference, body, n_video, params, holds=()):
-    from sportreg.core.alignment import align_time
-    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
+    from sportreg.core.temporal.alignment import align_time
+    from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
     speed = expert_speed_mm_per_frame(skeleton, reference)
     cases = {}
     for seed in (1, 2, 3):
@@ -70,7 +70,7 @@ def accuracy(skeleton, reference, body, n_video, params, holds=()):
 
 
 def dp_speed(repeats):
-    from sportreg.core.temporal import correspondence_dp
+    from sportreg.core.temporal.dp import correspondence_dp
     rng = np.random.default_rng(0)
     cost = rng.random((339, 2251))
     ours = median_time_s(lambda: correspondence_dp(cost, 1.0), repeats)
@@ -89,9 +89,9 @@ def dp_speed(repeats):
 
 
 def tai_chi_scale(skeleton, reference, body, params):
-    from sportreg.core.alignment import align_time
-    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-    from sportreg.core.skeleton import resample_postures
+    from sportreg.core.temporal.alignment import align_time
+    from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+    from sportreg.core.body.skeleton import resample_postures
     long_ref = resample_postures(reference, 2251)
     case = make_performer_case(skeleton, long_ref, PerformerCaseParams(n_video_frames=339, width_px=160,
                                                                       height_px=120, seed=7), body=body)
@@ -112,8 +112,8 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     from dataclasses import replace
-    from sportreg.core.alignment import AlignmentParams
-    from sportreg.core.body_asset import make_body
+    from sportreg.core.temporal.alignment import AlignmentParams
+    from sportreg.core.body.asset import make_body
     skeleton, reference = load_golf()
     body = make_body(skeleton, "mpfb2_solver")  # the product's body, filming and solving
     yaws = {"yaw_offsets_deg": (0.0, 15.0, 30.0, 45.0, 60.0)}  # the cases turn the performer by 15-45 deg
@@ -124,7 +124,7 @@ def main(argv=None):
                                                  min_mean_step=0, **yaws), "closed ends, no holds, yaw per pair"),
             ("paper_eq6", AlignmentParams.paper(**yaws), "eq. 5-6 exactly"))
     print(f"1. accuracy: golf reference ({reference.n_frames} frames), {args.video_frames} video frames, MPFB2 body")
-    from sportreg.core.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
+    from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame
     moving = expert_speed_mm_per_frame(skeleton, reference) >= STILL_MM_PER_FRAME
     print(f"   {int((~moving).sum())} of {len(moving)} reference frames move less than {STILL_MM_PER_FRAME} mm/frame")
     figures = {}

@@ -41,7 +41,7 @@ PIP_PLATFORMS = {
 }
 BUNDLED = ("scipy", "opencv-python-headless")  # numpy comes with Blender
 EXTENSION_ENTRIES = ("blender_manifest.toml", "__init__.py", "sportreg_addon", "core")
-# Data files the add-on needs at run time (the MPFB2 body asset, core.body_asset, and its CC0 licence).
+# Data files the add-on needs at run time (the MPFB2 body asset, core.body.asset, and its CC0 licence).
 REQUIRED_FILES = ("core/assets/mpfb2_body.npz", "core/assets/MPFB2_LICENSE.md")
 PYTHON_VERSION = "3.11"
 

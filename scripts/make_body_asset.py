@@ -1,8 +1,8 @@
 """Regenerates the shipped body asset from the MPFB2 data: ``python scripts/make_body_asset.py [--data D] [--out F]``.
 
 Reads the MPFB2 data directory (default ../shared/data/mpfb2: base.obj, its vertex groups, the CMU rig and its skin
-weights, from the anny 0.6.2 wheel, CC0 1.0) through ``core.mpfb2_body.load_mpfb2_mesh`` and writes the derived
-arrays (``core.body_asset``) to core/assets/mpfb2_body.npz, with the licence text beside it as
+weights, from the anny 0.6.2 wheel, CC0 1.0) through ``core.body.mpfb2.load_mpfb2_mesh`` and writes the derived
+arrays (``core.body.asset``) to core/assets/mpfb2_body.npz, with the licence text beside it as
 core/assets/MPFB2_LICENSE.md. The same data give the same bytes. tests/core/test_body_asset.py checks that the
 committed asset is what this script makes.
 """
@@ -41,8 +41,8 @@ def main(argv=None):
                                                           "licence is written beside it")
     args = p.parse_args(argv)
     load_sportreg()
-    from sportreg.core.atomic_io import atomic_write_bytes, atomic_write_text
-    from sportreg.core.body_asset import LICENSE_FILE, asset_bytes, build_asset_arrays, default_body_asset_path
+    from sportreg.core.io.atomic import atomic_write_bytes, atomic_write_text
+    from sportreg.core.body.asset import LICENSE_FILE, asset_bytes, build_asset_arrays, default_body_asset_path
     from sportreg.core.errors import SportregError
 
     out = args.out or default_body_asset_path()

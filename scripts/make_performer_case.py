@@ -41,10 +41,10 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.body_model import mannequin
+    from sportreg.core.body.model import mannequin
     from sportreg.core.errors import SportregError
-    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-    from sportreg.core.skeleton import resample_postures
+    from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+    from sportreg.core.body.skeleton import resample_postures
     from sportreg.sportreg_addon.adapter import load_reference
     from sportreg.sportreg_addon.cases import write_performer_case
     try:
@@ -53,7 +53,7 @@ def main(argv=None):
         reference = ref.postures if args.reference_frames is None else resample_postures(ref.postures,
                                                                                          args.reference_frames)
         if args.body == "mpfb2":
-            from sportreg.core.mpfb2_body import mpfb2_body
+            from sportreg.core.body.mpfb2 import mpfb2_body
             body = mpfb2_body(ref.skeleton, SHARED_DATA / "mpfb2")
         else:
             body = mannequin(ref.skeleton)

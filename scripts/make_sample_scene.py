@@ -1,7 +1,7 @@
 """Regenerates the embedded sample scene (``sample_scenes/``) on purpose. Deterministic.
 
 * ``sample_swing.bvh``: the procedural CMU-named skeleton and golf-like swing of
-  ``core.sample_motion`` (120 frames at 30 fps), written by Blender's own BVH exporter.
+  ``core.synthetic.sample_motion`` (120 frames at 30 fps), written by Blender's own BVH exporter.
 * ``performer/``: a performer case made from that BVH as the batch reads it (40 video
   frames, a time warp with the top of the backswing held 3 frames and a 3-frame longer finish,
   joint deviations up to 30 deg, a rigid offset, a camera 20 deg off the performer's front), filmed
@@ -25,8 +25,8 @@ SAMPLE_CASE = dict(n_video_frames=40, warp_strength=0.6, n_deviating_joints=4, m
 
 def sample_body(skeleton):
     """The body that films the sample performer: the full MPFB2 body from the package's asset."""
-    from sportreg.core.body_asset import default_body_asset_path
-    from sportreg.core.mpfb2_body import mpfb2_body
+    from sportreg.core.body.asset import default_body_asset_path
+    from sportreg.core.body.mpfb2 import mpfb2_body
     return mpfb2_body(skeleton, default_body_asset_path())
 
 
@@ -39,9 +39,9 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-    from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-    from sportreg.core.skeleton import BLENDER_TO_BVH, rotate_skeleton
+    from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+    from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+    from sportreg.core.body.skeleton import BLENDER_TO_BVH, rotate_skeleton
     from sportreg.sportreg_addon.adapter import armature_from_skeleton, load_reference, write_postures
     from sportreg.sportreg_addon.cases import write_performer_case
 

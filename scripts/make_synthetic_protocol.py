@@ -35,15 +35,15 @@ def main(argv=None):
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
-    from sportreg.core.body_model import mannequin
-    from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, protocol_camera
+    from sportreg.core.body.model import mannequin
+    from sportreg.core.synthetic.protocol import ProtocolParams, make_protocol_set, protocol_camera
     from sportreg.sportreg_addon.adapter import load_reference
     figures = {}
     for name, path in MOTIONS.items():
         bpy.ops.wm.read_factory_settings(use_empty=True)
         ref = load_reference(path)
         if args.body == "mpfb2":
-            from sportreg.core.mpfb2_body import mpfb2_body
+            from sportreg.core.body.mpfb2 import mpfb2_body
             body = mpfb2_body(ref.skeleton, SHARED_DATA / "mpfb2")
         else:
             body = mannequin(ref.skeleton)

@@ -102,8 +102,8 @@ def _config(path):
 
 
 def build_job(args):
-    from sportreg.core.alignment import AlignmentParams
-    from sportreg.core.registration import RegistrationParams
+    from sportreg.core.temporal.alignment import AlignmentParams
+    from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.sportreg_addon.pipeline import DefaultCameraParams, RegistrationJob
 
     job = RegistrationJob(

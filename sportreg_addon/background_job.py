@@ -30,8 +30,8 @@ def job_from_settings(settings):
     """The pipeline's ``RegistrationJob`` for a flat settings dict (the keys of :func:`settings_keys`)."""
     from dataclasses import replace
 
-    from ..core.alignment import AlignmentParams
-    from ..core.registration import RegistrationParams
+    from ..core.temporal.alignment import AlignmentParams
+    from ..core.refinement.registration import RegistrationParams
     from .pipeline import RegistrationJob
 
     unknown = set(settings) - set(settings_keys())

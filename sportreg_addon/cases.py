@@ -1,4 +1,4 @@
-"""Performer cases on disk: truth from ``core.performer_case`` plus the video rendered in Blender."""
+"""Performer cases on disk: truth from ``core.synthetic.performer_case`` plus the video rendered in Blender."""
 
 import json
 import logging

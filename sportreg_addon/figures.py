@@ -6,13 +6,13 @@
 
 import numpy as np
 
-from ..core.atomic_io import atomic_savez, atomic_write_image
-from ..core.overlay import contact_sheet, draw_skeleton
-from ..core.plots import draw_bones, error_bgr, error_curve, heading_views, skeleton_tile
-from ..core.raster import rasterize_mask
-from ..core.segmentation import overlay as mask_overlay
-from ..core.silhouette import region_edges
-from ..core.skeleton import forward_kinematics
+from ..core.io.atomic import atomic_savez, atomic_write_image
+from ..core.imaging.overlay import contact_sheet, draw_skeleton
+from ..core.imaging.plots import draw_bones, error_bgr, error_curve, heading_views, skeleton_tile
+from ..core.imaging.raster import rasterize_mask
+from ..core.segmentation.segment import overlay as mask_overlay
+from ..core.imaging.silhouette import region_edges
+from ..core.body.skeleton import forward_kinematics
 
 
 def write_reference(run, ref, fk, camera):

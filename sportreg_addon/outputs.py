@@ -14,8 +14,8 @@ import bpy
 import numpy as np
 from bpy_extras import anim_utils
 
-from ..core.atomic_io import atomic_output, commit_output
-from ..core.plots import error_bgr
+from ..core.io.atomic import atomic_output, commit_output
+from ..core.imaging.plots import error_bgr
 from .adapter import (FIRST_FRAME, armature_from_skeleton, body_objects, camera_to_blender, export_armatures,
                       set_scene_fps, set_video_background, write_postures)
 

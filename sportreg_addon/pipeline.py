@@ -3,9 +3,9 @@
 Stages: reference import; the camera (stage 1: a .qca / .json / .toml file or a camera in a .blend;
 without one, estimated from the video's size, or a default framing of the reference when there is no
 video); forward kinematics and the joint-limit check; the performer's body regions S' (the user's masks,
-or the video segmented by ``core.segmentation``); stage 2, the temporal correspondence C and rigid
-transform T (``core.alignment``), then stages 3-4, posture candidates per video frame and the refinement
-DP (``core.registration``). Then what the user gets back: ``report.json``, arrays and CSV tables
+or the video segmented by ``core.segmentation.segment``); stage 2, the temporal correspondence C and rigid
+transform T (``core.temporal.alignment``), then stages 3-4, posture candidates per video frame and the refinement
+DP (``core.refinement.registration``). Then what the user gets back: ``report.json``, arrays and CSV tables
 (``result_files``), PNG plots (``figures``), ``result.blend``, ``comparison.fbx`` / ``comparison.glb`` (``outputs``).
 
 * Progress: ``progress(stage, i, n)``, called with ``eta_s=`` (seconds left in the stage, or None)
@@ -16,14 +16,14 @@ DP (``core.registration``). Then what the user gets back: ``report.json``, array
   ``moving_camera`` fail naming the video. The masks go to ``masks.npz``, a look at them to
   ``segmentation_overlay.png``.
 * Cache: the segmentation, stage 2's result and stage 3's candidates (one entry per video frame) are kept in
-  ``<output>/cache`` under keys of their inputs and parameters (``core.stage_cache``): a rerun reuses them,
+  ``<output>/cache`` under keys of their inputs and parameters (``core.io.cache``): a rerun reuses them,
   a changed stage-3 parameter keeps stage 2, an interrupted run resumes at the next unfinished frame.
   Stage 4 (about a second) is recomputed every run.
 * Every file is written atomically; a failure leaves the finished stages' outputs and a ``report.json``
   with status "failed" and a message naming the input at fault.
 * Frames whose mask is (nearly) empty are skipped by stages 2-4; the report lists them, their C is
   interpolated, their posture held from the nearest registered frame, their errors left empty.
-* Body model H of stages 2-4: ``job.body_model`` (``core.body_asset.make_body``), by default the MPFB2 solver
+* Body model H of stages 2-4: ``job.body_model`` (``core.body.asset.make_body``), by default the MPFB2 solver
   body (3,500 triangles) fitted to the reference skeleton from the asset shipped in ``core/assets``; built once
   per run, listed under "body_model" in the report. A skeleton the MPFB2 body cannot be bound to (CMU joints
   missing) falls back to the mannequin with a warning. ``result.blend`` shows the mannequin.
@@ -37,22 +37,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.alignment import AlignmentParams, AlignmentResult, align_time
-from ..core.body_asset import BODY_KINDS, default_body_asset_path, make_body
-from ..core.body_model import mannequin
-from ..core.camera import look_at_camera
-from ..core.camera_io import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
-from ..core.candidates import CandidateSet
+from ..core.temporal.alignment import AlignmentParams, AlignmentResult, align_time
+from ..core.body.asset import BODY_KINDS, default_body_asset_path, make_body
+from ..core.body.model import mannequin
+from ..core.camera.pinhole import look_at_camera
+from ..core.camera.sources import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
+from ..core.postures.candidates import CandidateSet
 from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
-from ..core.joint_limits import cmu_default_limits
-from ..core.performer_case import load_truth
-from ..core.posture_error import posture_error_deg
-from ..core.registration import RegistrationParams, register
-from ..core.segmentation import SegmentationError, SegmentationParams, SegmentationResult, segment_video
-from ..core.report import per_bone_summary
-from ..core.skeleton import PostureSequence, forward_kinematics
-from ..core.stage_cache import StageCache, stage_key
-from ..core.video_io import read_clean_plate, read_masks, read_video
+from ..core.body.joint_limits import cmu_default_limits
+from ..core.synthetic.performer_case import load_truth
+from ..core.body.posture_error import posture_error_deg
+from ..core.refinement.registration import RegistrationParams, register
+from ..core.segmentation.segment import SegmentationError, SegmentationParams, SegmentationResult, segment_video
+from ..core.io.report import per_bone_summary
+from ..core.body.skeleton import PostureSequence, forward_kinematics
+from ..core.io.cache import StageCache, stage_key
+from ..core.io.video import read_clean_plate, read_masks, read_video
 from .adapter import camera_from_blend, load_reference
 from .figures import alignment_overlay, plots, segmentation_overlay, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
@@ -62,7 +62,7 @@ from .result_files import (input_entry, write_alignment, write_error_tables, wri
 
 log = logging.getLogger(__name__)
 
-# Below this stage 2's motion contrast (core.alignment.motion_contrast) is a poor match: real pairs of one motion
+# Below this stage 2's motion contrast (core.temporal.alignment.motion_contrast) is a poor match: real pairs of one motion
 # gave 0.17-0.62, a swing against the golfer standing at address 0.03, bending down 0.09 (bench_real_pairs).
 MIN_MOTION_CONTRAST = 0.12
 MIN_FRAMES_MATCH_CHECK = 10  # a clip of a few frames shows too little motion to judge the match by
@@ -463,7 +463,7 @@ def _solver_body(run, ref):
         body = make_body(ref.skeleton, kind)
     run.report["body_model"] = {"name": kind, "requested": run.job.body_model, "body": body.name,
                                 "n_triangles": body.n_triangles, "n_parts": body.n_parts,
-                                "source": str(source) if source else "procedural (core.body_model.mannequin)"}
+                                "source": str(source) if source else "procedural (core.body.model.mannequin)"}
     run.body_key = stage_key("body", kind, body.part_names, _array_digest(body.vertices_local_m),
                              _array_digest(body.triangles))
     return body

@@ -5,8 +5,8 @@ Defaults of solver settings are read from the core parameter dataclasses, so tha
 
 import bpy
 
-from ..core.alignment import AlignmentParams
-from ..core.registration import RegistrationParams
+from ..core.temporal.alignment import AlignmentParams
+from ..core.refinement.registration import RegistrationParams
 
 _REG = RegistrationParams()
 

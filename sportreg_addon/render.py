@@ -1,8 +1,8 @@
-"""Silhouette and part-label renders in Blender, with the interface of ``core.raster.NumpyRenderer``.
+"""Silhouette and part-label renders in Blender, with the interface of ``core.imaging.raster.NumpyRenderer``.
 
-Both renderers take posed world vertices (V, 3) in metres and a ``core.camera.PinholeCamera``
+Both renderers take posed world vertices (V, 3) in metres and a ``core.camera.pinhole.PinholeCamera``
 and return (H, W) arrays, row 0 at the top of the image (pixel coordinates (col, row) as in
-``core.camera``): ``render_mask`` -> bool, ``render_labels`` -> int32 part index into
+``core.camera.pinhole``): ``render_mask`` -> bool, ``render_labels`` -> int32 part index into
 ``body.part_names``, -1 for background. Like the numpy rasteriser they cover pixel centres with
 front faces only (counter-clockwise seen from the camera; back faces culled).
 
@@ -27,10 +27,10 @@ import gpu
 import numpy as np
 from mathutils import Matrix
 
-from ..core.body_model import BodyModel
-from ..core.camera import PinholeCamera
+from ..core.body.model import BodyModel
+from ..core.camera.pinhole import PinholeCamera
 from ..core.errors import ParameterError, SportregError
-from ..core.raster import NEAR_M, NumpyRenderer
+from ..core.imaging.raster import NEAR_M, NumpyRenderer
 from .adapter.camera import camera_to_blender
 
 log = logging.getLogger(__name__)

@@ -15,10 +15,10 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..core.atomic_io import atomic_savez, atomic_write_json, atomic_write_text
+from ..core.io.atomic import atomic_savez, atomic_write_json, atomic_write_text
 from ..core.errors import InputFileError
-from ..core.report import per_bone_csv, per_frame_csv, per_frame_per_bone_csv, versions
-from ..core.stage_cache import file_digest
+from ..core.io.report import per_bone_csv, per_frame_csv, per_frame_per_bone_csv, versions
+from ..core.io.cache import file_digest
 
 log = logging.getLogger(__name__)
 

@@ -15,11 +15,11 @@ import bpy
 import numpy as np
 from bpy_extras import anim_utils
 
-from ..core.alignment import AlignmentResult
-from ..core.body_model import mannequin
+from ..core.temporal.alignment import AlignmentResult
+from ..core.body.model import mannequin
 from ..core.errors import InputFileError
-from ..core.posture_error import posture_error_deg
-from ..core.skeleton import PostureSequence, Skeleton
+from ..core.body.posture_error import posture_error_deg
+from ..core.body.skeleton import PostureSequence, Skeleton
 from .adapter import FIRST_FRAME, armature_from_skeleton, body_objects, write_postures
 
 log = logging.getLogger(__name__)

@@ -3,7 +3,7 @@
 A body posed by core postures is rendered by BLENDER_WORKBENCH with studio (or flat) light,
 composited over a plain colour or a background plate, and written as mp4 (cv2, 'mp4v') and/or
 PNG frames. Each frame's exact silhouette is returned too: the "true silhouettes", which
-``core.raster.rasterize_mask`` reproduces for the same postures and camera.
+``core.imaging.raster.rasterize_mask`` reproduces for the same postures and camera.
 
 Images are (row, col) arrays, row 0 at the top; colour images are BGR uint8 as cv2 reads and
 writes them; parameters give colours as sRGB bytes (r, g, b).
@@ -16,7 +16,7 @@ Why it is done this way (bpy 5.0.1, 2-core dev machine, 320x240, 4960-triangle m
   over the plate is ``colour + (1 - alpha) * plate``, in numpy (~5 ms with the noise).
 * Workbench render: AA 'OFF' ~9 ms, 'FXAA' ~30 ms, '5' ~45 ms, '8' ~70 ms (twice that while
   other jobs load the machine); shadows triple it.
-* Silhouette, IoU against core.raster over the 60-frame sample swing (min per frame):
+* Silhouette, IoU against core.imaging.raster over the 60-frame sample swing (min per frame):
   AA-off alpha 0.9995 (0.998 at 160x120); alpha > 0.5 of AA '8' 0.996 (0.991), '5' 0.999
   (0.994), 'FXAA' 0.997 (0.995). The default adds an AA-off render per frame (~10 ms).
 * mp4v silently drops an odd last column or row, so odd sizes are refused for mp4.
@@ -34,8 +34,8 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
-from ..core.raster import NEAR_M
-from ..core.skeleton import forward_kinematics
+from ..core.imaging.raster import NEAR_M
+from ..core.body.skeleton import forward_kinematics
 from .adapter import armature_from_skeleton, body_objects, camera_to_blender, set_scene_fps, write_postures
 
 log = logging.getLogger(__name__)
@@ -253,7 +253,7 @@ class _PerformerScene:
         sh = scene.display.shading
         sh.light = params.lighting
         sh.color_type = "MATERIAL"
-        sh.show_backface_culling = True  # core.raster culls back faces
+        sh.show_backface_culling = True  # core.imaging.raster culls back faces
         sh.show_specular_highlight = params.specular
         sh.show_shadows = params.shadows
         sh.show_cavity = params.cavity

@@ -36,11 +36,11 @@ def repo_root():
 def swing_frame():
     """One frame of the procedural swing on the mannequin and its silhouette at 160x120: (skeleton, body, posture,
     camera, mask)."""
-    from sportreg.core.body_model import mannequin
-    from sportreg.core.camera import look_at_camera
-    from sportreg.core.raster import rasterize_mask
-    from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-    from sportreg.core.skeleton import forward_kinematics
+    from sportreg.core.body.model import mannequin
+    from sportreg.core.camera.pinhole import look_at_camera
+    from sportreg.core.imaging.raster import rasterize_mask
+    from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+    from sportreg.core.body.skeleton import forward_kinematics
     sk = cmu_like_skeleton()
     body = mannequin(sk)
     truth = procedural_swing(sk, 40).select([25])

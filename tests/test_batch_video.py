@@ -66,7 +66,7 @@ def test_video_alone_is_segmented_then_stage_2_runs_and_reruns_reuse_it(tmp_path
 
 
 def test_qualisys_camera_by_id(tmp_path):
-    from sportreg.core.camera_io import load_camera
+    from sportreg.core.camera.sources import load_camera
     out = tmp_path / "out"
     res = run([BATCH, "--reference", str(SAMPLE), "--out", str(out), "--camera", str(QCA), "--camera-id", "cam02",
                "--no-blend"], tmp_path)

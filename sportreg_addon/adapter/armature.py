@@ -11,8 +11,8 @@ from bpy_extras import anim_utils
 from mathutils import Matrix
 
 from ...core.errors import InputFileError, ParameterError, SportregError
-from ...core.rotations import quat_angle_rad, quat_make_continuous
-from ...core.skeleton import (PostureSequence, forward_kinematics, local_rotations_from_world,
+from ...core.body.rotations import quat_angle_rad, quat_make_continuous
+from ...core.body.skeleton import (PostureSequence, forward_kinematics, local_rotations_from_world,
                               skeleton_from_rest_frames)
 
 

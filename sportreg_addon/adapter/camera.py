@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ...core.camera import PinholeCamera
+from ...core.camera.pinhole import PinholeCamera
 from ...core.errors import InputFileError, ParameterError
 
 _FLIP = np.diag([1.0, -1.0, -1.0])

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import bpy
 
-from ...core.bvh_check import inspect_bvh
+from ...core.io.bvh_check import inspect_bvh
 from ...core.errors import InputFileError, SkeletonMismatchError, SportregError
-from ...core.skeleton import CMU_NAME_ALIASES, match_joint_names
+from ...core.body.skeleton import CMU_NAME_ALIASES, match_joint_names
 from .armature import postures_from_armature, skeleton_from_armature
 
 log = logging.getLogger(__name__)

@@ -8,8 +8,8 @@ N_FRAMES = 3
 
 
 def small_job(out, **kw):
-    from sportreg.core.bp import BPParams
-    from sportreg.core.registration import RegistrationParams
+    from sportreg.core.postures.bp import BPParams
+    from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.sportreg_addon.pipeline import RegistrationJob
     args = dict(masks_path=str(CASE / "truth.npz"), camera_path=str(CASE / "case.json"),
                 video_path=str(CASE / "video.mp4"), max_video_frames=N_FRAMES,

@@ -4,8 +4,8 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from conftest import GOLF_BVH  # noqa: E402
-from sportreg.core.body_model import mannequin  # noqa: E402
-from sportreg.core.skeleton import forward_kinematics  # noqa: E402
+from sportreg.core.body.model import mannequin  # noqa: E402
+from sportreg.core.body.skeleton import forward_kinematics  # noqa: E402
 from sportreg.sportreg_addon.adapter import (armature_from_skeleton, body_objects, load_reference,  # noqa: E402
                                              write_postures)
 

@@ -5,7 +5,7 @@ bpy = pytest.importorskip("bpy")
 from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
 from mathutils import Euler, Vector  # noqa: E402
 
-from sportreg.core.camera import PinholeCamera  # noqa: E402
+from sportreg.core.camera.pinhole import PinholeCamera  # noqa: E402
 from sportreg.sportreg_addon.adapter import camera_from_blender, camera_to_blender  # noqa: E402
 
 

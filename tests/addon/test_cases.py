@@ -7,11 +7,11 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from sportreg_paths import REPO  # noqa: E402
-from sportreg.core.body_model import mannequin  # noqa: E402
-from sportreg.core.camera import load_camera_json  # noqa: E402
+from sportreg.core.body.model import mannequin  # noqa: E402
+from sportreg.core.camera.pinhole import load_camera_json  # noqa: E402
 from sportreg.core.errors import InputFileError  # noqa: E402
-from sportreg.core.performer_case import PerformerCaseParams, load_truth, make_performer_case  # noqa: E402
-from sportreg.core.video_io import read_masks, read_video  # noqa: E402
+from sportreg.core.synthetic.performer_case import PerformerCaseParams, load_truth, make_performer_case  # noqa: E402
+from sportreg.core.io.video import read_masks, read_video  # noqa: E402
 from sportreg.sportreg_addon.adapter import load_reference  # noqa: E402
 from sportreg.sportreg_addon.cases import write_performer_case  # noqa: E402
 

@@ -6,7 +6,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from conftest import BASEBALL_BVH, GOLF_BVH  # noqa: E402
-from sportreg.core.joint_limits import cmu_default_limits  # noqa: E402
+from sportreg.core.body.joint_limits import cmu_default_limits  # noqa: E402
 from sportreg.sportreg_addon.adapter import load_reference  # noqa: E402
 
 

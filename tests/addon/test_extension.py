@@ -41,7 +41,7 @@ def test_linux_zip_holds_the_extension_and_its_wheels(linux_zip):
     assert len(wheels) == 2
     assert wheels[0].startswith("opencv_python_headless-4.11.0.86-cp37-abi3-manylinux")
     assert wheels[1].startswith("scipy-1.15.3-cp311-cp311-manylinux") and wheels[1].endswith("x86_64.whl")
-    assert "sportreg_addon/operators.py" in names and "core/registration.py" in names
+    assert "sportreg_addon/operators.py" in names and "core/refinement/registration.py" in names
     assert "core/assets/mpfb2_body.npz" in names and "core/assets/MPFB2_LICENSE.md" in names  # the body, CC0
 
 
@@ -86,12 +86,12 @@ def test_install_enable_run_disable_uninstall(linux_zip, clean_scene, tmp_path):
         assert MODULE in bpy.context.preferences.addons
         module = sys.modules[MODULE]
         assert Path(module.__file__).resolve().is_relative_to((user_ext / "user_default" / "sportreg").resolve())
-        assert sys.modules[f"{MODULE}.core.registration"].__name__.startswith(MODULE)
+        assert sys.modules[f"{MODULE}.core.refinement.registration"].__name__.startswith(MODULE)
         # The pipeline's body: the MPFB2 asset inside the installed extension (no ../shared at run time).
-        body_asset = importlib.import_module(f"{MODULE}.core.body_asset")
+        body_asset = importlib.import_module(f"{MODULE}.core.body.asset")
         asset = body_asset.default_body_asset_path()
         assert asset.is_file() and asset.resolve().is_relative_to((user_ext / "user_default" / "sportreg").resolve())
-        sample_skeleton = importlib.import_module(f"{MODULE}.core.sample_motion").cmu_like_skeleton()
+        sample_skeleton = importlib.import_module(f"{MODULE}.core.synthetic.sample_motion").cmu_like_skeleton()
         assert body_asset.make_body(sample_skeleton, "mpfb2_solver").name == "mpfb2_solver"
         # The wheels, extracted by Blender and on sys.path.
         assert (site / "scipy-1.15.3.dist-info").is_dir() and (site / "opencv_python_headless-4.11.0.86.dist-info").is_dir()

@@ -6,11 +6,11 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from conftest import GOLF_BVH, MPFB2_DIR  # noqa: E402
-from sportreg.core.body_decimation import decimate_body  # noqa: E402
-from sportreg.core.camera import look_at_camera  # noqa: E402
-from sportreg.core.mpfb2_body import fit_to_skeleton, mpfb2_body  # noqa: E402
-from sportreg.core.raster import rasterize_mask  # noqa: E402
-from sportreg.core.skeleton import forward_kinematics  # noqa: E402
+from sportreg.core.body.decimation import decimate_body  # noqa: E402
+from sportreg.core.camera.pinhole import look_at_camera  # noqa: E402
+from sportreg.core.body.mpfb2 import fit_to_skeleton, mpfb2_body  # noqa: E402
+from sportreg.core.imaging.raster import rasterize_mask  # noqa: E402
+from sportreg.core.body.skeleton import forward_kinematics  # noqa: E402
 from sportreg.sportreg_addon.adapter import load_reference  # noqa: E402
 
 FRAMES = (0, 39, 64, 84)  # address, takeaway, top of the backswing, impact (0-based)

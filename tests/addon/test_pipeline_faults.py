@@ -47,7 +47,7 @@ def test_unreadable_video(clean_scene, tmp_path, content):
 
 def test_reference_without_animation(clean_scene, tmp_path):
     import bpy
-    from sportreg.core.sample_motion import cmu_like_skeleton
+    from sportreg.core.synthetic.sample_motion import cmu_like_skeleton
     from sportreg.sportreg_addon.adapter import armature_from_skeleton
     armature_from_skeleton(cmu_like_skeleton(), name="still")
     still = tmp_path / "still.blend"
@@ -128,7 +128,7 @@ def test_output_folder_not_writable(clean_scene, tmp_path):
 
 
 def test_disk_full_leaves_no_half_written_result(clean_scene, tmp_path, monkeypatch):
-    import sportreg.core.atomic_io as atomic_io
+    import sportreg.core.io.atomic as atomic_io
     real = atomic_io._write_file
 
     def full_disk(path, data):

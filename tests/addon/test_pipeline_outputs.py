@@ -57,7 +57,7 @@ def test_report_tables_and_progress(finished):
     assert "LeftArm" in report["per_bone_error_deg"] and "LeftHandIndex1" not in report["per_bone_error_deg"]
     assert report["timings_s"]["stages 3-4"] > 0 and report["cache"]["stage3"] == f"0 of {N_FRAMES} frames reused"
     # Stages 2-4 ran on the MPFB2 solver body from the asset in the package (the default body model).
-    from sportreg.core.body_asset import default_body_asset_path
+    from sportreg.core.body.asset import default_body_asset_path
     body = report["body_model"]
     assert (body["name"], body["requested"], body["body"]) == ("mpfb2_solver", "mpfb2_solver", "mpfb2_solver")
     assert abs(body["n_triangles"] - 3500) < 70 and body["n_parts"] == 31

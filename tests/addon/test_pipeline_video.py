@@ -19,13 +19,13 @@ def report(out):
 
 
 def _case_camera():
-    from sportreg.core.camera import load_camera_json
+    from sportreg.core.camera.pinhole import load_camera_json
     return load_camera_json(CASE / "case.json")
 
 
 def test_camera_in_a_blend_by_object_name(clean_scene, tmp_path):
     import bpy
-    from sportreg.core.camera import look_at_camera
+    from sportreg.core.camera.pinhole import look_at_camera
     from sportreg.sportreg_addon.adapter import camera_to_blender
     scene = clean_scene
     for name, cam in (("FrontCam", _case_camera()), ("Other", look_at_camera((3, -3, 2), (0, 0, 1)))):
@@ -53,8 +53,8 @@ def test_camera_in_a_blend_by_object_name(clean_scene, tmp_path):
 
 
 def test_distorted_camera_undistorts_frames_and_masks(clean_scene, tmp_path):
-    from sportreg.core.camera import PinholeCamera
-    from sportreg.core.camera_io import save_cameras, undistort_frames
+    from sportreg.core.camera.pinhole import PinholeCamera
+    from sportreg.core.camera.sources import save_cameras, undistort_frames
     c = _case_camera()
     distorted = PinholeCamera(c.fx_px, c.fy_px, c.cx_px, c.cy_px, c.rotation, c.translation_m, c.width_px,
                               c.height_px, (-0.2, 0.0, 0.0, 0.0, 0.0))
@@ -74,7 +74,7 @@ def test_distorted_camera_undistorts_frames_and_masks(clean_scene, tmp_path):
 
 
 def test_image_sequence_as_the_video(clean_scene, tmp_path):
-    from sportreg.core.video_io import read_video
+    from sportreg.core.io.video import read_video
     frames, _ = read_video(CASE / "video.mp4")
     seq = tmp_path / "frames"
     seq.mkdir()

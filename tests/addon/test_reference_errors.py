@@ -7,7 +7,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from conftest import GOLF_BVH, MPFB2_DIR  # noqa: E402
-from sportreg.core.bvh_check import inspect_bvh  # noqa: E402
+from sportreg.core.io.bvh_check import inspect_bvh  # noqa: E402
 from sportreg.core.errors import InputFileError, SkeletonMismatchError  # noqa: E402
 from sportreg.sportreg_addon.adapter import (armature_from_skeleton, export_reference,  # noqa: E402
                                              load_reference)

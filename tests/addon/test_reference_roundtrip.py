@@ -4,7 +4,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from conftest import GOLF_BVH  # noqa: E402
-from sportreg.core.skeleton import forward_kinematics  # noqa: E402
+from sportreg.core.body.skeleton import forward_kinematics  # noqa: E402
 from sportreg.sportreg_addon.adapter import (armature_from_skeleton, export_reference, joint_heads_world,  # noqa
                                              load_reference, write_postures)
 

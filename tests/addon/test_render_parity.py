@@ -8,11 +8,11 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from conftest import GOLF_BVH, MPFB2_DIR  # noqa: E402
-from sportreg.core.body_model import BodyModel, mannequin  # noqa: E402
-from sportreg.core.camera import PinholeCamera, look_at_camera  # noqa: E402
-from sportreg.core.joint_limits import cmu_default_limits  # noqa: E402
-from sportreg.core.raster import NumpyRenderer, project_points, rasterize_labels  # noqa: E402
-from sportreg.core.skeleton import PostureSequence, forward_kinematics  # noqa: E402
+from sportreg.core.body.model import BodyModel, mannequin  # noqa: E402
+from sportreg.core.camera.pinhole import PinholeCamera, look_at_camera  # noqa: E402
+from sportreg.core.body.joint_limits import cmu_default_limits  # noqa: E402
+from sportreg.core.imaging.raster import NumpyRenderer, project_points, rasterize_labels  # noqa: E402
+from sportreg.core.body.skeleton import PostureSequence, forward_kinematics  # noqa: E402
 from sportreg.sportreg_addon import render  # noqa: E402
 from sportreg.sportreg_addon.adapter import load_reference  # noqa: E402
 
@@ -25,7 +25,7 @@ PERTURB_SD_DEG = 20.0
 MAX_TIE_PX = 0.01
 MAX_DEPTH_TIE_M = 1e-5
 BODIES = ["mannequin", "mpfb2_full", "mpfb2_solver"]
-MPFB2_SOLVER_TRIANGLES = 4000  # unless core.mpfb2_body names its own solver size
+MPFB2_SOLVER_TRIANGLES = 4000  # unless core.body.mpfb2 names its own solver size
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def golf_postures():
 def make_body(name, skeleton):
     if name == "mannequin":
         return mannequin(skeleton)
-    mpfb2 = pytest.importorskip("sportreg.core.mpfb2_body")
+    mpfb2 = pytest.importorskip("sportreg.core.body.mpfb2")
     if not MPFB2_DIR.is_dir():
         pytest.skip(f"{MPFB2_DIR} not found")
     n_tris = None if name == "mpfb2_full" else getattr(mpfb2, "SOLVER_TRIANGLES", MPFB2_SOLVER_TRIANGLES)

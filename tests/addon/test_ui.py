@@ -15,9 +15,9 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import sportreg  # noqa: E402
-from sportreg.core.camera import load_camera_json  # noqa: E402
-from sportreg.core.posture_error import posture_error_deg  # noqa: E402
-from sportreg.core.video_io import read_masks, read_video  # noqa: E402
+from sportreg.core.camera.pinhole import load_camera_json  # noqa: E402
+from sportreg.core.body.posture_error import posture_error_deg  # noqa: E402
+from sportreg.core.io.video import read_masks, read_video  # noqa: E402
 from sportreg.sportreg_addon import background_job, run_driver, ui_results  # noqa: E402
 from sportreg.sportreg_addon.adapter import camera_from_blender  # noqa: E402
 from sportreg_paths import REPO  # noqa: E402

@@ -6,12 +6,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from sportreg.core.body_model import mannequin  # noqa: E402
-from sportreg.core.camera import look_at_camera  # noqa: E402
+from sportreg.core.body.model import mannequin  # noqa: E402
+from sportreg.core.camera.pinhole import look_at_camera  # noqa: E402
 from sportreg.core.errors import InputFileError, ParameterError  # noqa: E402
-from sportreg.core.raster import rasterize_mask  # noqa: E402
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing  # noqa: E402
-from sportreg.core.skeleton import forward_kinematics  # noqa: E402
+from sportreg.core.imaging.raster import rasterize_mask  # noqa: E402
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing  # noqa: E402
+from sportreg.core.body.skeleton import forward_kinematics  # noqa: E402
 from sportreg.sportreg_addon.video import VideoParams, render_performer_video  # noqa: E402
 
 N_FRAMES = 10

@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from sportreg.core.alignment import AlignmentParams, _Observed, _pair_costs, align_time
-from sportreg.core.body_model import mannequin
-from sportreg.core.camera import look_at_camera
+from sportreg.core.temporal.alignment import AlignmentParams, _Observed, _pair_costs, align_time
+from sportreg.core.body.model import mannequin
+from sportreg.core.camera.pinhole import look_at_camera
 from sportreg.core.errors import ParameterError
-from sportreg.core.raster import rasterize_mask
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.silhouette import SilhouetteDistanceParams, silhouette_distance
-from sportreg.core.skeleton import forward_kinematics, resample_postures, transform_postures, yaw_matrix
+from sportreg.core.imaging.raster import rasterize_mask
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.imaging.silhouette import SilhouetteDistanceParams, silhouette_distance
+from sportreg.core.body.skeleton import forward_kinematics, resample_postures, transform_postures, yaw_matrix
 
 
 def shifted(mask, dr, dc):

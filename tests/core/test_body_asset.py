@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from conftest import BASEBALL_BVH, GOLF_BVH, MPFB2_DIR
-from sportreg.core.body_asset import (BODY_KINDS, FORMAT_VERSION, LICENSE_FILE, SOLVER_TRIANGLES, asset_bytes,
+from sportreg.core.body.asset import (BODY_KINDS, FORMAT_VERSION, LICENSE_FILE, SOLVER_TRIANGLES, asset_bytes,
                                       build_asset_arrays, default_body_asset_path, make_body, mesh_arrays,
                                       read_asset_arrays)
 from sportreg.core.errors import InputFileError, ParameterError, SkeletonMismatchError
-from sportreg.core.mpfb2_body import fit_to_skeleton, load_mpfb2_mesh, mpfb2_body
-from sportreg.core.sample_motion import cmu_like_skeleton
-from sportreg.core.skeleton import forward_kinematics, skeleton_from_rest_points
+from sportreg.core.body.mpfb2 import fit_to_skeleton, load_mpfb2_mesh, mpfb2_body
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton
+from sportreg.core.body.skeleton import forward_kinematics, skeleton_from_rest_points
 
 ASSET = default_body_asset_path()
 MESH_FIELDS = ("vertices_m", "triangles", "source_vertex_index", "heads_m", "tails_m", "weights", "triangle_bone")

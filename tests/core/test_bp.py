@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from core.bp import BPParams, sum_product_update, tree_sum_product
+from core.postures.bp import BPParams, sum_product_update, tree_sum_product
 from core.errors import ParameterError
 
 

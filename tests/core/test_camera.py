@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sportreg.core.camera import PinholeCamera, look_at_camera
+from sportreg.core.camera.pinhole import PinholeCamera, look_at_camera
 from sportreg.core.errors import ParameterError
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from sportreg.core.camera import PinholeCamera, look_at_camera
-from sportreg.core.camera_io import (CameraEstimateParams, CheckerboardParams, calibrate_checkerboard, camera_info,
+from sportreg.core.camera.pinhole import PinholeCamera, look_at_camera
+from sportreg.core.camera.sources import (CameraEstimateParams, CheckerboardParams, calibrate_checkerboard, camera_info,
                                      checkerboard_object_points, estimate_camera, load_camera, load_cameras,
                                      save_cameras, triangulate, undistort_frames)
 from sportreg.core.errors import InputFileError, ParameterError

@@ -3,17 +3,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sportreg.core.body_model import mannequin
-from sportreg.core.bp import BPParams, run_bp
-from sportreg.core.camera import look_at_camera
-from sportreg.core.candidates import make_candidates, segment_ends
+from sportreg.core.body.model import mannequin
+from sportreg.core.postures.bp import BPParams, run_bp
+from sportreg.core.camera.pinhole import look_at_camera
+from sportreg.core.postures.candidates import make_candidates, segment_ends
 from sportreg.core.errors import ParameterError
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.raster import rasterize_mask
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.silhouette import silhouette_distance
-from sportreg.core.skeleton import forward_kinematics
-from sportreg.core.synthetic_protocol import perturb_postures
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.imaging.raster import rasterize_mask
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.imaging.silhouette import silhouette_distance
+from sportreg.core.body.skeleton import forward_kinematics
+from sportreg.core.synthetic.protocol import perturb_postures
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +140,7 @@ def test_bp_distance_history_is_that_of_a_full_render(frame):
 
 
 def test_several_starts_keep_the_run_with_the_lowest_distance(frame):
-    from sportreg.core.bp import START_SEED_STEP
+    from sportreg.core.postures.bp import START_SEED_STEP
     sk, body, cam, obs, init, params, res, tree = frame
     params = replace(params, polish=None, contour_fit=None)
     singles = [run_bp(sk, body, init, obs, cam, replace(params, seed=params.seed + START_SEED_STEP * k))[0]

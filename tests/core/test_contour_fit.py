@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from sportreg.core.bp import BPParams, BodyTree, run_bp
-from sportreg.core.contour_fit import ContourFitParams, _Fitter, contour_fit, mask_outline
+from sportreg.core.postures.bp import BPParams, BodyTree, run_bp
+from sportreg.core.postures.contour_fit import ContourFitParams, _Fitter, contour_fit, mask_outline
 from sportreg.core.errors import ParameterError
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.raster import rasterize_mask
-from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
-from sportreg.core.silhouette import silhouette_distance
-from sportreg.core.skeleton import PostureSequence, forward_kinematics
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.imaging.raster import rasterize_mask
+from sportreg.core.body.rotations import axis_angle_to_quat, quat_multiply
+from sportreg.core.imaging.silhouette import silhouette_distance
+from sportreg.core.body.skeleton import PostureSequence, forward_kinematics
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +104,7 @@ def test_bad_parameters_are_named():
 
 
 def test_run_bp_fits_contours_before_the_descent(scene):
-    from sportreg.core.synthetic_protocol import perturb_postures
+    from sportreg.core.synthetic.protocol import perturb_postures
     sk, body, truth, cam, obs, _ = scene
     init = perturb_postures(sk, truth, 10.0, np.random.default_rng(3))
     base = BPParams(n_particles=8, n_iterations=3, seed=2, polish=None)
@@ -120,7 +120,7 @@ def test_run_bp_fits_contours_before_the_descent(scene):
 @pytest.mark.parametrize("shape", ["gaussian", "cauchy"])
 def test_prior_residuals_carry_the_prior(scene, shape):
     """The fit's prior residuals have half their squared norm equal to BP's -log prior, for either shape."""
-    from sportreg.core.body_tree import turn_log_prior
+    from sportreg.core.postures.body_tree import turn_log_prior
     sk, body, truth, cam, obs, _ = scene
     tree = BodyTree(sk, body, truth)
     fk = forward_kinematics(sk, moved(sk, moved(sk, truth, "LeftArm", 50.0), "RightLeg", 8.0))
@@ -137,7 +137,7 @@ def test_prior_residuals_carry_the_prior(scene, shape):
 def test_posture_energy_is_the_silhouette_term_plus_the_prior(scene):
     """At the initial posture the prior term is 0 and the energy is d_S / scale; two turns away from it (50 deg at
     one joint, 8 at another) the prior term is their two -log priors and d_S is that of the rendered body."""
-    from sportreg.core.bp import posture_energy
+    from sportreg.core.postures.bp import posture_energy
     sk, body, truth, cam, obs, _ = scene
     tree = BodyTree(sk, body, truth)
     params = BPParams()

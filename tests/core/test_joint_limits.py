@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from sportreg.core import rotations as rot
-from sportreg.core.joint_limits import build_limits, mirror_name
-from sportreg.core.skeleton import PostureSequence, forward_kinematics, skeleton_from_rest_points
+from sportreg.core.body import rotations as rot
+from sportreg.core.body.joint_limits import build_limits, mirror_name
+from sportreg.core.body.skeleton import PostureSequence, forward_kinematics, skeleton_from_rest_points
 
 # A tiny T-posed body, Z up, facing -Y (its left at +X).
 NAMES = ("Hips", "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg", "Spine", "LeftArm", "RightArm")

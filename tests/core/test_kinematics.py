@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sportreg.core import rotations as rot
+from sportreg.core.body import rotations as rot
 from sportreg.core.errors import ParameterError, SkeletonMismatchError
-from sportreg.core.skeleton import (PostureSequence, Skeleton, forward_kinematics, local_rotations_from_world,
+from sportreg.core.body.skeleton import (PostureSequence, Skeleton, forward_kinematics, local_rotations_from_world,
                                     match_joint_names)
 
 IDENTITY = [1.0, 0.0, 0.0, 0.0]
@@ -102,7 +102,7 @@ def test_match_joint_names_lists_every_missing_joint():
 
 
 def test_transform_postures_moves_the_whole_body_rigidly():
-    from sportreg.core.skeleton import transform_postures, yaw_matrix
+    from sportreg.core.body.skeleton import transform_postures, yaw_matrix
     sk = random_skeleton(9, seed=31)
     q = Rotation.random(6 * 9, random_state=32).as_quat(scalar_first=True).reshape(6, 9, 4)
     ps = PostureSequence(np.random.default_rng(33).normal(size=(6, 3)), q)
@@ -115,7 +115,7 @@ def test_transform_postures_moves_the_whole_body_rigidly():
 
 
 def test_resample_postures_keeps_samples_and_interpolates():
-    from sportreg.core.skeleton import resample_postures
+    from sportreg.core.body.skeleton import resample_postures
     q = Rotation.random(4 * 5, random_state=42).as_quat(scalar_first=True).reshape(4, 5, 4)
     ps = PostureSequence(np.arange(12.0).reshape(4, 3), q, fps=30.0)
     up = resample_postures(ps, 7)  # every other sample is an original frame

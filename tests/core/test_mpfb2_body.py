@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from conftest import MPFB2_DIR
-from sportreg.core.body_decimation import cluster_body, decimate_body
-from sportreg.core.camera import look_at_camera
+from sportreg.core.body.decimation import cluster_body, decimate_body
+from sportreg.core.camera.pinhole import look_at_camera
 from sportreg.core.errors import InputFileError, ParameterError, SkeletonMismatchError
-from sportreg.core.mpfb2_body import (GROUPS_FILE, MESH_FILE, RIG_FILE, WEIGHTS_FILE, Mpfb2Params,
+from sportreg.core.body.mpfb2 import (GROUPS_FILE, MESH_FILE, RIG_FILE, WEIGHTS_FILE, Mpfb2Params,
                                       load_mpfb2_mesh, mpfb2_body, parse_obj)
-from sportreg.core.raster import rasterize_mask
-from sportreg.core.sample_motion import cmu_like_skeleton
-from sportreg.core.skeleton import forward_kinematics, skeleton_from_rest_points
+from sportreg.core.imaging.raster import rasterize_mask
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton
+from sportreg.core.body.skeleton import forward_kinematics, skeleton_from_rest_points
 
 BODY_VERTICES = 13380  # basemesh_vertex_groups.json: HelperGeometry and JointCubes start here
 

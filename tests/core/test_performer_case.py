@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from sportreg.core.body_model import mannequin
+from sportreg.core.body.model import mannequin
 from sportreg.core.errors import ParameterError
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.performer_case import PerformerCaseParams, load_truth, make_performer_case, time_warp
-from sportreg.core.posture_error import posture_error_deg
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.silhouette import silhouette_distance
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.synthetic.performer_case import PerformerCaseParams, load_truth, make_performer_case, time_warp
+from sportreg.core.body.posture_error import posture_error_deg
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.imaging.silhouette import silhouette_distance
 
 
 @pytest.fixture(scope="module")

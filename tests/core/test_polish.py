@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from sportreg.core.bp import BPParams, BodyTree
+from sportreg.core.postures.bp import BPParams, BodyTree
 from sportreg.core.errors import ParameterError
-from sportreg.core.polish import PolishParams, polish
-from sportreg.core.posture_error import posture_error_deg
-from sportreg.core.raster import rasterize_mask
-from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
-from sportreg.core.silhouette import silhouette_distance
-from sportreg.core.skeleton import PostureSequence, forward_kinematics
+from sportreg.core.postures.polish import PolishParams, polish
+from sportreg.core.body.posture_error import posture_error_deg
+from sportreg.core.imaging.raster import rasterize_mask
+from sportreg.core.body.rotations import axis_angle_to_quat, quat_multiply
+from sportreg.core.imaging.silhouette import silhouette_distance
+from sportreg.core.body.skeleton import PostureSequence, forward_kinematics
 
 
 @pytest.fixture(scope="module")
@@ -60,8 +60,8 @@ def test_bad_parameters_are_named():
 
 
 def test_run_bp_ends_with_the_descent(scene):
-    from sportreg.core.bp import run_bp
-    from sportreg.core.synthetic_protocol import perturb_postures
+    from sportreg.core.postures.bp import run_bp
+    from sportreg.core.synthetic.protocol import perturb_postures
     sk, body, truth, cam, obs = scene
     init = perturb_postures(sk, truth, 10.0, np.random.default_rng(3))
     plain, _ = run_bp(sk, body, init, obs, cam, BPParams(n_particles=8, n_iterations=3, seed=2, polish=None,

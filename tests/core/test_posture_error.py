@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.posture_error import posture_error_deg
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.skeleton import PostureSequence, transform_postures, yaw_matrix
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.body.posture_error import posture_error_deg
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.body.skeleton import PostureSequence, transform_postures, yaw_matrix
 
 
 @pytest.fixture
@@ -60,7 +60,7 @@ def test_twist_counts_only_in_the_rotation_figure(swing):
 
 def _turned_locally(sk, ps, joint, axis_local, angle_deg):
     """``ps`` with joint's local rotation followed by a turn about ``axis_local`` (the joint's own frame)."""
-    from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
+    from sportreg.core.body.rotations import axis_angle_to_quat, quat_multiply
     j = sk.index(joint)
     rots = ps.local_rotations_wxyz.copy()
     rots[:, j] = quat_multiply(rots[:, j], axis_angle_to_quat(np.asarray(axis_local, float), np.radians(angle_deg)))

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from sportreg.core.body_tree import prior_log_density
-from sportreg.core.bp import BPParams
+from sportreg.core.postures.body_tree import prior_log_density
+from sportreg.core.postures.bp import BPParams
 from sportreg.core.errors import ParameterError
 
 

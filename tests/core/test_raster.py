@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from sportreg.core.body_model import mannequin
-from sportreg.core.camera import PinholeCamera, look_at_camera
-from sportreg.core.raster import rasterize_labels, rasterize_mask, rasterize_part_samples
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.skeleton import forward_kinematics
+from sportreg.core.body.model import mannequin
+from sportreg.core.camera.pinhole import PinholeCamera, look_at_camera
+from sportreg.core.imaging.raster import rasterize_labels, rasterize_mask, rasterize_part_samples
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.body.skeleton import forward_kinematics
 
 # Identity camera: world (x, y, z) at depth z maps to (col, row) = (10 x / z + 5, 10 y / z + 5) on 10x10 px.
 CAM = PinholeCamera(10.0, 10.0, 5.0, 5.0, np.eye(3), [0, 0, 0], 10, 10)

@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 
 from sportreg.core.errors import ParameterError
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.posture_error import pairwise_posture_error_deg, posture_error_deg
-from sportreg.core.real_pairs import (JointFault, expert_speed_mm_per_frame, fault_profile, oracle_correspondence,
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.body.posture_error import pairwise_posture_error_deg, posture_error_deg
+from sportreg.core.synthetic.real_pairs import (JointFault, expert_speed_mm_per_frame, fault_profile, oracle_correspondence,
                                       warped_motion, with_faults)
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.skeleton import transform_postures, yaw_matrix
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.body.skeleton import transform_postures, yaw_matrix
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from sportreg.core.errors import ParameterError
-from sportreg.core.refinement import (_min_envelope, _min_naive, default_band_half_width, lower_envelopes,
+from sportreg.core.refinement.dp import (_min_envelope, _min_naive, default_band_half_width, lower_envelopes,
                                       refinement_dp)
-from sportreg.core.temporal import window_size
+from sportreg.core.temporal.dp import window_size
 
 
 def brute_force(eps, lam, k, open_begin=False, open_end=False, repeats=False, c2=None, half_width=0, mu=0.0):

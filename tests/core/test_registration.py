@@ -1,11 +1,11 @@
 import numpy as np
 
-from sportreg.core.alignment import AlignmentParams, align_time
-from sportreg.core.body_model import mannequin
-from sportreg.core.bp import BPParams
-from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-from sportreg.core.registration import RegistrationParams, register
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.temporal.alignment import AlignmentParams, align_time
+from sportreg.core.body.model import mannequin
+from sportreg.core.postures.bp import BPParams
+from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+from sportreg.core.refinement.registration import RegistrationParams, register
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
 
 
 def test_register_runs_stages_3_and_4_consistently():
@@ -28,10 +28,10 @@ def test_register_runs_stages_3_and_4_consistently():
 
 
 def test_deviation_smoothing_keeps_a_steady_deviation_and_removes_frame_noise():
-    from sportreg.core.posture_error import posture_error_deg
-    from sportreg.core.registration import smooth_deviation
-    from sportreg.core.rotations import axis_angle_to_quat, quat_multiply
-    from sportreg.core.skeleton import PostureSequence, transform_postures, yaw_matrix
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.refinement.registration import smooth_deviation
+    from sportreg.core.body.rotations import axis_angle_to_quat, quat_multiply
+    from sportreg.core.body.skeleton import PostureSequence, transform_postures, yaw_matrix
     sk = cmu_like_skeleton()
     ref = procedural_swing(sk, 40)
     rng = np.random.default_rng(4)

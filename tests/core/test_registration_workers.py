@@ -6,15 +6,15 @@ import os
 import numpy as np
 import pytest
 
-from sportreg.core.alignment import AlignmentParams, align_time
-from sportreg.core.body_model import mannequin
-from sportreg.core.bp import BPParams
-from sportreg.core.candidates import CandidateSet
-from sportreg.core.performer_case import PerformerCaseParams, make_performer_case
-from sportreg.core.registration import RegistrationParams, register
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.skeleton import PostureSequence
-from sportreg.core.stage_cache import FrameStore
+from sportreg.core.temporal.alignment import AlignmentParams, align_time
+from sportreg.core.body.model import mannequin
+from sportreg.core.postures.bp import BPParams
+from sportreg.core.postures.candidates import CandidateSet
+from sportreg.core.synthetic.performer_case import PerformerCaseParams, make_performer_case
+from sportreg.core.refinement.registration import RegistrationParams, register
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.body.skeleton import PostureSequence
+from sportreg.core.io.cache import FrameStore
 
 
 def _case():
@@ -101,7 +101,7 @@ def test_a_worker_ended_by_ctrl_c_is_told_from_a_crash():
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
-    from sportreg.core.registration import _worker_interrupted
+    from sportreg.core.refinement.registration import _worker_interrupted
     for code_fn, expected in ((_exit_as_on_ctrl_c, True), (_crash, False)):
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
             fut = pool.submit(code_fn)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sportreg.core import rotations as rot
+from sportreg.core.body import rotations as rot
 from sportreg.core.errors import ParameterError
 
 

@@ -1,8 +1,8 @@
 import numpy as np
 
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.skeleton import BLENDER_TO_BVH, forward_kinematics, rotate_skeleton
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.body.skeleton import BLENDER_TO_BVH, forward_kinematics, rotate_skeleton
 
 
 def test_sample_skeleton_is_cmu_shaped():

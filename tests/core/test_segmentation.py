@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from sportreg.core.errors import InputFileError, ParameterError
-from sportreg.core.person_tracks import mask_iou
-from sportreg.core.segmentation import (SegmentationError, SegmentationParams, background_model, masks_from_files,
+from sportreg.core.segmentation.tracks import mask_iou
+from sportreg.core.segmentation.segment import (SegmentationError, SegmentationParams, background_model, masks_from_files,
                                         segment_video, segment_video_file, skin_mask)
-from sportreg.core.video_io import read_video
+from sportreg.core.io.video import read_video
 
 H, W = 120, 160
 

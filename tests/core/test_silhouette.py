@@ -2,14 +2,14 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
 
-from sportreg.core.body_model import mannequin
-from sportreg.core.camera import look_at_camera
-from sportreg.core.raster import rasterize_mask
-from sportreg.core.rotations import rotvec_to_quat, quat_to_matrix
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.silhouette import (PartSampleScorer, SilhouetteDistanceParams, region_edges,
+from sportreg.core.body.model import mannequin
+from sportreg.core.camera.pinhole import look_at_camera
+from sportreg.core.imaging.raster import rasterize_mask
+from sportreg.core.body.rotations import rotvec_to_quat, quat_to_matrix
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.imaging.silhouette import (PartSampleScorer, SilhouetteDistanceParams, region_edges,
                                       silhouette_distance, similarity)
-from sportreg.core.skeleton import forward_kinematics
+from sportreg.core.body.skeleton import forward_kinematics
 
 P = SilhouetteDistanceParams()
 EXACT = SilhouetteDistanceParams(exact_distances=True)

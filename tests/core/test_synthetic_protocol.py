@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
 
-from sportreg.core.body_model import mannequin
-from sportreg.core.camera import look_at_camera
-from sportreg.core.joint_limits import cmu_default_limits
-from sportreg.core.sample_motion import cmu_like_skeleton, procedural_swing
-from sportreg.core.skeleton import forward_kinematics
-from sportreg.core.synthetic_protocol import ProtocolParams, make_protocol_set, perturb_postures
+from sportreg.core.body.model import mannequin
+from sportreg.core.camera.pinhole import look_at_camera
+from sportreg.core.body.joint_limits import cmu_default_limits
+from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
+from sportreg.core.body.skeleton import forward_kinematics
+from sportreg.core.synthetic.protocol import ProtocolParams, make_protocol_set, perturb_postures
 
 
 def test_perturbation_is_bounded_seeded_and_within_limits():
@@ -40,8 +40,8 @@ def test_flags_depth_ambiguity_and_self_occlusion():
 
 
 def test_protocol_camera_is_placed_from_the_motions_front():
-    from sportreg.core.skeleton import facing_azimuth_rad, transform_postures, yaw_matrix
-    from sportreg.core.synthetic_protocol import protocol_camera
+    from sportreg.core.body.skeleton import facing_azimuth_rad, transform_postures, yaw_matrix
+    from sportreg.core.synthetic.protocol import protocol_camera
     sk = cmu_like_skeleton()
     rest = sk.rest_posture(2)  # at rest the body faces -Y
     assert np.degrees(facing_azimuth_rad(sk, rest)) == pytest.approx(-90.0, abs=1e-6)
@@ -59,7 +59,7 @@ def test_protocol_camera_is_placed_from_the_motions_front():
 
 def test_facing_needs_the_hip_joints():
     from sportreg.core.errors import ParameterError
-    from sportreg.core.skeleton import facing_azimuth_rad
+    from sportreg.core.body.skeleton import facing_azimuth_rad
     sk = cmu_like_skeleton()
     with pytest.raises(ParameterError, match="NoSuchHip"):
         facing_azimuth_rad(sk, sk.rest_posture(1), left_joint="NoSuchHip")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sportreg.core.errors import ParameterError
-from sportreg.core.temporal import correspondence_dp, window_size
+from sportreg.core.temporal.dp import correspondence_dp, window_size
 
 
 def brute_force(cost, k, open_begin=False, open_end=False, repeats=False, step_penalty=0.0, curvature_penalty=0.0,

@@ -1,0 +1,211 @@
+"""Stages 3 and 4 over a video: candidates per frame from the stage-2 start, then the refinement DP.
+
+For each video frame t', BP starts from T_t'(B_C(t')) (stage 2's result) and yields the
+candidate postures B'_t'l. The posture error eps(t', t, l) = d_B(B_t, B'_t'l) is evaluated for
+every reference frame t within ``band_half_width`` of stage 2's C(t') (the banded mode of
+``refinement``); the DP picks one candidate per frame and the refined C.
+
+Then (our addition; ``deviation_smoothing_frames`` = 0 gives the paper's per-frame result) the
+performer's *deviation from the reference*, per joint the local rotation q_ref(C(t'))^-1 q_perf(t')
+(the root's in the world frame, q_perf q_ref^-1) and the root's offset, is smoothed over the video
+frames given (in their order) with a Gaussian of that std, and put back on the reference: each
+frame's BP estimate carries its own noise (independent seeds, a few degrees), while how a performer
+departs from the expert changes over several frames. The chosen candidates stay as they were in
+``candidates``; ``performer`` and the errors are of the smoothed postures.
+"""
+
+import logging
+import multiprocessing
+import os
+import signal
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from ..postures.bp import BPParams, run_bp
+from ..errors import ParameterError
+from ..postures.candidates import make_candidates
+from ..body.joint_limits import cmu_default_limits
+from ..body.posture_error import posture_error_deg
+from .dp import default_band_half_width, refinement_dp
+from ..body.rotations import quat_conjugate, quat_make_continuous, quat_multiply, quat_normalize
+from ..body.skeleton import PostureSequence
+from ..temporal.dp import window_size
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RegistrationParams:
+    bp: BPParams = field(default_factory=BPParams)
+    n_candidates: int = 8
+    smoothness_per_deg: float = 0.05
+    # refinement's mu: over 0, mean |C - C_true| 1.26 -> 1.13 frames on bench_registration's 3 golf cases
+    # (0.1-1.0 all give 1.13); the frames it changes are where the reference holds still.
+    stage2_pull_deg_per_frame: float = 0.2
+    # Gaussian std in video frames; 0 keeps each frame's candidate as is. bench_registration: (b) 5.7 -> 5.1 deg,
+    # (c) 0.83 -> 0.92; on the earlier candidates of the same cases std 1.0 / 1.5 / 2.0 gave (c) 0.88 / 0.90 / 0.90.
+    deviation_smoothing_frames: float = 1.5
+    band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
+    n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)
+
+    def __post_init__(self):
+        if self.n_workers < 1:
+            raise ParameterError(f"`n_workers` must be >= 1, got {self.n_workers}.")
+        if not (np.isfinite(self.deviation_smoothing_frames) and self.deviation_smoothing_frames >= 0):
+            raise ParameterError(f"`deviation_smoothing_frames` must be >= 0, got {self.deviation_smoothing_frames}.")
+
+
+@dataclass
+class RegistrationResult:
+    status: str
+    message: str
+    candidates: list  # per video frame: candidates.CandidateSet
+    chosen: np.ndarray  # (n_video,) candidate index l(t')
+    correspondence: np.ndarray  # refined C
+    performer: PostureSequence  # the chosen posture per video frame
+    frame_error_deg: np.ndarray  # eps_t': d_B of the chosen posture against B_C(t')
+    per_bone_error_deg: np.ndarray  # (n_video, J)
+    timings_s: dict = field(default_factory=dict)
+
+
+def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
+             frame_store=None):
+    """Stages 3 and 4. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``): ``load(i)`` gives frame i's
+    candidates when already computed (else None) and ``save(i, candidates)`` keeps them as they come, so an
+    interrupted run resumes at the next frame."""
+    t0 = time.perf_counter()
+    limits = cmu_default_limits(skeleton)
+    starts = alignment.transformed_postures(skeleton, reference)
+    cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, frame_store)
+    t3 = time.perf_counter()
+    n_video, n_ref = len(masks), reference.n_frames
+    # Stage 4's paths obey stage 2's rules (k, holds, open ends): they are in ``alignment``.
+    w = window_size(n_ref, n_video, alignment.k)
+    half = default_band_half_width(w) if params.band_half_width is None else params.band_half_width
+    n_cand = max(len(c.postures) for c in cand_sets)
+    eps = np.full((n_video, n_ref, n_cand), np.inf)
+    c2 = alignment.correspondence
+    for i, cs in enumerate(cand_sets):
+        ts = np.arange(max(c2[i] - half, 0), min(c2[i] + half, n_ref - 1) + 1)
+        for l, cand in enumerate(cs.postures):
+            perf = PostureSequence(np.repeat(cand.root_translation_m, len(ts), axis=0),
+                                   np.repeat(cand.local_rotations_wxyz, len(ts), axis=0), reference.fps)
+            eps[i, ts, l] = posture_error_deg(skeleton, reference.select(ts), perf).mean_deg
+    dp = refinement_dp(eps, params.smoothness_per_deg, alignment.k, alignment.open_begin, alignment.open_end,
+                       alignment.allow_repeats, stage2_correspondence=c2, band_half_width=half,
+                       stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
+    t4 = time.perf_counter()
+    chosen = dp.candidate
+    performer = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m
+                                                for i, l in enumerate(chosen)]),
+                                np.concatenate([cand_sets[i].postures[max(l, 0)].local_rotations_wxyz
+                                                for i, l in enumerate(chosen)]), reference.fps)
+    corr = np.where(dp.correspondence >= 0, dp.correspondence, c2)
+    performer = smooth_deviation(reference.select(corr), performer, params.deviation_smoothing_frames)
+    err = posture_error_deg(skeleton, reference.select(corr), performer)
+    return RegistrationResult(dp.status, dp.message, cand_sets, chosen, corr, performer, err.mean_deg,
+                              err.per_bone_deg, {"stage3": t3 - t0, "stage4": t4 - t3})
+
+
+def smooth_deviation(reference, performer, sigma_frames):
+    """``performer`` (F frames) with its deviation from the frame-aligned ``reference`` smoothed over the frames by
+    a Gaussian of std ``sigma_frames`` (truncated at 3 std, renormalised at the ends); see the module docstring."""
+    if sigma_frames <= 0 or performer.n_frames < 2:
+        return performer
+    if reference.n_frames != performer.n_frames:
+        raise ParameterError(f"`reference` has {reference.n_frames} frames, `performer` {performer.n_frames}.")
+    q_ref, q_perf = reference.local_rotations_wxyz, performer.local_rotations_wxyz
+    dev = quat_multiply(quat_conjugate(q_ref), q_perf)
+    # The root's in the world frame: there the performer's facing (T's yaw) is one constant rotation.
+    dev[:, 0] = quat_multiply(q_perf[:, 0], quat_conjugate(q_ref[:, 0]))
+    dev = quat_make_continuous(dev, axis=0)
+    t = np.arange(performer.n_frames)
+    gap = np.abs(t[:, None] - t[None, :])
+    weights = np.where(gap <= 3 * sigma_frames, np.exp(-0.5 * (gap / sigma_frames) ** 2), 0.0)
+    weights /= weights.sum(axis=1, keepdims=True)
+    smoothed = quat_normalize(np.einsum("ab,bjk->ajk", weights, dev))
+    offset = weights @ (performer.root_translation_m - reference.root_translation_m)
+    local = quat_multiply(q_ref, smoothed)
+    local[:, 0] = quat_multiply(smoothed[:, 0], q_ref[:, 0])
+    return PostureSequence(reference.root_translation_m + offset, local, performer.fps, performer.start_frame)
+
+
+def _stage3_frame(skeleton, body, start, mask, camera, params, limits, i):
+    """Candidates of video frame i (seed: the BP seed + i, whichever process runs it)."""
+    bp, tree = run_bp(skeleton, body, start, mask, camera, replace(params.bp, seed=params.bp.seed + i), limits)
+    return make_candidates(tree, bp, mask, camera, limits, params.n_candidates)
+
+
+def _worker_interrupted(pool, wait_s=1.0):
+    """Whether a worker of ``pool`` ended on Ctrl-C (``_worker_init``'s exit status 130)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        codes = [p.exitcode for p in list((getattr(pool, "_processes", None) or {}).values())]
+        if 130 in codes:
+            return True
+        if time.monotonic() > deadline or not codes:
+            return False
+        time.sleep(0.05)
+
+
+def _worker_init():
+    # Ctrl-C reaches the whole process group: the main process reports it, a worker just ends.
+    signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+
+
+def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, store):
+    n = len(masks)
+    cand_sets = [store.load(i) if store is not None else None for i in range(n)]
+    todo = [i for i in range(n) if cand_sets[i] is None]
+    done = n - len(todo)
+    if done and progress:
+        progress("stage 3", done, n)
+
+    def finished(i, cs):
+        nonlocal done
+        cand_sets[i] = cs
+        if store is not None:
+            store.save(i, cs)
+        done += 1
+        if progress:
+            progress("stage 3", done, n)
+
+    # 'fork': workers inherit the loaded modules (the add-on's package name is only known to this process)
+    # and never touch bpy; where fork is missing (Windows) stage 3 runs in this process.
+    workers = min(params.n_workers, len(todo))
+    if workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        log.info("stage 3: no 'fork' start method here, running %d frames in one process", len(todo))
+        workers = 1
+    if workers <= 1:
+        for i in todo:
+            finished(i, _stage3_frame(skeleton, body, starts.select([i]), masks[i], camera, params, limits, i))
+        return cand_sets
+    # OpenCV goes single-threaded in this process before the fork and the workers inherit that: a worker
+    # calling cv2.setNumThreads itself waited forever on the thread pool it had not inherited (seen in the
+    # suite), and the workers already use the cores.
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_worker_init) as pool:
+            futures = {pool.submit(_stage3_frame, skeleton, body, starts.select([i]), masks[i], camera, params,
+                                   limits, i): i for i in todo}
+            try:
+                for fut in as_completed(futures):
+                    finished(futures[fut], fut.result())
+            except BaseException as exc:
+                for fut in futures:
+                    fut.cancel()
+                if isinstance(exc, BrokenProcessPool) and _worker_interrupted(pool):
+                    # Ctrl-C reaches the workers too: one that ends first breaks the pool, and this process may
+                    # see that before (or instead of) its own KeyboardInterrupt (seen on clean-clone CI runs).
+                    raise KeyboardInterrupt from exc
+                raise
+    finally:
+        cv2.setNumThreads(cv_threads)
+    return cand_sets
