@@ -64,7 +64,7 @@ def synthetic_cases(args, out):
     from sportreg.core.camera.pinhole import look_at_camera
     from sportreg.core.body.mpfb2 import mpfb2_body
     from sportreg.core.segmentation.tracks import mask_iou
-    from sportreg.core.segmentation.segment import SegmentationParams, overlay, segment_video
+    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video
     from sportreg.core.body.skeleton import PostureSequence, forward_kinematics, resample_postures
     from sportreg.core.io.video import read_video
     from sportreg.sportreg_addon.adapter import load_reference
@@ -172,7 +172,7 @@ def cap_centroid_px(frame):
 
 def real_videos(args, out):
     from sportreg.core.camera.sources import camera_info, fov_deg, load_cameras, triangulate
-    from sportreg.core.segmentation.segment import SegmentationParams, overlay, segment_video_file
+    from sportreg.core.segmentation import SegmentationParams, overlay, segment_video_file
     from sportreg.core.io.video import read_video
 
     folder = out / "real"

@@ -10,7 +10,7 @@ from ..core.io.atomic import atomic_savez, atomic_write_image
 from ..core.imaging.overlay import contact_sheet, draw_skeleton
 from ..core.imaging.plots import draw_bones, error_bgr, error_curve, heading_views, skeleton_tile
 from ..core.imaging.raster import rasterize_mask
-from ..core.segmentation.segment import overlay as mask_overlay
+from ..core.segmentation import overlay as mask_overlay
 from ..core.imaging.silhouette import region_edges
 from ..core.body.skeleton import forward_kinematics
 

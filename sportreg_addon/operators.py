@@ -12,7 +12,7 @@ from ..core.io.atomic import atomic_savez
 from ..core.camera.pinhole import look_at_camera
 from ..core.camera.sources import load_camera, undistort_frames
 from ..core.errors import InputFileError, SportregError
-from ..core.segmentation.segment import SegmentationParams, segment_video
+from ..core.segmentation import SegmentationParams, segment_video
 from ..core.io.video import read_clean_plate, read_masks, read_video
 from . import ui_results
 from .adapter import (FIRST_FRAME, camera_to_blender, export_reference, load_reference, set_scene_fps,

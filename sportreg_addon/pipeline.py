@@ -48,7 +48,7 @@ from ..core.body.joint_limits import cmu_default_limits
 from ..core.synthetic.performer_case import load_truth
 from ..core.body.posture_error import posture_error_deg
 from ..core.refinement.registration import RegistrationParams, register
-from ..core.segmentation.segment import SegmentationError, SegmentationParams, SegmentationResult, segment_video
+from ..core.segmentation import SegmentationError, SegmentationParams, SegmentationResult, segment_video
 from ..core.io.report import per_bone_summary
 from ..core.body.skeleton import PostureSequence, forward_kinematics
 from ..core.io.cache import StageCache, stage_key

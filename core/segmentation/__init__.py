@@ -1,6 +1,11 @@
-"""The performer's body region S' in every frame of a video: background model, masks, person tracks.
-"""
+"""The performer's body region S' in every frame of a video: ``segment`` runs the steps (``camera_motion``,
+``masks``, ``tracks``) with the ``params``."""
 
-from .segment import SegmentationError, SegmentationParams, SegmentationResult, segment_video, segment_video_file, masks_from_files
+from .camera_motion import camera_motion_px
+from .masks import background_model, coarse_mask, edge_alpha_refine, fill_holes, overlay, refine_mask, skin_mask
+from .params import SegmentationParams
+from .segment import SegmentationError, SegmentationResult, masks_from_files, segment_video, segment_video_file
 
-__all__ = ["SegmentationError", "SegmentationParams", "SegmentationResult", "segment_video", "segment_video_file", "masks_from_files"]
+__all__ = ["SegmentationParams", "SegmentationError", "SegmentationResult", "segment_video", "segment_video_file",
+           "masks_from_files", "background_model", "coarse_mask", "refine_mask", "edge_alpha_refine", "fill_holes",
+           "skin_mask", "camera_motion_px", "overlay"]

@@ -6,7 +6,7 @@ import pytest
 
 from sportreg.core.errors import InputFileError, ParameterError
 from sportreg.core.segmentation.tracks import mask_iou
-from sportreg.core.segmentation.segment import (SegmentationError, SegmentationParams, background_model, masks_from_files,
+from sportreg.core.segmentation import (SegmentationError, SegmentationParams, background_model, masks_from_files,
                                         segment_video, segment_video_file, skin_mask)
 from sportreg.core.io.video import read_video
 

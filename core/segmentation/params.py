@@ -1,0 +1,75 @@
+"""Parameters of the segmentation (``segment.segment_video``)."""
+
+from dataclasses import dataclass
+
+from ..errors import ParameterError
+
+
+@dataclass(frozen=True)
+class SegmentationParams:
+    """Parameters of ``segment.segment_video``; pixel sizes at the working size, colours in 8-bit levels."""
+
+    working_height_px: int = 480  # frames taller than this are processed downscaled to it
+    background_method: str = "median"  # "median" (temporal median) or "mog2" (OpenCV MOG2 background image)
+    background_max_frames: int = 60  # frames (evenly spaced) used to build the background model
+    compensate_gain: bool = True  # divide each frame by its median gain against the background
+    blur_sigma_px: float = 0.0  # Gaussian blur before differencing (sensor noise, compression)
+    strong_diff_u8: float = 30.0  # colour difference (max over B, G, R) that marks foreground
+    weak_diff_u8: float = 14.0  # weaker difference, kept when connected to strong foreground
+    shadow_min_ratio: float = 0.55  # a pixel this much darker than the background ...
+    shadow_max_ratio: float = 0.92  # ... up to this much, with the same chromaticity, is a shadow
+    shadow_max_chroma_u8: float = 10.0  # chromaticity difference allowed for a shadow
+    skin: bool = True  # add skin-coloured pixels that differ (weakly) from a non-skin background
+    skin_cr_range_u8: tuple = (135, 175)  # YCrCb Cr range of skin
+    skin_cb_range_u8: tuple = (80, 128)  # YCrCb Cb range of skin
+    open_radius_px: int = 0  # morphological opening (removes specks)
+    close_radius_px: int = 3  # morphological closing (joins thin gaps)
+    group_gap_fraction: float = 0.025  # components with a gap below this share of the image height are one
+    # blob (a hand the coarse mask detached stays with the body)
+    min_component_area_fraction: float = 0.0005  # components smaller than this share of the image are noise
+    min_person_area_fraction: float = 0.004  # a person covers at least this share of the image (median)
+    min_track_fraction: float = 0.3  # a person is seen in at least this share of the frames
+    min_motion: float = 0.02  # a person's mask changes by at least this (median 1 - IoU of consecutive frames)
+    link_min_iou: float = 0.05  # bounding-box IoU that links blobs of consecutive frames
+    edge_band_px: int = 2  # edge refinement: pixels this close to the coarse edge are re-decided by alpha
+    edge_window_px: int = 7  # window over which the local foreground colour is averaged
+    edge_min_contrast_u8: float = 20.0  # below this foreground/background contrast the coarse label stays
+    grabcut_iterations: int = 0  # > 0: GrabCut refinement (lowered the benchmark IoU; see the README)
+    grabcut_band_px: int = 5  # probable-foreground / probable-background band around the coarse edge
+    max_hole_area_fraction: float = 0.0005  # holes in the mask smaller than this share of the image are filled
+    camera_check_frames: int = 12  # frames checked for camera motion (evenly spaced)
+    camera_max_shift_px: float = 2.0  # largest image-corner displacement of a still camera
+    camera_min_inliers: int = 20  # fewer inlier features: the alignment failed
+    camera_max_moved_fraction: float = 0.15  # more checked frames with a moved camera: status moving_camera
+    camera_min_feature_cells: float = 0.35  # share of an 8x8 grid over the reference image that must hold
+    # features; fewer: a plain backdrop whose only features are on the performer, the check is skipped
+    seed: int = 0  # OpenCV's RNG seed (GrabCut's GMM initialisation)
+
+    def __post_init__(self):
+        if self.working_height_px < 32:
+            raise ParameterError(f"`working_height_px` must be at least 32, got {self.working_height_px}.")
+        if self.background_method not in ("median", "mog2"):
+            raise ParameterError(f"`background_method` must be 'median' or 'mog2', got {self.background_method!r}.")
+        if self.background_max_frames < 1:
+            raise ParameterError(f"`background_max_frames` must be >= 1, got {self.background_max_frames}.")
+        if not 0 < self.weak_diff_u8 <= self.strong_diff_u8:
+            raise ParameterError(f"need 0 < `weak_diff_u8` <= `strong_diff_u8`, got {self.weak_diff_u8}, "
+                                 f"{self.strong_diff_u8}.")
+        if not 0 < self.shadow_min_ratio <= self.shadow_max_ratio <= 1:
+            raise ParameterError(f"need 0 < `shadow_min_ratio` <= `shadow_max_ratio` <= 1, got "
+                                 f"{self.shadow_min_ratio}, {self.shadow_max_ratio}.")
+        for name in ("skin_cr_range_u8", "skin_cb_range_u8"):
+            r = getattr(self, name)
+            if len(r) != 2 or not 0 <= r[0] < r[1] <= 255:
+                raise ParameterError(f"`{name}` must be (low, high) in 0..255, got {r!r}.")
+        for name in ("open_radius_px", "close_radius_px", "grabcut_iterations", "edge_band_px",
+                     "grabcut_band_px", "camera_check_frames", "camera_min_inliers"):
+            if getattr(self, name) < 0:
+                raise ParameterError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
+        for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
+                     "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
+                     "camera_max_moved_fraction", "camera_min_feature_cells"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
+        if not self.camera_max_shift_px > 0:
+            raise ParameterError(f"`camera_max_shift_px` must be positive, got {self.camera_max_shift_px}.")
