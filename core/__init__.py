@@ -4,4 +4,5 @@ One subpackage per stage of the paper (camera: 1, temporal: 2, postures: 3, refi
 share (body, imaging, segmentation, io, synthetic cases).
 """
 
-from . import body, camera, errors, imaging, io, postures, refinement, segmentation, synthetic, temporal  # noqa: F401
+from . import (body, camera, errors, imaging, io, job, postures, refinement, segmentation, status,  # noqa: F401
+               synthetic, temporal)

@@ -182,7 +182,8 @@ def run_case(case, work, size, body, plate, workers):
     from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame, oracle_correspondence
     from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.core.body.skeleton import PostureSequence
-    from sportreg.sportreg_addon.pipeline import RegistrationJob, run_job
+    from sportreg.core.job import RegistrationJob
+    from sportreg.sportreg_addon.pipeline import run_job
     t0 = time.perf_counter()
     expert_path, sk, expert, truth, true_masks = make_case(case, work, size, body, plate)
     t_made = time.perf_counter()

@@ -11,7 +11,6 @@ import dataclasses
 import logging
 import os
 import sys
-import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -70,56 +69,27 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
-def apply_settings(obj, settings, source, where=""):
-    """A copy of dataclass ``obj`` with ``settings`` (nested tables for nested dataclasses); unknown names
-    are refused, naming the file and the setting."""
-    from sportreg.core.errors import ParameterError
-    fields = {f.name for f in dataclasses.fields(obj)}
-    changes = {}
-    for key, value in settings.items():
-        if key not in fields:
-            raise ParameterError(f"{source}: unknown setting `{where}{key}` (known: {', '.join(sorted(fields))}).")
-        current = getattr(obj, key)
-        if dataclasses.is_dataclass(current) and isinstance(value, dict):
-            value = apply_settings(current, value, source, f"{where}{key}.")
-        elif isinstance(current, tuple) and isinstance(value, list):
-            value = tuple(value)
-        changes[key] = value
-    try:
-        return dataclasses.replace(obj, **changes)
-    except TypeError as exc:
-        raise ParameterError(f"{source}: bad setting in `{where or 'top level'}` ({exc}).") from None
-
-
-def _config(path):
-    from sportreg.core.errors import InputFileError
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read the config ({exc.strerror or exc}).") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(path, f"not valid TOML ({exc}).") from None
-
-
 def build_job(args):
-    from sportreg.core.temporal.alignment import AlignmentParams
+    from sportreg.core.errors import ParameterError
+    from sportreg.core.io.settings import apply_settings, read_settings
+    from sportreg.core.job import DefaultCameraParams, RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
-    from sportreg.sportreg_addon.pipeline import DefaultCameraParams, RegistrationJob
+    from sportreg.core.temporal.alignment import AlignmentParams
 
     job = RegistrationJob(
         args.reference, args.out, masks_path=args.masks, camera_path=args.camera, video_path=args.video,
         truth_dir=args.truth, bvh_scale_m_per_unit=args.bvh_scale,
         camera=DefaultCameraParams(distance_m=args.camera_distance_m, width_px=args.image_size[0],
                                    height_px=args.image_size[1]),
-        alignment=AlignmentParams.paper() if args.paper_timing else AlignmentParams(), registration=RegistrationParams(n_workers=max(args.workers, 1)),
+        alignment=AlignmentParams.paper() if args.paper_timing else AlignmentParams(),
+        registration=RegistrationParams(n_workers=max(args.workers, 1)),
         last_stage=args.stages, max_video_frames=args.max_video_frames, save_blend=not args.no_blend,
         camera_id=args.camera_id, reference_armature=args.reference_armature, use_cache=not args.no_cache,
         export_comparison=not args.no_export, clean_plate_path=args.clean_plate)
     if args.config:
-        settings = _config(args.config)
+        settings = read_settings(args.config)
         for fixed in ("reference_path", "output_dir"):
             if fixed in settings:
-                from sportreg.core.errors import ParameterError
                 raise ParameterError(f"{args.config}: `{fixed}` is given on the command line, not in the config.")
         job = apply_settings(job, settings, args.config)
     overrides = {k: v for k, v in (("k", args.k), ("initial_yaw_deg", args.yaw_deg)) if v is not None}

@@ -32,7 +32,7 @@ def job_from_settings(settings):
 
     from ..core.temporal.alignment import AlignmentParams
     from ..core.refinement.registration import RegistrationParams
-    from .pipeline import RegistrationJob
+    from ..core.job import RegistrationJob
 
     unknown = set(settings) - set(settings_keys())
     if unknown:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import SportregError
+from ..core.status import VideoStatus
 from .video import VideoParams, render_performer_video
 
 log = logging.getLogger(__name__)
@@ -23,7 +24,7 @@ def write_performer_case(case, body, folder, video_params=None, progress=None, s
     params = video_params or VideoParams(fps=case.video_fps)
     video = render_performer_video(case.skeleton, body, case.performer, case.camera, folder / "video.mp4", params,
                                    progress, background=background, rng=seed)
-    if video.status != "ok":
+    if video.status != VideoStatus.OK:
         raise SportregError(f"{folder / 'video.mp4'}: {video.message}")
     inter = (video.silhouettes & case.silhouettes).reshape(len(video.silhouettes), -1).sum(axis=1)
     union = (video.silhouettes | case.silhouettes).reshape(len(video.silhouettes), -1).sum(axis=1)

@@ -13,6 +13,7 @@ from ..core.camera.pinhole import look_at_camera
 from ..core.camera.sources import load_camera, undistort_frames
 from ..core.errors import InputFileError, SportregError
 from ..core.segmentation import SegmentationParams, segment_video
+from ..core.status import SegmentationStatus
 from ..core.io.video import read_clean_plate, read_masks, read_video
 from . import ui_results
 from .adapter import (FIRST_FRAME, camera_to_blender, export_reference, load_reference, set_scene_fps,
@@ -37,6 +38,18 @@ def _need(cls, ok, message):
     return bool(ok)
 
 
+class _FileOperator:
+    """An operator on the file named by the scene setting ``path_property``: greyed out until one is chosen."""
+
+    bl_options = {"REGISTER", "UNDO"}
+    path_property = ""
+    path_missing = ""  # the poll message
+
+    @classmethod
+    def poll(cls, context):
+        return _need(cls, getattr(_props(context), cls.path_property), cls.path_missing)
+
+
 def _fail(op, exc):
     op.report({"ERROR"}, str(exc))
     return {"CANCELLED"}
@@ -44,17 +57,13 @@ def _fail(op, exc):
 
 # --- Set up -------------------------------------------------------------------------------------
 
-class SPORTREG_OT_import_reference(bpy.types.Operator):
+class SPORTREG_OT_import_reference(_FileOperator, bpy.types.Operator):
     """Import the expert's reference motion and check it (units, frame rate, hierarchy)"""
 
     bl_idname = "sportreg.import_reference"
     bl_label = "Import Reference"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _need(cls, _props(context).reference_path,
-                     "Choose a reference motion file first")
+    path_property = "reference_path"
+    path_missing = "Choose a reference motion file first"
 
     def execute(self, context):
         props = _props(context)
@@ -81,17 +90,13 @@ def _ensure_camera(context):
     return cam_ob
 
 
-class SPORTREG_OT_load_video(bpy.types.Operator):
+class SPORTREG_OT_load_video(_FileOperator, bpy.types.Operator):
     """Load the performer's video as the camera background; the scene's frame rate and range follow it"""
 
     bl_idname = "sportreg.load_video"
     bl_label = "Load Video"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _need(cls, _props(context).video_path,
-                     "Choose the performer's video file first")
+    path_property = "video_path"
+    path_missing = "Choose the performer's video file first"
 
     def execute(self, context):
         props, scene = _props(context), context.scene
@@ -116,18 +121,14 @@ class SPORTREG_OT_load_video(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SPORTREG_OT_load_camera(bpy.types.Operator):
+class SPORTREG_OT_load_camera(_FileOperator, bpy.types.Operator):
     """Set the camera (created if none is picked) and the scene resolution from the camera file (.qca, JSON,
     TOML); lens distortion is dropped here (the run undistorts the video)"""
 
     bl_idname = "sportreg.load_camera"
     bl_label = "Camera from File"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _need(cls, _props(context).camera_path,
-                     "Choose a camera file (.qca, JSON or TOML, or a performer case's case.json) first")
+    path_property = "camera_path"
+    path_missing = "Choose a camera file (.qca, JSON or TOML, or a performer case's case.json) first"
 
     def execute(self, context):
         props = _props(context)
@@ -258,7 +259,7 @@ class SPORTREG_OT_segment_video(bpy.types.Operator):
             res = segment_video(frames[first:last + 1], SegmentationParams(), plate)
         except SportregError as exc:
             return _fail(self, exc)
-        if res.status in ("no_person", "moving_camera"):  # multiple_people: the largest person, with a warning
+        if res.status in (SegmentationStatus.NO_PERSON, SegmentationStatus.MOVING_CAMERA):  # else the largest person
             return _fail(self, InputFileError(video_path, f"segmentation failed ({res.status}): {res.message}"))
         masks = np.zeros(frames.shape[:3], bool)
         masks[first:last + 1] = res.masks

@@ -32,144 +32,48 @@ DP (``core.refinement.registration``). Then what the user gets back: ``report.js
 import hashlib
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from ..core.temporal.alignment import AlignmentParams, AlignmentResult, align_time
-from ..core.body.asset import BODY_KINDS, default_body_asset_path, make_body
+from ..core.temporal.alignment import AlignmentResult, align_time
+from ..core.body.asset import default_body_asset_path, make_body
 from ..core.body.model import mannequin
-from ..core.camera.pinhole import look_at_camera
-from ..core.camera.sources import CameraEstimateParams, CameraInfo, camera_info, undistort_frames
+from ..core.camera.sources import undistort_frames
 from ..core.postures.candidates import CandidateSet
 from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
 from ..core.body.joint_limits import cmu_default_limits
 from ..core.synthetic.performer_case import load_truth
 from ..core.body.posture_error import posture_error_deg
-from ..core.refinement.registration import RegistrationParams, register
-from ..core.segmentation import SegmentationError, SegmentationParams, SegmentationResult, segment_video
+from ..core.refinement.registration import register
 from ..core.io.report import per_bone_summary
 from ..core.body.skeleton import PostureSequence, forward_kinematics
 from ..core.io.cache import StageCache, stage_key
-from ..core.io.video import read_clean_plate, read_masks, read_video
-from .adapter import camera_from_blend, load_reference
-from .figures import alignment_overlay, plots, segmentation_overlay, write_reference
+from ..core.io.video import read_video
+from ..core.job import JobResult
+from ..core.status import JobStatus, PathStatus
+from .adapter import load_reference
+from .figures import alignment_overlay, plots, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
+from .job_inputs import load_camera, read_job_masks
 from .progress import StageProgress
-from .result_files import (input_entry, write_alignment, write_error_tables, write_masks, write_registration,
+from .result_files import (input_entry, write_alignment, write_error_tables, write_registration,
                            write_report)
 
 log = logging.getLogger(__name__)
 
-# Below this stage 2's motion contrast (core.temporal.alignment.motion_contrast) is a poor match: real pairs of one motion
-# gave 0.17-0.62, a swing against the golfer standing at address 0.03, bending down 0.09 (bench_real_pairs).
+# Below this stage 2's motion contrast (core.temporal.alignment.motion_contrast) is a poor match: real pairs of one
+# motion gave 0.17-0.62, a swing against the golfer standing at address 0.03, bending down 0.09 (bench_real_pairs).
 MIN_MOTION_CONTRAST = 0.12
 MIN_FRAMES_MATCH_CHECK = 10  # a clip of a few frames shows too little motion to judge the match by
 MIN_REFERENCE_TRAVEL_M = 0.02  # a reference whose joints all stay within this of their first-frame place is static
-
-@dataclass(frozen=True)
-class DefaultCameraParams:
-    """Framing used when no camera is given: in front of the reference (its -Y side), looking at it."""
-
-    distance_m: float = 5.0
-    height_m: float = 1.2
-    fov_x_deg: float = 45.0
-    width_px: int = 320
-    height_px: int = 240
-
-    def __post_init__(self):
-        if not self.distance_m > 0:
-            raise ParameterError(f"`distance_m` must be positive, got {self.distance_m}.")
-        if not 1.0 < self.fov_x_deg < 170.0:
-            raise ParameterError(f"`fov_x_deg` must be in (1, 170) degrees, got {self.fov_x_deg}.")
-        if self.width_px < 8 or self.height_px < 8:
-            raise ParameterError(f"image size must be at least 8x8 px, got {self.width_px}x{self.height_px}.")
-
-
-@dataclass(frozen=True)
-class RegistrationJob:
-    reference_path: str
-    output_dir: str
-    masks_path: str | None = None  # the performer's body regions S' (.npz or a folder of PNGs); None: segment
-    camera_path: str | None = None  # .qca(.txt) / .json / .toml camera file or a .blend; None: estimated
-    video_path: str | None = None  # the performer's video (a file, or a folder of images)
-    truth_dir: str | None = None  # a performer case folder: compare the results with its truth
-    bvh_scale_m_per_unit: float | None = None
-    camera: DefaultCameraParams = field(default_factory=DefaultCameraParams)  # no camera and no video
-    camera_estimate: CameraEstimateParams = field(default_factory=CameraEstimateParams)  # no camera, a video
-    camera_crop_tolerance_px: int = 0  # a video this much smaller than the calibration is taken as cropped
-    segmentation: SegmentationParams = field(default_factory=SegmentationParams)
-    clean_plate_path: str | None = None  # an image (or a video) of the scene without people, for segmentation
-    alignment: AlignmentParams = field(default_factory=AlignmentParams)
-    registration: RegistrationParams = field(default_factory=RegistrationParams)
-    last_stage: int = 4  # 1: reference and camera only; 2: stop after the temporal correspondence; 4: all
-    max_video_frames: int | None = None  # use only the first N frames of the masks (a quick preview)
-    save_blend: bool = True
-    camera_id: str | None = None  # which camera of a multi-camera file (.qca serial, JSON/TOML key or name,
-    # the camera object's name in a .blend)
-    reference_armature: str | None = None  # armature name in a .blend reference (default: the animated one)
-    use_cache: bool = True  # reuse finished stages from <output_dir>/cache
-    export_comparison: bool = True  # comparison.fbx and comparison.glb (needs stages 3-4)
-    min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
-    plot_frames: int = 5  # video frames shown in registration_frames.png
-    body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"
-
-    def __post_init__(self):
-        if self.body_model not in BODY_KINDS:
-            raise ParameterError(f"`body_model` must be one of {', '.join(BODY_KINDS)}, got {self.body_model!r}.")
-        if self.last_stage not in (1, 2, 4):
-            raise ParameterError(f"`last_stage` must be 1, 2 or 4, got {self.last_stage}.")
-        if self.max_video_frames is not None and self.max_video_frames < 1:
-            raise ParameterError(f"`max_video_frames` must be >= 1, got {self.max_video_frames}.")
-        if self.min_mask_area_px < 0:
-            raise ParameterError(f"`min_mask_area_px` must be >= 0, got {self.min_mask_area_px}.")
-        if self.camera_crop_tolerance_px < 0:
-            raise ParameterError(f"`camera_crop_tolerance_px` must be >= 0, got {self.camera_crop_tolerance_px}.")
-
-
-@dataclass
-class JobResult:
-    status: str  # "ok", "failed" or "interrupted"
-    message: str
-    outputs: dict = field(default_factory=dict)
-    figures: dict = field(default_factory=dict)
-    history: list = field(default_factory=list)
-
-
-def _default_camera(joint_xyz_m, params):
-    centre = np.nanmean(joint_xyz_m.reshape(-1, 3), axis=0)
-    target = np.array([centre[0], centre[1], params.height_m * 0.8])
-    eye = np.array([centre[0], centre[1] - params.distance_m, params.height_m])
-    return look_at_camera(eye, target, fov_x_deg=params.fov_x_deg, width_px=params.width_px,
-                          height_px=params.height_px)
-
-
-def _load_camera(job, video, fk):
-    """(CameraInfo, message): the camera file's (.blend through the adapter), else one estimated for the
-    video's size, else the default framing of the reference."""
-    size = None if video is None else (video[0].shape[2], video[0].shape[1])
-    if job.camera_path and Path(job.camera_path).suffix.lower() == ".blend":
-        cam = camera_from_blend(job.camera_path, job.camera_id)
-        if size is not None and (cam.width_px, cam.height_px) != size:
-            raise InputFileError(job.camera_path, f"the camera is {cam.width_px}x{cam.height_px} px (its scene's "
-                                                  f"resolution) but the video is {size[0]}x{size[1]} px.")
-        return CameraInfo(cam, False, str(job.camera_path), f"camera read from {job.camera_path}.")
-    if job.camera_path:
-        return camera_info(job.camera_path, job.camera_id, size, crop_tolerance_px=job.camera_crop_tolerance_px)
-    if size is not None:
-        return camera_info(None, image_size_px=size, estimate=job.camera_estimate)
-    cam = _default_camera(fk.joint_xyz_m, job.camera)
-    return CameraInfo(cam, True, "default framing of the reference",
-                      f"no camera and no video: a camera {job.camera.distance_m:g} m in front of the reference, "
-                      f"horizontal field of view {job.camera.fov_x_deg:g} deg.")
-
 
 class _Run:
     def __init__(self, job, progress):
         self.job = job
         self.out = Path(job.output_dir)
-        self.result = JobResult("ok", "")
+        self.result = JobResult(status=JobStatus.OK, message="")
         self.progress = StageProgress(progress)
         self.cache = StageCache(self.out, job.use_cache)
         self.stage = "start"
@@ -203,18 +107,18 @@ def run_job(job, progress=None):
     try:
         run.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        run.result.status = "failed"
+        run.result.status = JobStatus.FAILED
         run.result.message = f"{run.out}: the output folder cannot be created ({exc.strerror or exc})."
         log.error("%s", run.result.message)
         return run.result
     try:
         _run_stages(run)
     except SportregError as exc:
-        run.result.status = "failed"
+        run.result.status = JobStatus.FAILED
         run.result.message = str(exc)
         log.error("%s", exc)
     except KeyboardInterrupt:
-        run.result.status = "interrupted"
+        run.result.status = JobStatus.INTERRUPTED
         run.result.message = (f"interrupted during {run.stage}; finished stages are kept in {run.cache.root}: "
                               "run the same job again to resume.")
         write_report(run)
@@ -261,7 +165,7 @@ def _run_stages(run):
     run.begin("camera")
     if job.camera_path:
         run.report["inputs"]["camera"] = input_entry(job.camera_path, camera_id=job.camera_id)
-    info = _load_camera(job, video, fk)
+    info = load_camera(job, video, fk)
     camera = info.camera
     run.report["camera"] = {"source": info.source, "estimated": info.estimated, "message": info.message,
                             "distortion": list(camera.distortion), "undistorted": bool(camera.has_distortion)}
@@ -290,7 +194,7 @@ def _run_stages(run):
         raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
                              "for its body model.")
     run.body = _solver_body(run, ref)
-    masks, valid = _read_masks(run, camera, video, ref, info)
+    masks, valid = read_job_masks(run, camera, video, ref, info)
     stage2 = _stage2(run, ref, camera, masks, valid, video)
     reg = None
     if job.last_stage >= 4:
@@ -301,104 +205,6 @@ def _run_stages(run):
                       f"{Path(job.reference_path).name}; stages 2{'-4' if reg else ''} on {len(masks)} video frames"
                       + (f" ({n_skip} with an empty mask skipped)" if n_skip else ""))
     run.begin("done", 1, 1)
-
-
-def _segment(run, video, camera, info):
-    """The performer's masks of the whole video (cached), or SegmentationError naming the video."""
-    job = run.job
-    run.begin("segmentation", 0, len(video[0]))
-    plate = None
-    if job.clean_plate_path:
-        run.report["inputs"]["clean_plate"] = input_entry(job.clean_plate_path)
-        plate = read_clean_plate(job.clean_plate_path)
-        if plate.shape != video[0].shape[1:]:
-            raise InputFileError(job.clean_plate_path, f"the clean plate is {plate.shape[1]}x{plate.shape[0]} px "
-                                                       f"but the video ({job.video_path}) is "
-                                                       f"{video[0].shape[2]}x{video[0].shape[1]}.")
-        if info.camera.has_distortion:
-            plate, _ = undistort_frames(plate, info.camera)
-    key = stage_key("segmentation", run.report["inputs"]["video"]["sha256"],
-                    run.report["inputs"].get("clean_plate", {}).get("sha256"),
-                    info.camera.to_dict() if info.camera.has_distortion else None, job.segmentation)
-    res = run.cache.load("segmentation", key, [SegmentationResult])
-    if res is not None:
-        run.report["cache"]["segmentation"] = "reused"
-        run.result.history.append({"stage": "segmentation", "seconds": 0.0, "cached": True})
-    else:
-        res = run.timed("segmentation", segment_video, video[0], job.segmentation, plate,
-                        lambda i, n: run.progress("segmentation", i, n))
-        run.cache.save("segmentation", key, res)
-        run.report["cache"]["segmentation"] = "computed"
-    flagged = {}
-    for f, flags in enumerate(res.frame_flags):
-        for fl in flags:
-            flagged.setdefault(fl, []).append(f)
-    shifts = res.frame_camera_shift_px if res.frame_camera_shift_px is not None else np.zeros(0)
-    n_checked = int(np.isfinite(shifts).sum()) - (0 if plate is not None or not len(shifts) else 1)  # not frame 0
-    run.report["segmentation"] = {
-        "source": res.source, "status": res.status, "message": res.message, "n_person_tracks": res.n_person_tracks,
-        "frames_flagged": flagged, "camera_checked_frames": max(n_checked, 0),
-        "clean_plate": job.clean_plate_path, "timings_s": res.timings_s, "person_tracks": res.history}
-    if res.status in ("no_person", "moving_camera"):
-        raise SegmentationError(f"{job.video_path}: segmentation failed ({res.status}): {res.message}")
-    if res.status == "multiple_people":
-        run.warn(f"{job.video_path}: {res.message}")
-    write_masks(run, res.masks)
-    segmentation_overlay(run, video[0], res)
-    return res.masks
-
-
-def _read_masks(run, camera, video, ref, info):
-    job = run.job
-    if job.masks_path:
-        run.begin("read masks")
-        run.report["inputs"]["masks"] = input_entry(job.masks_path)
-        masks = read_masks(job.masks_path)
-        if info.camera.has_distortion and masks.shape[1:] == (info.camera.height_px, info.camera.width_px):
-            und, _ = undistort_frames(masks.astype(np.uint8) * 255, info.camera)
-            masks = und > 127
-        run.report["segmentation"] = {"source": "user_masks", "status": "ok",
-                                      "message": f"{len(masks)} masks read from {job.masks_path}."}
-    else:
-        masks = _segment(run, video, camera, info)
-    mask_file = job.masks_path or job.video_path
-    n_all = len(masks)
-    if video is not None and len(video[0]) != n_all:
-        raise InputFileError(mask_file, f"{n_all} masks but the video ({job.video_path}) has {len(video[0])} "
-                                             "frames: give one mask per video frame.")
-    if video is not None and video[0].shape[1:3] != masks.shape[1:]:
-        raise InputFileError(job.video_path, f"frames are {video[0].shape[2]}x{video[0].shape[1]} px but the masks "
-                                             f"({mask_file}) are {masks.shape[2]}x{masks.shape[1]}.")
-    if job.max_video_frames is not None and job.max_video_frames < n_all:
-        masks = masks[:job.max_video_frames]
-    if masks.shape[1:] != (camera.height_px, camera.width_px):
-        raise ParameterError(f"{mask_file}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
-                             f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
-    area = masks.reshape(len(masks), -1).sum(axis=1)
-    valid = area >= max(job.min_mask_area_px, 1)
-    if not valid.any():
-        raise InputFileError(mask_file, f"no mask holds a body region (all {len(masks)} frames have fewer than "
-                                             f"{max(job.min_mask_area_px, 1)} pixels).")
-    if valid.sum() < 2:
-        raise InputFileError(mask_file, f"{int(valid.sum())} of {len(masks)} video frames hold a body region: "
-                                        "registration needs a video of at least 2 frames.")
-    if len(masks) - valid.sum() > 0:
-        log.warning("%s: %d frames with an empty mask are skipped: %s", mask_file, int((~valid).sum()),
-                    np.nonzero(~valid)[0].tolist())
-    video_fps = video[1] if video is not None and video[1] > 0 else None
-    ref_fps = ref.postures.fps
-    note = None
-    if video_fps is None:
-        note = ("video frame rate unknown (no video, or an image sequence): the result timeline uses the "
-                "reference's rate.")
-    elif abs(video_fps - ref_fps) > 1e-3 * ref_fps:
-        note = (f"the video runs at {video_fps:.3f} fps and the reference at {ref_fps:.3f} fps: C maps video frames "
-                "to reference frames whatever the rates; the result timeline runs at the video's rate.")
-    run.report["video"] = {"n_frames_in_input": n_all, "n_frames_used": len(masks), "fps": video_fps,
-                           "reference_fps": ref_fps, "fps_note": note,
-                           "empty_mask_frames": np.nonzero(~valid)[0].tolist(),
-                           "mask_area_px": area.tolist()}
-    return masks, valid
 
 
 def _stage2(run, ref, camera, masks, valid, video):
@@ -436,7 +242,7 @@ def _stage2(run, ref, camera, masks, valid, video):
             fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
                        max_abs_correspondence_error_frames=int(err.max()))
     fig["motion_contrast"] = res.motion_contrast
-    judged = res.status != "no_path" and valid.sum() >= MIN_FRAMES_MATCH_CHECK
+    judged = res.status != PathStatus.NO_PATH and valid.sum() >= MIN_FRAMES_MATCH_CHECK
     if judged and not res.motion_contrast >= MIN_MOTION_CONTRAST:
         run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
                  f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "

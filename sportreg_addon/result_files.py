@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.io.atomic import atomic_savez, atomic_write_json, atomic_write_text
 from ..core.errors import InputFileError
+from ..core.status import JobStatus
 from ..core.io.report import per_bone_csv, per_frame_csv, per_frame_per_bone_csv, versions
 from ..core.io.cache import file_digest
 
@@ -43,7 +44,7 @@ def write_report(run):
         result.outputs["report"] = str(path)
     except InputFileError as exc:
         if result.status == "ok":
-            result.status = "failed"
+            result.status = JobStatus.FAILED
             result.message = str(exc)
         else:
             result.message += f" (and the report could not be written: {exc})"

@@ -15,7 +15,7 @@ import bpy
 import numpy as np
 from bpy_extras import anim_utils
 
-from ..core.temporal.alignment import AlignmentResult
+from ..core.temporal.alignment import transformed_postures
 from ..core.body.model import mannequin
 from ..core.errors import InputFileError
 from ..core.body.posture_error import posture_error_deg
@@ -68,10 +68,9 @@ class LoadedResults:
                                          fps)
         # T_t' of stage 2 applied to the reference frames that stage 4 matched.
         n = len(self.correspondence)
-        stage2 = AlignmentResult("ok", "", self.correspondence, np.asarray(ali["yaw_deg"])[:n],
-                                 np.asarray(ali["translation_m"])[:n], np.asarray(ali["pivot_m"]),
-                                 np.zeros(n), 0.0, np.zeros((n, 0)))
-        self.matched_reference = stage2.transformed_postures(self.skeleton, self.reference)
+        self.matched_reference = transformed_postures(self.skeleton, self.reference, self.correspondence,
+                                                      np.asarray(ali["yaw_deg"])[:n],
+                                                      np.asarray(ali["translation_m"])[:n], np.asarray(ali["pivot_m"]))
         self.candidates = None
         if all(k in reg for k in CANDIDATE_KEYS):  # (F, L, 3) and (F, L, J, 4), NaN where a frame has fewer
             self.candidates = (np.asarray(reg[CANDIDATE_KEYS[0]]), np.asarray(reg[CANDIDATE_KEYS[1]]))

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
 from ..core.imaging.raster import NEAR_M
+from ..core.status import VideoStatus
 from ..core.body.skeleton import forward_kinematics
 from .adapter import armature_from_skeleton, body_objects, camera_to_blender, set_scene_fps, write_postures
 
@@ -98,15 +99,18 @@ def _check_rgb(rgb, name):
         raise ParameterError(f"`{name}` must be three sRGB bytes 0..255, got {rgb!r}.")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class VideoResult:
-    status: str  # "ok", or "failed" when the written video does not read back as expected
+    status: VideoStatus
     message: str
     silhouettes: np.ndarray  # (N, H, W) bool, the true silhouettes
     frames_bgr: np.ndarray | None = None  # (N, H, W, 3) uint8 as encoded, when keep_frames=True
     outputs: dict = field(default_factory=dict)  # "mp4", "png_dir", "silhouettes" -> path
     figures: dict = field(default_factory=dict)  # frame count, size, fps, render ms per frame
     history: list = field(default_factory=list)  # per frame: {"frame", "seconds"}
+
+    def __post_init__(self):
+        self.status = VideoStatus(self.status)  # also checks it
 
 
 def part_colours_rgb_u8(part_names, params):
@@ -330,7 +334,7 @@ def render_performer_video(skeleton, body, postures, camera, out_path=None, para
         if not writer.isOpened():
             raise ParameterError(f"`out_path` {mp4}: cv2.VideoWriter cannot write it with codec "
                                  f"`fourcc` {params.fourcc!r}.")
-    result = VideoResult("ok", "", np.zeros((n_frames, h, w), dtype=bool))
+    result = VideoResult(status=VideoStatus.OK, message="", silhouettes=np.zeros((n_frames, h, w), dtype=bool))
     frames = np.empty((n_frames, h, w, 3), np.uint8) if keep_frames else None
     tmp = os.path.join(_SHM_DIR, f"sportreg_video_{os.getpid()}_{id(result)}.tif")
     t_start = time.perf_counter()
@@ -373,9 +377,9 @@ def render_performer_video(skeleton, body, postures, camera, out_path=None, para
         result.outputs["mp4"] = str(mp4)
         problem = check_video(mp4, n_frames, w, h, params.fps)
         if problem:
-            result.status, result.message = "failed", problem
+            result.status, result.message = VideoStatus.FAILED, problem
             log.warning("%s", problem)
-    if result.status == "ok":
+    if result.status == VideoStatus.OK:
         result.message = f"rendered {n_frames} frames at {w}x{h}"
     log.info("%s (%s)", result.message, result.figures)
     return result

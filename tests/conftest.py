@@ -1,3 +1,4 @@
+import inspect
 import os
 import sys
 import tempfile
@@ -61,3 +62,29 @@ def address_only_reference(tmp_path):
     dst = tmp_path / "address.bvh"
     dst.write_text("\n".join(lines[:at + 3] + [cycle[i % len(cycle)] for i in range(len(frames))]) + "\n")
     return dst
+
+
+_DATA_NAMES = ("SHARED_DATA", "GOLF_BVH", "BASEBALL_BVH", "MPFB2_DIR")
+_TESTS = Path(__file__).resolve().parent
+
+
+def _source(obj):
+    try:
+        return inspect.getsource(obj)
+    except (OSError, TypeError):
+        return ""
+
+
+def pytest_collection_modifyitems(config, items):
+    """The markers of pyproject.toml: ``bpy`` for tests/addon and the batch tests (they run Blender), ``data``
+    for tests whose module or fixtures read ../shared/data."""
+    for item in items:
+        path = Path(item.path)
+        if _TESTS / "addon" in path.parents or path.parent == _TESTS:
+            item.add_marker(pytest.mark.bpy)
+        code = _source(getattr(item, "module", None))  # a module's helpers may read the data for its tests
+        for name in getattr(item, "fixturenames", ()):
+            defs = item._fixtureinfo.name2fixturedefs.get(name, ())
+            code += "".join(_source(d.func) for d in defs)
+        if any(n in code for n in _DATA_NAMES):
+            item.add_marker(pytest.mark.data)

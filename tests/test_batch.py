@@ -48,6 +48,7 @@ def test_main_job_on_the_sample(tmp_path):
         assert (out / name).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_stages_3_and_4_on_the_first_sample_frames(tmp_path):
     out = tmp_path / "out"
     res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
@@ -146,6 +147,7 @@ def test_a_one_frame_video_is_refused(tmp_path):
     assert json.loads((tmp_path / "o" / "report.json").read_text())["status"] == "failed"
 
 
+@pytest.mark.slow
 def test_paper_timing_and_the_default_both_run(tmp_path):
     """``--paper-timing``: eq. 6 exactly (closed ends, strictly increasing C); the default may hold and start late."""
     outs = {}

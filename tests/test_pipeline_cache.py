@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from sportreg_paths import REPO
 
@@ -46,6 +47,7 @@ def registration(out):
         return {k: data[k] for k in data.files}
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_and_matches_an_uninterrupted_run(tmp_path):
     config = tmp_path / "small.toml"
     config.write_text(CONFIG)

@@ -8,4 +8,5 @@ from .asset import make_body, BODY_KINDS
 from .joint_limits import JointLimits, cmu_default_limits
 from .posture_error import PostureError, posture_error_deg
 
-__all__ = ["Skeleton", "PostureSequence", "WorldPose", "forward_kinematics", "BodyModel", "mannequin", "make_body", "BODY_KINDS", "JointLimits", "cmu_default_limits", "PostureError", "posture_error_deg"]
+__all__ = ["Skeleton", "PostureSequence", "WorldPose", "forward_kinematics", "BodyModel", "mannequin", "make_body",
+           "BODY_KINDS", "JointLimits", "cmu_default_limits", "PostureError", "posture_error_deg"]

@@ -63,10 +63,9 @@ class BodyModel:
         return len(self.triangles)
 
     def part_index(self, name):
-        try:
-            return self.part_names.index(name)
-        except ValueError:
-            raise ParameterError(f"body model '{self.name}' has no part '{name}'.") from None
+        if name not in self.part_names:
+            raise ParameterError(f"body model '{self.name}' has no part '{name}'.")
+        return self.part_names.index(name)
 
     def part_vertices(self, part):
         """(Vp, 3) local vertices of one part and (Tp, 3) its triangles re-indexed into them."""

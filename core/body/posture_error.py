@@ -30,7 +30,7 @@ from .rotations import matrix_angle_rad, vector_angle_rad
 from .skeleton import forward_kinematics
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PostureError:
     bone_names: tuple
     per_bone_deg: np.ndarray  # (F, J), NaN for unscored bones
@@ -95,7 +95,8 @@ def posture_error_deg(skeleton, reference, performer, left_joint="LeftUpLeg", ri
     rotation = np.degrees(matrix_angle_rad(r_ref, r_perf))
     rotation[:, ~scored] = np.nan
     facing = np.degrees(np.angle(np.exp(1j * (yaw_perf - yaw_ref))))
-    return PostureError(skeleton.joint_names, per_bone, np.nanmean(per_bone, axis=1), rotation, facing, scored)
+    return PostureError(bone_names=skeleton.joint_names, per_bone_deg=per_bone, mean_deg=np.nanmean(per_bone, axis=1),
+                        rotation_deg=rotation, facing_diff_deg=facing, scored=scored)
 
 
 def _unyaw_matrices(rotations, yaw):

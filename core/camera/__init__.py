@@ -3,6 +3,8 @@
 """
 
 from .pinhole import PinholeCamera, look_at_camera
-from .sources import load_camera, load_cameras, estimate_camera, calibrate_checkerboard, CameraEstimateParams, CheckerboardParams
+from .sources import (load_camera, load_cameras, estimate_camera, calibrate_checkerboard, CameraEstimateParams,
+                      CheckerboardParams)
 
-__all__ = ["PinholeCamera", "look_at_camera", "load_camera", "load_cameras", "estimate_camera", "calibrate_checkerboard", "CameraEstimateParams", "CheckerboardParams"]
+__all__ = ["PinholeCamera", "look_at_camera", "load_camera", "load_cameras", "estimate_camera",
+           "calibrate_checkerboard", "CameraEstimateParams", "CheckerboardParams"]

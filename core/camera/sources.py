@@ -35,6 +35,7 @@ import numpy as np
 
 from .pinhole import PinholeCamera, look_at_camera
 from ..errors import InputFileError, ParameterError, SportregError
+from ..status import CalibrationStatus
 
 log = logging.getLogger(__name__)
 
@@ -311,14 +312,17 @@ class CheckerboardParams:
             raise ParameterError(f"`min_views` must be at least 1, got {self.min_views}.")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class CalibrationResult:
-    status: str  # "ok", or "too_few_views"
+    status: CalibrationStatus
     message: str
     camera: PinholeCamera | None  # intrinsics; extrinsics are those of the first used view
     rms_px: float = float("nan")  # OpenCV's RMS reprojection error
     used_views: list = field(default_factory=list)  # indices of the images whose board was found
     view_error_px: list = field(default_factory=list)  # per used view, RMS reprojection error
+
+    def __post_init__(self):
+        self.status = CalibrationStatus(self.status)  # also checks it
 
 
 def checkerboard_object_points(params):
@@ -353,9 +357,10 @@ def calibrate_checkerboard(images, params=CheckerboardParams()):
         img_pts.append(corners)
         used.append(k)
     if len(used) < params.min_views:
-        return CalibrationResult("too_few_views", f"the {params.inner_corners[0]}x{params.inner_corners[1]} board "
-                                 f"was found in {len(used)} of {len(images)} images; {params.min_views} needed.",
-                                 None, used_views=used)
+        return CalibrationResult(status=CalibrationStatus.TOO_FEW_VIEWS,
+                                 message=f"the {params.inner_corners[0]}x{params.inner_corners[1]} board was found in "
+                                         f"{len(used)} of {len(images)} images; {params.min_views} needed.",
+                                 camera=None, used_views=used)
     flags = (cv2.CALIB_FIX_ASPECT_RATIO if params.fix_aspect_ratio else 0) | \
             (cv2.CALIB_ZERO_TANGENT_DIST if params.zero_tangential else 0)
     k0 = np.array([[max(w, h), 0, w / 2], [0, max(w, h), h / 2], [0, 0, 1]], float)
@@ -365,8 +370,9 @@ def calibrate_checkerboard(images, params=CheckerboardParams()):
         proj, _ = cv2.projectPoints(o, rv, tv, k_cv, dist)
         errs.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=-1)))))
     cam = PinholeCamera.from_opencv(k_cv, rvecs[0], tvecs[0], w, h, dist.reshape(-1)[:5])
-    return CalibrationResult("ok", f"calibrated from {len(used)} of {len(images)} images, RMS {rms:.3f} px.", cam,
-                             float(rms), used, errs)
+    return CalibrationResult(status=CalibrationStatus.OK,
+                             message=f"calibrated from {len(used)} of {len(images)} images, RMS {rms:.3f} px.",
+                             camera=cam, rms_px=float(rms), used_views=used, view_error_px=errs)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -390,7 +396,7 @@ class CameraEstimateParams:
             raise ParameterError(f"`distance_m` must be positive, got {self.distance_m}.")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class CameraInfo:
     """A camera and where it came from; ``estimated`` tells reports to say it was guessed."""
 
@@ -411,7 +417,7 @@ def estimate_camera(width_px, height_px, params=CameraEstimateParams()):
     msg = (f"camera estimated: focal length {f_px:.1f} px from an assumed horizontal field of view of "
            f"{params.fov_x_deg:g} deg, no lens distortion, principal point at the image centre; placement "
            f"{params.distance_m:g} m in front of the performer.")
-    return CameraInfo(cam, True, "estimated from the image size", msg)
+    return CameraInfo(camera=cam, estimated=True, source="estimated from the image size", message=msg)
 
 
 def camera_info(path=None, camera_id=None, image_size_px=None, estimate=CameraEstimateParams(), crop_tolerance_px=0):
@@ -437,7 +443,7 @@ def camera_info(path=None, camera_id=None, image_size_px=None, estimate=CameraEs
         msg += (f" The calibration is {vw + dw}x{vh + dh} px and the video {vw}x{vh} px: taken as cropped at the "
                 "right/bottom edge, intrinsics unchanged.")
         log.warning("%s", msg)
-    return CameraInfo(cam, False, str(path), msg)
+    return CameraInfo(camera=cam, estimated=False, source=str(path), message=msg)
 
 
 # ----------------------------------------------------------------------------------------------

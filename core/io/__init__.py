@@ -5,4 +5,5 @@ from .video import read_video, read_masks, read_clean_plate
 from .atomic import atomic_output, atomic_write_json
 from .cache import StageCache, FrameStore
 
-__all__ = ["read_video", "read_masks", "read_clean_plate", "atomic_output", "atomic_write_json", "StageCache", "FrameStore"]
+__all__ = ["read_video", "read_masks", "read_clean_plate", "atomic_output", "atomic_write_json", "StageCache",
+           "FrameStore"]

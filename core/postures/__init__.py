@@ -10,4 +10,5 @@ from .candidates import CandidateSet, make_candidates
 from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
 
-__all__ = ["BPParams", "BPResult", "run_bp", "CandidateSet", "make_candidates", "ContourFitParams", "contour_fit", "PolishParams", "polish"]
+__all__ = ["BPParams", "BPResult", "run_bp", "CandidateSet", "make_candidates", "ContourFitParams", "contour_fit",
+           "PolishParams", "polish"]

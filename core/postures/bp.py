@@ -49,6 +49,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import ParameterError
+from ..status import BPStatus
 from ..body.joint_limits import cmu_default_limits
 from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, prior_energy, segment_axes,
                         turn_log_prior)
@@ -137,9 +138,9 @@ class BPParams:
         return float(start * (end / start) ** u) if start > 0 and end > 0 else float(start + (end - start) * u)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class BPResult:
-    status: str
+    status: BPStatus
     message: str
     nodes: tuple  # skeleton joint index per BP node
     parents: np.ndarray  # BP-node index of each node's parent, -1 for the root
@@ -153,6 +154,9 @@ class BPResult:
     estimate_positions: np.ndarray = None  # (K, 3) node joint positions of ``estimate``, m
     start_distance: float = None  # d_S of the initial posture
     final_distance: float = None  # d_S of ``estimate`` (after the descent when ``polish`` is on)
+
+    def __post_init__(self):
+        self.status = BPStatus(self.status)  # also checks it
 
 
 def _spread_deg(rotations, weights, mean):
@@ -211,10 +215,13 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     start_distance = silhouette_distance(coverage.mask(range(n_nodes), est_r, est_x), observed, params.distance)
     if not observed.any():  # nothing to fit: the initial posture is the only estimate
         ones = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
-        return BPResult("empty_observation", "the observed body region is empty; kept the initial posture",
-                        tree.nodes, tree.parents, [np.repeat(r[None], n_p, axis=0) for r in tree.r0],
-                        [np.repeat(x[None], n_p, axis=0) for x in tree.x0], ones, initial, np.zeros(n_nodes),
-                        [start_distance], np.array(tree.r0), np.array(tree.x0), start_distance, start_distance), tree
+        return BPResult(status=BPStatus.EMPTY_OBSERVATION,
+                        message="the observed body region is empty; kept the initial posture", nodes=tree.nodes,
+                        parents=tree.parents, rotations=[np.repeat(r[None], n_p, axis=0) for r in tree.r0],
+                        positions=[np.repeat(x[None], n_p, axis=0) for x in tree.x0], weights=ones, estimate=initial,
+                        spread_deg=np.zeros(n_nodes), history=[start_distance], estimate_rotations=np.array(tree.r0),
+                        estimate_positions=np.array(tree.x0), start_distance=start_distance,
+                        final_distance=start_distance), tree
     rot = [np.repeat(tree.r0[k][None], n_p, axis=0) for k in range(n_nodes)]
     pos = [np.repeat(tree.x0[k][None], n_p, axis=0) for k in range(n_nodes)]
     w = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
@@ -305,11 +312,14 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     if steps:
         fk = forward_kinematics(skeleton, estimate)
         best_r, best_x = fk.rotation_matrices[0, list(tree.nodes)], fk.joint_xyz_m[0, list(tree.nodes)]
-    status = ("failed" if not np.all(np.isfinite(history)) else
-              "ok" if final < start_distance else "no_improvement")
-    return BPResult(status, f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes; d_S "
-                    f"{start_distance:.3f} -> {final:.3f}{note}", tree.nodes, tree.parents, rot, pos, w, estimate,
-                    spread, history, best_r, best_x, start_distance, final), tree
+    status = (BPStatus.FAILED if not np.all(np.isfinite(history)) else
+              BPStatus.OK if final < start_distance else BPStatus.NO_IMPROVEMENT)
+    message = (f"{params.n_iterations} iterations, {n_p} particles, {n_nodes} nodes; d_S "
+               f"{start_distance:.3f} -> {final:.3f}{note}")
+    return BPResult(status=status, message=message, nodes=tree.nodes, parents=tree.parents, rotations=rot,
+                    positions=pos, weights=w, estimate=estimate, spread_deg=spread, history=history,
+                    estimate_rotations=best_r, estimate_positions=best_x, start_distance=start_distance,
+                    final_distance=final), tree
 
 
 def sum_product_update(k, log_local, psis, beliefs, messages):

@@ -25,13 +25,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
+from ..status import BPStatus
 from ..imaging.raster import rasterize_mask
 from ..body.rotations import min_rotation_matrix
 from ..imaging.silhouette import silhouette_distance
 from ..body.skeleton import forward_kinematics
 
 
-@dataclass
+@dataclass(kw_only=True)
 class CandidateSet:
     postures: list  # PostureSequence (one frame) per candidate; the first is the unflipped one
     flipped: list  # per candidate: tuple of flipped BP-node indices
@@ -40,8 +41,11 @@ class CandidateSet:
     flip_probability: np.ndarray  # per segment node: BP particle weight on the flipped depth order
     spread_deg: np.ndarray = None  # per BP node: angular spread of its particles (how ambiguous it is)
     n_iterations: int = 0  # BP iterations run
-    status: str = "ok"  # BP's status ("ok", "no_improvement", "empty_observation", "failed")
+    status: BPStatus = BPStatus.OK
     message: str = ""
+
+    def __post_init__(self):
+        self.status = BPStatus(self.status)  # also checks it
 
 
 def segment_ends(tree):
@@ -237,5 +241,7 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
     kwargs = {} if distance_params is None else {"params": distance_params}
     dists = np.array([silhouette_distance(rasterize_mask(tree.body.posed_vertices(forward_kinematics(
         tree.skeleton, p), 0), tree.body.triangles, camera), observed, **kwargs) for p in postures])
-    return CandidateSet(postures, flipped, dists, segs, prob, bp.spread_deg, len(bp.history) if bp.status !=
-                        "empty_observation" else 0, bp.status, bp.message)
+    n_iterations = len(bp.history) if bp.status != BPStatus.EMPTY_OBSERVATION else 0
+    return CandidateSet(postures=postures, flipped=flipped, distances=dists, segment_nodes=segs,
+                        flip_probability=prob, spread_deg=bp.spread_deg, n_iterations=n_iterations,
+                        status=bp.status, message=bp.message)

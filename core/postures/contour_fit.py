@@ -39,6 +39,7 @@ from scipy.spatial import cKDTree
 
 from .body_tree import NodeCoverage, prior_energy, prior_log_density, segment_axes
 from ..errors import ParameterError
+from ..status import FitStatus
 from ..imaging.raster import project_points
 from ..body.rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec, rotvec_to_quat
 from ..imaging.silhouette import silhouette_distance
@@ -263,7 +264,8 @@ class _Fitter:
                     axes = self.stay_axes[k]
                     sr.append(axes @ turn / self.stay_rad)
                     j = np.zeros((2, n_par))
-                    for a in np.nonzero(self.member[:, k])[0]:  # its world turn: the sum of its ancestors' (first order)
+                    # its world turn: the sum of its ancestors' (first order)
+                    for a in np.nonzero(self.member[:, k])[0]:
                         j[:, 3 + 3 * a:6 + 3 * a] = axes / self.stay_rad
                     sj.append(j)
                 rows.append(np.concatenate(sr))
@@ -291,16 +293,19 @@ class _Fitter:
         return new_r, new_x
 
 
-@dataclass
+@dataclass(kw_only=True)
 class ContourFitResult:
     posture: object  # PostureSequence, one frame: the fit, or the input when status is not "ok"
-    status: str  # "ok" or "not_better" (no iterate lowered BP's measure: the input is kept)
+    status: FitStatus
     message: str
     start_distance: float  # d_S of the input
     final_distance: float  # d_S of ``posture``
     start_energy: float  # BP's energy, d_S / similarity_scale + prior
     final_energy: float
     iterations: int
+
+    def __post_init__(self):
+        self.status = FitStatus(self.status)  # also checks it
 
 
 def contour_fit(tree, posture, observed, camera, bp_params, limits, params=ContourFitParams()):
@@ -375,7 +380,12 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
                 break
     fitted, _, e_out, d_out = best
     if fitted is posture:
-        return ContourFitResult(posture, "not_better", f"no iterate lowered BP's {params.accept_on} (energy "
-                                f"{e_in:.2f}, d_S {d_in:.3f}); kept the input", d_in, d_in, e_in, e_in, it + 1)
-    return ContourFitResult(fitted, "ok", f"energy {e_in:.2f} -> {e_out:.2f}, d_S {d_in:.3f} -> {d_out:.3f}",
-                            d_in, d_out, e_in, e_out, it + 1)
+        return ContourFitResult(posture=posture, status=FitStatus.NOT_BETTER,
+                                message=f"no iterate lowered BP's {params.accept_on} (energy {e_in:.2f}, d_S "
+                                        f"{d_in:.3f}); kept the input",
+                                start_distance=d_in, final_distance=d_in, start_energy=e_in, final_energy=e_in,
+                                iterations=it + 1)
+    return ContourFitResult(posture=fitted, status=FitStatus.OK,
+                            message=f"energy {e_in:.2f} -> {e_out:.2f}, d_S {d_in:.3f} -> {d_out:.3f}",
+                            start_distance=d_in, final_distance=d_out, start_energy=e_in, final_energy=e_out,
+                            iterations=it + 1)

@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from ..status import PathStatus
 from ..temporal.dp import DEFAULT_WINDOW_FACTOR, reachable_band, window_size
 
 logger = logging.getLogger(__name__)
@@ -66,9 +67,9 @@ METHODS = ("auto", "naive", "envelope")
 AUTO_ENVELOPE_WORK = 20000
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RefinementResult:
-    status: str  # "ok", "degenerate" (one video frame), "no_candidate" (a frame has none), "no_path"
+    status: PathStatus
     message: str
     candidate: np.ndarray  # (n_video,) l(t'), -1 when there is no path
     correspondence: np.ndarray  # (n_video,) refined C(t'), -1 when there is no path
@@ -83,6 +84,9 @@ class RefinementResult:
     method: str
     timings_s: dict = field(default_factory=dict)
     stage2_pull_deg: float = 0.0  # sum of mu |C(t') - C2(t')| along the path (part of total_cost_deg)
+
+    def __post_init__(self):
+        self.status = PathStatus(self.status)  # also checks it
 
 
 def default_band_half_width(window):
@@ -244,8 +248,10 @@ def _pick(values):
 
 def _failed(status, message, n_video, w, lo, hi, method, timings):
     empty = np.full(n_video, -1)
-    return RefinementResult(status, message, empty, empty.copy(), np.full(n_video, np.inf), np.inf, np.inf,
-                            np.inf, np.inf, np.inf, w, np.stack([lo, hi], 1), method, timings)
+    return RefinementResult(status=status, message=message, candidate=empty, correspondence=empty.copy(),
+                            frame_error_deg=np.full(n_video, np.inf), e_f_deg=np.inf, e_d_deg=np.inf,
+                            total_cost_deg=np.inf, posture_cost_deg=np.inf, smoothness_deg2=np.inf, window=w,
+                            reference_range=np.stack([lo, hi], 1), method=method, timings_s=timings)
 
 
 def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=False,
@@ -283,12 +289,12 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, ope
     safe = np.where(np.isfinite(eps), eps, 0.0)  # d_s inputs; +inf states are excluded through D anyway
     outside = np.flatnonzero(lo > hi).tolist()
     if outside:
-        return _failed("no_path", f"video frame(s) {outside[:10]} have no reference frame both inside the band "
-                       "and reachable by an admissible path", n_video, w, lo, hi, method,
+        return _failed(PathStatus.NO_PATH, f"video frame(s) {outside[:10]} have no reference frame both inside the "
+                       "band and reachable by an admissible path", n_video, w, lo, hi, method,
                        {"dp": time.perf_counter() - t_start})
     empty = [tv for tv in range(n_video) if not np.isfinite(eps[tv, lo[tv]:hi[tv] + 1]).any()]
     if empty:
-        return _failed("no_candidate", f"video frame(s) {empty[:10]} have no finite posture error in their "
+        return _failed(PathStatus.NO_CANDIDATE, f"video frame(s) {empty[:10]} have no finite posture error in their "
                        "considered reference range (no candidate, or no pair evaluated)", n_video, w, lo, hi,
                        method, {"dp": time.perf_counter() - t_start})
     size = w + (2 if repeats else 1)
@@ -320,7 +326,7 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, ope
     timings = {"dp": t_dp - t_start}
     if not np.isfinite(last.min()):
         timings["backtrack"] = 0.0
-        return _failed("no_path", "every admissible (path, candidate) sequence has infinite cost", n_video, w,
+        return _failed(PathStatus.NO_PATH, "every admissible (path, candidate) sequence has infinite cost", n_video, w,
                        lo, hi, method, timings)
     path, cand = np.empty(n_video, dtype=int), np.empty(n_video, dtype=int)
     row, cand[-1] = _pick(last)
@@ -337,10 +343,12 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, ope
     pulled = float(mu * np.abs(path - c2).sum()) if mu > 0 else 0.0
     total = posture + lam * smooth + pulled
     timings["backtrack"] = time.perf_counter() - t_dp
-    status = "degenerate" if n_video == 1 else "ok"
+    status = PathStatus.DEGENERATE if n_video == 1 else PathStatus.OK
     message = (f"{n_video} video frames matched to {n_ref} reference frames and {n_cand} candidates (w = {w}, "
                + (f"band +-{half}" if c2 is not None else "exact") + f", {method})")
     logger.debug("refinement %s in %.3f s", message, timings["dp"] + timings["backtrack"])
-    return RefinementResult(status, message, cand, path, frame_err, total / max(n_video - 1, 1),
-                            posture / n_video, total, posture, smooth, w, np.stack([lo, hi], 1), method, timings,
-                            pulled)
+    return RefinementResult(status=status, message=message, candidate=cand, correspondence=path,
+                            frame_error_deg=frame_err, e_f_deg=total / max(n_video - 1, 1), e_d_deg=posture / n_video,
+                            total_cost_deg=total, posture_cost_deg=posture, smoothness_deg2=smooth, window=w,
+                            reference_range=np.stack([lo, hi], 1), method=method, timings_s=timings,
+                            stage2_pull_deg=pulled)

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..postures.bp import BPParams, run_bp
 from ..errors import ParameterError
+from ..status import PathStatus
 from ..postures.candidates import make_candidates
 from ..body.joint_limits import cmu_default_limits
 from ..body.posture_error import posture_error_deg
@@ -56,13 +57,19 @@ class RegistrationParams:
     def __post_init__(self):
         if self.n_workers < 1:
             raise ParameterError(f"`n_workers` must be >= 1, got {self.n_workers}.")
-        if not (np.isfinite(self.deviation_smoothing_frames) and self.deviation_smoothing_frames >= 0):
-            raise ParameterError(f"`deviation_smoothing_frames` must be >= 0, got {self.deviation_smoothing_frames}.")
+        for name in ("smoothness_per_deg", "stage2_pull_deg_per_frame", "deviation_smoothing_frames"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ParameterError(f"`{name}` must be finite and >= 0, got {value}.")
+        if self.n_candidates < 1:
+            raise ParameterError(f"`n_candidates` must be >= 1, got {self.n_candidates}.")
+        if self.band_half_width is not None and self.band_half_width < 0:
+            raise ParameterError(f"`band_half_width` must be >= 0 or None, got {self.band_half_width}.")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RegistrationResult:
-    status: str
+    status: PathStatus
     message: str
     candidates: list  # per video frame: candidates.CandidateSet
     chosen: np.ndarray  # (n_video,) candidate index l(t')
@@ -71,6 +78,9 @@ class RegistrationResult:
     frame_error_deg: np.ndarray  # eps_t': d_B of the chosen posture against B_C(t')
     per_bone_error_deg: np.ndarray  # (n_video, J)
     timings_s: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.status = PathStatus(self.status)  # also checks it
 
 
 def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
@@ -108,8 +118,9 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
     corr = np.where(dp.correspondence >= 0, dp.correspondence, c2)
     performer = smooth_deviation(reference.select(corr), performer, params.deviation_smoothing_frames)
     err = posture_error_deg(skeleton, reference.select(corr), performer)
-    return RegistrationResult(dp.status, dp.message, cand_sets, chosen, corr, performer, err.mean_deg,
-                              err.per_bone_deg, {"stage3": t3 - t0, "stage4": t4 - t3})
+    return RegistrationResult(status=dp.status, message=dp.message, candidates=cand_sets, chosen=chosen,
+                              correspondence=corr, performer=performer, frame_error_deg=err.mean_deg,
+                              per_bone_error_deg=err.per_bone_deg, timings_s={"stage3": t3 - t0, "stage4": t4 - t3})
 
 
 def smooth_deviation(reference, performer, sigma_frames):

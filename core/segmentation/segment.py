@@ -47,6 +47,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputFileError, ParameterError, SportregError
+from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
@@ -55,17 +56,14 @@ from ..io.video import read_masks
 
 log = logging.getLogger(__name__)
 
-STATUSES = ("ok", "multiple_people", "no_person", "moving_camera")
-
-
 class SegmentationError(SportregError):
     """Segmentation could not give the performer's body region (moving camera, no person, ...)."""
 
 
 
-@dataclass
+@dataclass(kw_only=True)
 class SegmentationResult:
-    status: str  # one of STATUSES
+    status: SegmentationStatus
     message: str
     masks: np.ndarray | None  # (N, H, W) bool, the performer's region; None when status is moving_camera
     source: str = "segmentation"  # "segmentation" or "user_masks"
@@ -77,9 +75,12 @@ class SegmentationResult:
     timings_s: dict = field(default_factory=dict)
     history: list = field(default_factory=list)  # per person track: frames, median area, motion
 
+    def __post_init__(self):
+        self.status = SegmentationStatus(self.status)  # also checks it
+
     @property
     def ok(self):
-        return self.status == "ok"
+        return self.status == SegmentationStatus.OK
 
     def raise_for_status(self):
         """Raise SegmentationError unless the status is ok."""
@@ -170,8 +171,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                f"does not stay within {params.camera_max_shift_px:g} px of the "
                f"{'clean plate' if plate_small is not None else 'first frame'} ({worst}; alignment failed in "
                f"{failed}); segmentation needs a stationary camera.")
-        return SegmentationResult("moving_camera", msg, None, frame_camera_shift_px=shifts, frame_flags=flags,
-                                  timings_s=timings)
+        return SegmentationResult(status=SegmentationStatus.MOVING_CAMERA, message=msg, masks=None,
+                                  frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
 
     t0 = time.perf_counter()
     background = plate_small if plate_small is not None else background_model(small, params)
@@ -199,9 +200,10 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     masks = np.zeros((n, h, w), bool)
     if not persons:
         flags = [fl + ("no_person",) for fl in flags]
-        return SegmentationResult("no_person", "no person found: nothing moves and persists against the "
+        return SegmentationResult(status=SegmentationStatus.NO_PERSON,
+                                  message="no person found: nothing moves and persists against the "
                                   f"background in {n} frames (largest foreground share "
-                                  f"{fg_max:.4f} of the image).", masks,
+                                  f"{fg_max:.4f} of the image).", masks=masks,
                                   background_bgr=background, frame_person_count=count,
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
     performer = max(persons, key=lambda tr: sum(blobs[f][b]["area"] for f, b in tr))
@@ -221,15 +223,15 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     timings["refine_s"] = time.perf_counter() - t0
     together = int((count > 1).sum())
     if together:
-        status = "multiple_people"
+        status = SegmentationStatus.MULTIPLE_PEOPLE
         msg = (f"{len(persons)} moving people found, together in {together} of {n} frames; the masks hold the "
                f"largest one (seen in {len(performer)} frames).")
     else:
-        status = "ok"
+        status = SegmentationStatus.OK
         msg = f"performer found in {len(performer)} of {n} frames."
-    return SegmentationResult(status, msg, masks, background_bgr=background, frame_person_count=count,
-                              frame_camera_shift_px=shifts, frame_flags=flags, n_person_tracks=len(persons),
-                              timings_s=timings, history=history)
+    return SegmentationResult(status=status, message=msg, masks=masks, background_bgr=background,
+                              frame_person_count=count, frame_camera_shift_px=shifts, frame_flags=flags,
+                              n_person_tracks=len(persons), timings_s=timings, history=history)
 
 
 def masks_from_files(path, n_frames=None, size_px=None):
@@ -245,9 +247,9 @@ def masks_from_files(path, n_frames=None, size_px=None):
         raise ParameterError(f"{path}: {len(masks)} masks for {n_frames} video frames.")
     empty = ~masks.reshape(len(masks), -1).any(axis=1)
     flags = [("no_person",) if e else () for e in empty]
-    status = "no_person" if empty.all() else "ok"
-    return SegmentationResult(status, f"{len(masks)} user masks read from {path}"
-                              + (" (all empty)." if status == "no_person" else "."), masks, source="user_masks",
+    status = SegmentationStatus.NO_PERSON if empty.all() else SegmentationStatus.OK
+    message = f"{len(masks)} user masks read from {path}" + (" (all empty)." if empty.all() else ".")
+    return SegmentationResult(status=status, message=message, masks=masks, source="user_masks",
                               frame_person_count=(~empty).astype(int), frame_flags=flags)
 
 

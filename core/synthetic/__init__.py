@@ -7,4 +7,5 @@ from .protocol import ProtocolParams, make_protocol_set
 from .sample_motion import cmu_like_skeleton, procedural_swing
 from .real_pairs import oracle_correspondence, JointFault
 
-__all__ = ["PerformerCaseParams", "PerformerCase", "make_performer_case", "load_truth", "ProtocolParams", "make_protocol_set", "cmu_like_skeleton", "procedural_swing", "oracle_correspondence", "JointFault"]
+__all__ = ["PerformerCaseParams", "PerformerCase", "make_performer_case", "load_truth", "ProtocolParams",
+           "make_protocol_set", "cmu_like_skeleton", "procedural_swing", "oracle_correspondence", "JointFault"]

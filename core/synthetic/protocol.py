@@ -43,7 +43,7 @@ class ProtocolParams:
             raise ParameterError(f"`perturbation_deg` must be in [0, 90], got {self.perturbation_deg}.")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class ProtocolSet:
     frames: np.ndarray  # (n,) reference frame indices
     truth: PostureSequence
@@ -106,8 +106,10 @@ def make_protocol_set(skeleton, reference, body, camera, params=ProtocolParams()
     angle = np.minimum(angle, 180.0 - angle)
     scored = skeleton.bone_lengths_m() >= 0.02
     min_angle = angle[:, scored].min(axis=1)
-    return ProtocolSet(frames, truth, initial, masks, labels, worst >= params.occluded_fraction,
-                       min_angle < params.ambiguity_deg, worst, min_angle)
+    return ProtocolSet(frames=frames, truth=truth, initial=initial, masks=masks, labels=labels,
+                       self_occluded=worst >= params.occluded_fraction,
+                       depth_ambiguous=min_angle < params.ambiguity_deg, worst_occluded_fraction=worst,
+                       min_bone_to_ray_deg=min_angle)
 
 
 def protocol_camera(skeleton, motion, width_px=320, height_px=240, azimuth_deg=30.0, distance_m=3.7):

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from ..errors import ParameterError
+from ..status import PathStatus
 from ..imaging.raster import rasterize_mask
 from ..imaging.silhouette import SilhouetteDistanceParams, body_scale_px, edge_distance_px, region_edges
 from ..body.skeleton import PostureSequence, forward_kinematics, resample_postures, transform_postures, yaw_matrix
@@ -106,9 +107,9 @@ class AlignmentParams:
         return True if self.allow_holds else None
 
 
-@dataclass
+@dataclass(kw_only=True)
 class AlignmentResult:
-    status: str
+    status: PathStatus
     message: str
     correspondence: np.ndarray  # (n_video,) reference frame per video frame
     yaw_deg: np.ndarray  # (n_video,) yaw of T_t' about the world vertical through `pivot_m`
@@ -119,25 +120,34 @@ class AlignmentResult:
     cost: np.ndarray  # (n_video, n_ref) d(t', t), inf where pruned (with one_yaw: at the chosen yaw)
     timings_s: dict = field(default_factory=dict)
     # The path rules stage 4 must share (see temporal.correspondence_dp).
-    k: float = DEFAULT_WINDOW_FACTOR
+    k: float
     allow_repeats: bool | None = None
     open_begin: bool = False
     open_end: bool = False
     yaw_mean_cost: dict = field(default_factory=dict)  # with one_yaw: E_C of the DP at each yaw tried
     motion_contrast: float = float("nan")  # see ``motion_contrast``; ~0: the reference explains none of the motion
 
+    def __post_init__(self):
+        self.status = PathStatus(self.status)  # also checks it
+
     def transformed_postures(self, skeleton, ref_postures):
         """T_t'(B_C(t')) for every video frame, as one PostureSequence."""
-        frames = ref_postures.select(self.correspondence)
-        out_root = np.empty_like(frames.root_translation_m)
-        out_rot = np.empty_like(frames.local_rotations_wxyz)
-        for yaw in np.unique(self.yaw_deg):
-            sel = np.nonzero(self.yaw_deg == yaw)[0]
-            moved = transform_postures(skeleton, frames.select(sel), yaw_matrix(np.radians(yaw)),
-                                       np.zeros(3), self.pivot_m)
-            out_root[sel] = moved.root_translation_m + self.translation_m[sel]
-            out_rot[sel] = moved.local_rotations_wxyz
-        return PostureSequence(out_root, out_rot, ref_postures.fps, 0)
+        return transformed_postures(skeleton, ref_postures, self.correspondence, self.yaw_deg, self.translation_m,
+                                    self.pivot_m)
+
+
+def transformed_postures(skeleton, ref_postures, correspondence, yaw_deg, translation_m, pivot_m):
+    """T_t'(B_C(t')) for every video frame t' (T: ``yaw_deg`` about the vertical through ``pivot_m``, then
+    ``translation_m``), as one PostureSequence."""
+    frames = ref_postures.select(correspondence)
+    out_root = np.empty_like(frames.root_translation_m)
+    out_rot = np.empty_like(frames.local_rotations_wxyz)
+    for yaw in np.unique(yaw_deg):
+        sel = np.nonzero(yaw_deg == yaw)[0]
+        moved = transform_postures(skeleton, frames.select(sel), yaw_matrix(np.radians(yaw)), np.zeros(3), pivot_m)
+        out_root[sel] = moved.root_translation_m + translation_m[sel]
+        out_rot[sel] = moved.local_rotations_wxyz
+    return PostureSequence(out_root, out_rot, ref_postures.fps, 0)
 
 
 class _Observed:
@@ -363,7 +373,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
         centre = best_yaw()
         # A refining yaw moves the path little: its costs are needed near the best grid path only (stage 4's band).
         c0 = paths[centre].correspondence
-        if paths[centre].status != "no_path":
+        if paths[centre].status != PathStatus.NO_PATH:
             half = max(2 * w, 8)
             near = (np.maximum(lo, c0 - half), np.minimum(hi, c0 + half))
         else:
@@ -382,14 +392,14 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
         yaw_mean_cost = {float(y): float(r.mean_cost) for y, r in sorted(paths.items())}
         yaw_out = np.full(n_video, chosen)
         base_out = np.tile(base, (n_video, 1))
-        ok = dp.status != "no_path"
+        ok = dp.status != PathStatus.NO_PATH
         shift_px = shifts[tv, dp.correspondence] if ok else np.zeros((n_video, 2))
     else:
         stack = np.stack([passes[y][0] for y in grid])  # (Y, n_video, n_ref)
         pick = np.argmin(stack, axis=0)  # per pair, the first of equal yaws
         cost = full_cost = np.take_along_axis(stack, pick[None], axis=0)[0]
         dp = path(cost)
-        ok = dp.status != "no_path"
+        ok = dp.status != PathStatus.NO_PATH
         pair_yaw = pick[tv, dp.correspondence] if ok else np.zeros(n_video, dtype=int)
         yaw_out = np.array(grid)[pair_yaw]
         base_out = np.array([passes[grid[i]][2] for i in pair_yaw])
@@ -409,8 +419,9 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
             corr = np.floor(corr * scale + 0.5).astype(int)
         cost = _to_reference_frames(cost, scale, n_ref_in)
     timings["total"] = time.perf_counter() - t0
-    return AlignmentResult(dp.status, dp.message, corr, yaw_out, translation, pivot, dp.frame_cost, dp.mean_cost,
-                           cost, timings, k=params.k, allow_repeats=params.allow_repeats,
+    return AlignmentResult(status=dp.status, message=dp.message, correspondence=corr, yaw_deg=yaw_out,
+                           translation_m=translation, pivot_m=pivot, frame_cost=dp.frame_cost, mean_cost=dp.mean_cost,
+                           cost=cost, timings_s=timings, k=params.k, allow_repeats=params.allow_repeats,
                            open_begin=params.open_begin, open_end=params.open_end, yaw_mean_cost=yaw_mean_cost,
                            motion_contrast=contrast)
 

@@ -43,13 +43,14 @@ import numpy as np
 from scipy.ndimage import minimum_filter1d
 
 from ..errors import ParameterError
+from ..status import PathStatus
 
 DEFAULT_WINDOW_FACTOR = 1.5  # k of w = ceil(k L / L'), stages 2 and 4
 
 
-@dataclass
+@dataclass(kw_only=True)
 class TemporalResult:
-    status: str  # "ok", "degenerate" (one video frame) or "no_path" (all paths have infinite cost)
+    status: PathStatus
     message: str
     correspondence: np.ndarray  # (n_video,) reference frame index per video frame
     frame_cost: np.ndarray  # (n_video,) d(t', C(t'))
@@ -57,6 +58,9 @@ class TemporalResult:
     mean_cost: float  # E_C, eq. 5
     window: int
     timings_s: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.status = PathStatus(self.status)  # also checks it
 
 
 def window_size(n_ref_frames, n_video_frames, k):
@@ -97,8 +101,9 @@ def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=
     w = window_size(n_ref, n_video, k)
     if n_video == 1:
         t = int(np.flatnonzero(d[0] == d[0].min())[-1]) if (open_begin or open_end) else 0
-        return TemporalResult("degenerate", "one video frame: matched on its own", np.array([t]), d[0, [t]],
-                              float(d[0, t]), float(d[0, t]), w, {"dp": time.perf_counter() - t_start})
+        return TemporalResult(status=PathStatus.DEGENERATE, message="one video frame: matched on its own",
+                              correspondence=np.array([t]), frame_cost=d[0, [t]], total_cost=float(d[0, t]),
+                              mean_cost=float(d[0, t]), window=w, timings_s={"dp": time.perf_counter() - t_start})
     reach = (n_video - 1) * (w + 1)
     if not (open_begin or open_end) and not repeats and n_ref - 1 < n_video - 1:
         raise ParameterError(f"the video has {n_video} frames but the reference only {n_ref}: no strictly "
@@ -168,8 +173,9 @@ def correspondence_dp(cost, k=DEFAULT_WINDOW_FACTOR, open_begin=False, open_end=
 
 
 def _no_path(n_video, w, t_start, t_dp):
-    return TemporalResult("no_path", "every admissible path has infinite cost", np.full(n_video, -1),
-                          np.full(n_video, np.inf), np.inf, np.inf, w, {"dp": t_dp - t_start, "backtrack": 0.0})
+    return TemporalResult(status=PathStatus.NO_PATH, message="every admissible path has infinite cost",
+                          correspondence=np.full(n_video, -1), frame_cost=np.full(n_video, np.inf), total_cost=np.inf,
+                          mean_cost=np.inf, window=w, timings_s={"dp": t_dp - t_start, "backtrack": 0.0})
 
 
 def _result(d, path, w, t_start, t_dp):
@@ -179,8 +185,10 @@ def _result(d, path, w, t_start, t_dp):
     frame_cost = d[np.arange(n_video), path]
     total = float(frame_cost.sum())
     timings = {"dp": t_dp - t_start, "backtrack": time.perf_counter() - t_dp}
-    return TemporalResult("ok", f"{n_video} video frames matched to {n_ref} reference frames (w = {w})", path,
-                          frame_cost, total, total / n_video, w, timings)
+    return TemporalResult(status=PathStatus.OK,
+                          message=f"{n_video} video frames matched to {n_ref} reference frames (w = {w})",
+                          correspondence=path, frame_cost=frame_cost, total_cost=total, mean_cost=total / n_video,
+                          window=w, timings_s=timings)
 
 
 def _curvature_dp(d, first, lo, hi, offsets, step_cost, curvature, mean_step, open_end, skipped_end):

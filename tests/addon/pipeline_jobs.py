@@ -10,7 +10,7 @@ N_FRAMES = 3
 def small_job(out, **kw):
     from sportreg.core.postures.bp import BPParams
     from sportreg.core.refinement.registration import RegistrationParams
-    from sportreg.sportreg_addon.pipeline import RegistrationJob
+    from sportreg.core.job import RegistrationJob
     args = dict(masks_path=str(CASE / "truth.npz"), camera_path=str(CASE / "case.json"),
                 video_path=str(CASE / "video.mp4"), max_video_frames=N_FRAMES,
                 registration=RegistrationParams(bp=BPParams(n_particles=10, n_iterations=3), n_candidates=3))

@@ -74,6 +74,7 @@ def _repo_index(name):
     return next(i for i, r in enumerate(repos) if r.module == name)
 
 
+@pytest.mark.slow
 def test_install_enable_run_disable_uninstall(linux_zip, clean_scene, tmp_path):
     user_ext = Path(bpy.utils.user_resource("EXTENSIONS"))
     site = Path(bpy.utils.user_resource("EXTENSIONS", path=".local/lib/python3.11/site-packages"))

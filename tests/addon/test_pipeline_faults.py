@@ -74,6 +74,7 @@ def test_mask_count_differs_from_video_frames(clean_scene, tmp_path):
     assert_failed(run(small_job(out, masks_path=str(masks))), out, masks, "39 masks", "40 frames", "video.mp4")
 
 
+@pytest.mark.slow
 def test_frames_with_empty_segmentation_are_skipped_and_reported(clean_scene, tmp_path):
     sil = np.load(CASE / "truth.npz")["silhouettes"].copy()
     sil[1] = False
@@ -127,6 +128,7 @@ def test_output_folder_not_writable(clean_scene, tmp_path):
     assert result.status == "failed" and str(out) in result.message and "cannot be created" in result.message
 
 
+@pytest.mark.slow
 def test_disk_full_leaves_no_half_written_result(clean_scene, tmp_path, monkeypatch):
     import sportreg.core.io.atomic as atomic_io
     real = atomic_io._write_file

@@ -85,6 +85,7 @@ def registered(clean_scene):
     sportreg.unregister()
 
 
+@pytest.mark.slow
 def test_run_all_from_the_ui_gives_the_batch_figures(ui_run, batch_dir):
     out, result, status, loaded = ui_run
     assert result == {"FINISHED"} and status.startswith("Done: ") and loaded
