@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from ..postures.bp import BPParams, run_bp
 from ..errors import ParameterError
@@ -124,12 +125,15 @@ def smooth_deviation(reference, performer, sigma_frames):
     # The root's in the world frame: there the performer's facing (T's yaw) is one constant rotation.
     dev[:, 0] = quat_multiply(q_perf[:, 0], quat_conjugate(q_ref[:, 0]))
     dev = quat_make_continuous(dev, axis=0)
-    t = np.arange(performer.n_frames)
-    gap = np.abs(t[:, None] - t[None, :])
-    weights = np.where(gap <= 3 * sigma_frames, np.exp(-0.5 * (gap / sigma_frames) ** 2), 0.0)
-    weights /= weights.sum(axis=1, keepdims=True)
-    smoothed = quat_normalize(np.einsum("ab,bjk->ajk", weights, dev))
-    offset = weights @ (performer.root_translation_m - reference.root_translation_m)
+    # Zero outside the video, then divided by the kernel's weight inside it: renormalised at the ends.
+    radius = int(3 * sigma_frames)  # offsets 0..radius: |gap| <= 3 std
+
+    def smooth(x):
+        ones = np.ones(x.shape[:1] + (1,) * (x.ndim - 1))
+        kw = dict(sigma=sigma_frames, axis=0, mode="constant", cval=0.0, radius=radius)
+        return gaussian_filter1d(x, **kw) / gaussian_filter1d(ones, **kw)
+    smoothed = quat_normalize(smooth(dev))
+    offset = smooth(performer.root_translation_m - reference.root_translation_m)
     local = quat_multiply(q_ref, smoothed)
     local[:, 0] = quat_multiply(smoothed[:, 0], q_ref[:, 0])
     return PostureSequence(reference.root_translation_m + offset, local, performer.fps, performer.start_frame)

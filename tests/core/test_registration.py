@@ -53,3 +53,25 @@ def test_deviation_smoothing_keeps_a_steady_deviation_and_removes_frame_noise():
     after = posture_error_deg(sk, steady, smooth_deviation(ref, noisy, 1.5)).mean_deg.mean()
     assert after < 0.6 * before
     assert smooth_deviation(ref, noisy, 0.0) is noisy
+
+
+def test_deviation_smoothing_equals_the_truncated_renormalised_gaussian():
+    """Oracle: the F x F weight matrix (truncated at 3 std, each row renormalised) that scipy's filter replaced.
+    Against an identity reference the deviation is the performer's own posture."""
+    from sportreg.core.refinement.registration import smooth_deviation
+    from sportreg.core.body.rotations import quat_make_continuous, quat_normalize
+    from sportreg.core.body.skeleton import PostureSequence
+    rng = np.random.default_rng(7)
+    for n_frames, sigma in [(2, 1.5), (9, 1 / 3), (9, 0.2), (30, 1.0), (30, 1.5), (30, 2.0), (40, 2.7), (5, 10.0)]:
+        q = quat_normalize(np.array([1.0, 0, 0, 0]) + 0.3 * rng.normal(size=(n_frames, 4, 4)))
+        perf = PostureSequence(rng.normal(size=(n_frames, 3)), q, 30.0, 0)
+        ident = np.zeros((n_frames, 4, 4))
+        ident[..., 0] = 1.0
+        ref = PostureSequence(np.zeros((n_frames, 3)), ident, 30.0, 0)
+        gap = np.abs(np.arange(n_frames)[:, None] - np.arange(n_frames)[None, :])
+        weights = np.where(gap <= 3 * sigma, np.exp(-0.5 * (gap / sigma) ** 2), 0.0)
+        weights /= weights.sum(axis=1, keepdims=True)
+        want_q = quat_normalize(np.einsum("ab,bjk->ajk", weights, quat_make_continuous(q, axis=0)))
+        got = smooth_deviation(ref, perf, sigma)
+        np.testing.assert_allclose(got.local_rotations_wxyz, want_q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got.root_translation_m, weights @ perf.root_translation_m, rtol=0, atol=1e-12)
