@@ -146,3 +146,19 @@ def test_part_sample_scores_with_an_empty_observation_and_off_image_part():
     far = np.tile([[100.0, 0.0, 0.0]], (3, 1))  # projects outside the image
     d = scorer.distances(local, tris, np.tile(np.eye(3), (3, 1, 1)), far)
     assert d == pytest.approx([silhouette_distance(base, empty)] * 3)
+
+
+def test_region_edges_equal_a_per_pixel_neighbour_check():
+    rng = np.random.default_rng(5)
+    for shape in [(1, 1), (1, 6), (6, 1), (2, 3), (9, 13)]:
+        for p in (0.3, 0.7, 1.0):
+            m = rng.random(shape) < p
+            h, w = shape
+            want = np.zeros_like(m)
+            for r in range(h):
+                for c in range(w):
+                    nb = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
+                    want[r, c] = m[r, c] and not all(0 <= i < h and 0 <= j < w and m[i, j] for i, j in nb)
+            np.testing.assert_array_equal(region_edges(m), want)
+            np.testing.assert_array_equal(region_edges(m[::-1, ::-1]), want[::-1, ::-1])  # a strided view
+    assert region_edges(np.zeros((0, 4), dtype=bool)).shape == (0, 4)
