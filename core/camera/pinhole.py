@@ -115,6 +115,7 @@ class PinholeCamera:
         return uv, depth_m
 
     def _distort(self, xn, yn):
+        # Not cv2.projectPoints: equal to 4e-13 px, but 2x slower at 500 points and 15x at 10k (0.6 vs 9.2 ms).
         k1, k2, p1, p2, k3 = (self.distortion + (0.0,))[:5]
         r2 = xn * xn + yn * yn
         radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2

@@ -51,7 +51,7 @@ def test_opencv_agreement_including_half_pixel_and_distortion():
     cv_uv, _ = cv2.projectPoints(pts, rvec, tvec, k, dist)
     uv, _ = cam.project(pts)
     # Our pixel centres are at i + 0.5, OpenCV's at i.
-    np.testing.assert_allclose(uv, cv_uv.reshape(-1, 2) + 0.5, atol=1e-6)
+    np.testing.assert_allclose(uv, cv_uv.reshape(-1, 2) + 0.5, rtol=0, atol=1e-9)
 
 
 def test_bad_camera_parameters_are_named():
