@@ -58,6 +58,10 @@ def test_multiply_and_rotate_match_scipy():
     v = np.random.default_rng(7).normal(size=(50, 3))
     np.testing.assert_allclose(rot.quat_rotate(a, v), Rotation.from_quat(a, scalar_first=True).apply(v),
                                atol=1e-12)
+    # Component-wise too (scipy's (x, y, z, w) order here, same sign as ours for these products).
+    np.testing.assert_allclose(rot.quat_multiply(a, b)[:, [1, 2, 3, 0]], ref.as_quat(), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(rot.quat_conjugate(a)[:, [1, 2, 3, 0]],
+                               Rotation.from_quat(a, scalar_first=True).inv().as_quat(), rtol=0, atol=1e-15)
 
 
 def test_continuity_removes_sign_flips():
