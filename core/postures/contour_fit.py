@@ -346,6 +346,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
     r_cur, x_cur = est_r, est_x
     res, jac = fitter.residuals(r_cur, x_cur, prior_rad, bp_params.prior_shape, True)
     cost = 0.5 * res @ res
+    # Ours, not least_squares: its 'lm' 0.2 deg worse, 1.35-1.65x slower; 'trf' 10-20x slower (docs/experiments.md).
     lam = params.damping
     it = -1
     for it in range(params.n_iterations):
