@@ -64,7 +64,7 @@ from .result_files import (input_entry, write_alignment, write_error_tables, wri
 log = logging.getLogger(__name__)
 
 # Below this stage 2's motion contrast (core.temporal.alignment.motion_contrast) is a poor match: real pairs of one
-# motion gave 0.17-0.62, a swing against the golfer standing at address 0.03, bending down 0.09 (bench_real_pairs).
+# motion lie well above it, mismatched pairs well below (docs/experiments.md).
 MIN_MOTION_CONTRAST = 0.12
 MIN_FRAMES_MATCH_CHECK = 10  # a clip of a few frames shows too little motion to judge the match by
 MIN_REFERENCE_TRAVEL_M = 0.02  # a reference whose joints all stay within this of their first-frame place is static

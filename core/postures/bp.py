@@ -35,9 +35,7 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   the observed outline at sub-pixel precision, kept where it lowers d_S.
 * Then ``polish`` (``core.postures.polish``, our addition) descends from the estimate on the
   same unary energy, node by node, with shrinking steps: the estimate's fit is otherwise limited by
-  the particle spacing. Measured (best candidate, 20 + 20 protocol images at 160x120): golf 17.2 ->
-  16.2 deg, baseball 18.0 -> 17.0 (20 iterations); first candidate on stage-2 starts of 3 performer
-  cases x 15 frames 6.27 -> 5.97 deg. ``polish=None`` turns it off.
+  the particle spacing (measured gain: docs/experiments.md). ``polish=None`` turns it off.
 Initialisation from the reference posture at C(t') with T_t' (``initial``), so errors do not
 accumulate over time. Deterministic for a seed. ``n_starts`` > 1 runs all of the above that many times with
 different seeds and keeps the run whose final d_S is lowest (our addition: the time for accuracy; from +-20 deg
@@ -73,48 +71,28 @@ class BPParams:
     root_position_noise_m: tuple = (0.03, 0.005)
     sigma_m: tuple = (0.08, 0.01)  # joint-connection tolerance
     limit_penalty: tuple = (0.5, 0.05)  # a, the factor outside the joint limits
-    # Without the descent: 0.02 and 10 deg over 0.005 and 25 deg on stage-2 starts of 3 performer cases x 8
-    # frames, best candidate 6.6 vs 8.0 deg (the starts: 6.5); synthetic protocol (30 golf images) 17.3 vs 16.7.
-    # With it (18 iterations), best candidate on 20 golf + 20 baseball protocol images / first candidate on 45
-    # stage-2 starts of the performer cases: scale 0.02 15.81 / 16.74 / 5.90 deg; 0.01 15.66 / 15.56 / 5.97;
-    # 0.005 16.83 / 16.98 / 6.45; 0.04 18.64 / 17.85 / 6.27; 0.01 with prior 12 deg 15.85 / 16.22 / 5.97;
-    # 0.02 with prior 15 deg 15.36 / 15.79 / 6.08. On all 110 golf images 0.01 gave 15.8 deg against 16.0 but
-    # 2.04 s per frame against 1.89 (nodes move more, so the descent sweeps more): 0.02 keeps the 2 s target.
+    # A sharper scale gained a few tenths of a degree for 8% more time (docs/experiments.md).
     similarity_scale: float = 0.02
-    # BP's scale goes geometrically from ``similarity_scale`` to this over the iterations (None: constant). At 0.005
-    # the energy's minimum lies 3.3-3.7 deg from the truth, at 0.02 6.7-7.7 (bench_candidates --energy-floor-scales).
-    # Annealed to 0.005, on the 220 protocol images: best candidate 14.1 / 14.2 deg against 14.6 / 14.3, 1.79 s per
-    # frame; but end to end (bench_registration) (a) 1.04 -> 1.09 frames, (c) 0.93 -> 0.91, (d) 89% -> 81%: the
-    # performer cases' candidates lose the prior's pull. Off by default. The contour fit and the descent score
-    # with ``similarity_scale``.
+    # BP's scale goes geometrically from ``similarity_scale`` to this (None: constant); off: annealed, the
+    # performer cases' candidates lost the prior's pull (docs/experiments.md).
     similarity_scale_end: float | None = None
     prior_deg: float = 10.0
-    # body_tree.PRIOR_SHAPES. Cauchy over Gaussian (both 10 deg): best candidate on the 220 protocol images at
-    # 160x120 14.1 / 14.1 deg against 14.6 / 14.3 (30 + 30 images: 13.8 / 14.5 against 14.9 / 15.9; Cauchy at 15 deg
-    # 13.7 / 14.7, at 7 deg 15.1 / 15.9); bench_registration, 9 cases: (b) 5.2 against 5.4 deg, (c) 0.94 against
-    # 0.93, (d) 79% both, (a) 1.07 against 1.04 frames (on the first 3 cases (d) 81% against 89%, on the other 6
-    # 78% against 74%). Cauchy at 20 deg: 14.7 / 15.9 on the 30 + 30, (b) 5.5 deg on the 9 cases, and of the deviating
-    # joints' true deviation the result reports 0.52 against 0.49 (bench_registration's deviation_reported_ratio).
+    # body_tree.PRIOR_SHAPES; Cauchy lets a part the silhouette clearly shows elsewhere go there
+    # (measurements: docs/experiments.md).
     prior_shape: str = "cauchy"
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
     # axis across the segment and the ray, the segment itself): in-image swing is what the silhouette
     # sees, twist it hardly sees (and a twist swings the children's directions).
-    # (1.5, 1, 0.1) over isotropic: 18.4 vs 19.1 deg on the same 30 images (40 x 10).
     segment_noise_factors: tuple = (1.5, 1.0, 0.1)
     joints: tuple = CMU_BP_JOINTS
     distance: SilhouetteDistanceParams = field(default_factory=SilhouetteDistanceParams)
-    # Best candidate on 20 golf + 20 baseball protocol images at 160x120, 20 iterations (none: 17.19 / 17.97 deg,
-    # 1.73 s per frame): steps (8, 4, 2, 1) deg, 1 sweep each 16.26 / 16.96 deg, 1.90 s; 2 sweeps 16.17 / 16.95,
-    # 2.04 s; 3 sweeps 15.94 / 17.06, 2.16 s; steps (4, 2, 1) x 2 16.25 / 17.27 (times with another job running).
+    # The descent after BP (None: off); steps and sweeps: docs/experiments.md.
     polish: PolishParams | None = field(default_factory=PolishParams)
-    # Before the descent; on 30 + 30 protocol images (same BP outputs): best candidate 16.90 / 17.14 deg with the
-    # descent alone, 14.60 / 14.96 with the fit first (``core.postures.contour_fit``). None turns it off.
+    # The contour fit, before the descent (None: off); it gains more than the descent alone (docs/experiments.md).
     contour_fit: ContourFitParams | None = field(default_factory=ContourFitParams)
     # Independent runs (seeds ``seed``, ``seed`` + START_SEED_STEP, ...), the one whose final d_S is lowest kept:
-    # n_starts times the time. Best candidate from +-20 deg starts: of 8, 12.9 deg against 16.3 for one run (20 golf
-    # protocol images at 160x120, camera 30 deg from the front); of 3, 12.7 / 14.0 against 14.1 / 14.8 (30 + 30 images,
-    # the camera 64 / 92 deg from the fronts). 1 keeps stage 3 within 2 s per frame.
+    # n_starts times the time; 1 keeps stage 3 within 2 s per frame (docs/experiments.md).
     n_starts: int = 1
     seed: int = 0
 

@@ -157,18 +157,14 @@ def make_candidates(tree, bp, observed, camera, limits, n_candidates=16, max_fli
 
     ``depth_order``: "estimate" (default) gives every segment of the first candidate the depth order it has
     in BP's estimate, so the first candidate is that estimate itself (connected, in 3D); "reference" gives
-    it the initial (reference) posture's order, as the paper does. Measured on 3 performer cases x 8 frames
-    (stage-2 starts): rebuilding the estimate from its projections with the reference's order cost 1-2 deg.
+    it the initial (reference) posture's order, as the paper does. The estimate's own order is
+    better (docs/experiments.md).
     ``min_flip_deg``: segments whose two solutions are closer than this (seen nearly across the view) are not
     flipped: such a flip is within the 2D error and would spend a candidate on a near-duplicate. A segment of
     length l px within theta of the image plane projects to l cos(theta); at the 1 px precision the fit reaches
     (segment ends 1.1-1.3 px off at 160x120), a thigh (25 px there, the longest segment) cannot be told from
     one across the view while 2 theta < 2 arccos(1 - 1/25) = 32 deg, shorter segments over a wider range.
-    Measured (bench_registration --cases 9, same BP outputs): at 10 deg 7.7 candidates per frame (of 8) and
-    the chosen one is the nearest to the truth in 79% of frames; at 20 deg 89%; at 30 deg 5.8 candidates and
-    94%; (b), (c) and the deviation reported unchanged (5.2 deg, 0.94, 0.49): the DP was choosing between
-    near-twins. Protocol (30 + 30 images, 16 candidates): best candidate 13.8 / 14.5 deg at 10, 14.1 / 14.8
-    at 30 (the oracle pick of 14 candidates per image against 8; the first candidate is the same).
+    30 deg spends the candidates on distinct postures without changing the result (docs/experiments.md).
     """
     if depth_order not in ("estimate", "reference"):
         raise ParameterError(f"`depth_order` must be 'estimate' or 'reference', got {depth_order!r}.")

@@ -25,10 +25,7 @@ The Jacobian is analytic (``_Fitter.point_jacobian``). Correspondences are found
 iteration. C is a proxy: each accepted iterate is scored by BP's measure (``accept_on``: the d_S of the
 posture, or BP's energy d_S / ``similarity_scale`` + prior) after clipping the joints the fit pushed
 out of their limits back onto them, and the best-scoring one is returned; the input when none beats it.
-Measured on 30 + 30 protocol images at 160x120 (golf / baseball, BP outputs fixed, best candidate, deg):
-descent alone 16.90 / 17.14; fit then descent, accepted by d_S 14.60 / 14.96, by energy 16.23 / 16.56 (the
-energy prefers postures near the initial one: started from the truth, the descent drifts 6.4-7.1 deg
-away under it); without the depth term 14.60 / 15.37; the descent then the fit 15.78 / 16.48.
+Accepting by d_S rather than by the energy, and the fit before the descent: docs/experiments.md.
 """
 
 from dataclasses import dataclass
@@ -48,7 +45,7 @@ from ..body.skeleton import PostureSequence, forward_kinematics
 
 @dataclass(frozen=True)
 class ContourFitParams:
-    n_iterations: int = 10  # 15: 14.3 deg, 1.88 s per frame; 10: 14.4, 1.84 (30 golf protocol images, BP 16 iterations)
+    n_iterations: int = 10  # more gained nothing measurable (docs/experiments.md)
     data_weight: float = 50.0  # w: how many independent pixels the outline's mean residual is worth
     sigma_px: float = 1.0  # residual scale of one outline point
     outline_px: float = 1.0  # a contour point farther than this from the rendered outline is hidden

@@ -260,8 +260,7 @@ def refinement_dp(eps_deg, smoothness_per_deg=0.05, k=DEFAULT_WINDOW_FACTOR, ope
     """Least-cost (C, l) through ``eps_deg`` (n_video, n_ref, n_cand), eq. 9-13; see the module docstring.
 
     ``smoothness_per_deg`` (lambda, 1/deg): 0.05 makes a 4.5 deg jump of eps between video frames cost
-    as much as 1 deg of posture error. On stage-3 candidates of bench_registration's 3 cases, 0 to 0.05 gave
-    the same choices (mean abs(C - C_true) 1.12-1.13); 0.1 and more chose worse (1.0: chosen = nearest 77% -> 54%).
+    as much as 1 deg of posture error (larger values chose worse candidates: docs/experiments.md).
     ``stage2_correspondence`` (n_video,) switches on the banded mode, ``band_half_width`` reference frames
     either side (None: ``default_band_half_width(w)``). ``method``: "naive", "envelope" or "auto"
     (the envelope on frames where targets x (w + 1) x N_B >= ``AUTO_ENVELOPE_WORK``). ``progress(done, total)``

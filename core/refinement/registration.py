@@ -46,11 +46,9 @@ class RegistrationParams:
     bp: BPParams = field(default_factory=BPParams)
     n_candidates: int = 8
     smoothness_per_deg: float = 0.05
-    # refinement's mu: over 0, mean |C - C_true| 1.26 -> 1.13 frames on bench_registration's 3 golf cases
-    # (0.1-1.0 all give 1.13); the frames it changes are where the reference holds still.
+    # refinement's mu: holds C near stage 2's where the reference holds still (docs/experiments.md)
     stage2_pull_deg_per_frame: float = 0.2
-    # Gaussian std in video frames; 0 keeps each frame's candidate as is. bench_registration: (b) 5.7 -> 5.1 deg,
-    # (c) 0.83 -> 0.92; on the earlier candidates of the same cases std 1.0 / 1.5 / 2.0 gave (c) 0.88 / 0.90 / 0.90.
+    # Gaussian std in video frames; 0 keeps each frame's candidate as is (docs/experiments.md)
     deviation_smoothing_frames: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
     n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)

@@ -62,9 +62,8 @@ class AlignmentParams:
     shift_search_px: int = 1  # also try centroid shifts this many pixels off in each direction
     step_penalty: float = 0.02  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
     curvature_penalty: float = 0.3  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
-    # An open end's cost per mean step of reference motion it leaves out (temporal.correspondence_dp). 0.05 keeps the
-    # ends of synthetic clips that cover the whole motion, but on the real pairs it cut a performer's held finish
-    # short (bench_real_pairs golf face-on: posture 6.5 -> 7.2 deg), so it is off.
+    # An open end's cost per mean step of reference motion it leaves out (temporal.correspondence_dp); off: it
+    # cut real performers' held finishes short (docs/experiments.md).
     end_penalty: float = 0.0
     allow_holds: bool = True  # False: holds only when the video has more frames than the reference (eq. 6)
     # Stage 2 matches against the reference resampled (slerp) so that C's mean step is at least this many samples,
