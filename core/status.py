@@ -54,6 +54,13 @@ class VideoStatus(StrEnum):
     FAILED = "failed"  # the written video does not read back as expected
 
 
+class PhaseStatus(StrEnum):
+    """Key events found on a reference motion (``phases``)."""
+
+    OK = "ok"
+    NO_PHASE = "no_phase"  # no event could be found (a still motion, or not the motion asked for)
+
+
 class JobStatus(StrEnum):
     """A whole job (``job.JobResult``)."""
 
