@@ -4,5 +4,5 @@ One subpackage per stage of the paper (camera: 1, temporal: 2, postures: 3, refi
 share (body, imaging, segmentation, io, synthetic cases).
 """
 
-from . import (body, camera, errors, imaging, io, job, postures, refinement, segmentation, status,  # noqa: F401
-               synthetic, temporal)
+from . import (body, camera, errors, imaging, io, job, phases, postures, refinement, segmentation,  # noqa: F401
+               status, synthetic, temporal)
