@@ -90,19 +90,8 @@ class RefinementResult:
 
 
 def default_band_half_width(window):
-    """``max(2 w, 8)`` reference frames, from measurement against exact mode (lambda = 0.05, k = 2).
-
-    Structured eps (d_B-like: sqrt(candidate deviation^2 + reference change since the true C^2), 0.5 deg
-    noise, a still phase, C2 off by a smooth error of up to 1.5 video frames):
-    * 40 x 112 (w = 6), 4 / 16 candidates: b = w gave the exact optimum in 62-65 % of trials,
-      1.5 w in 93 %, 2 w in 98-100 % (max cost excess 0.04 %).
-    * 40 x 45, 60 x 61 (w = 3): 2 w in 99-100 %, 8 frames in 100 %: hence the floor.
-    * 339 x 2251 (w = 14), 8 / 16 candidates: the exact path wanders +-20-40 frames where eps is
-      flat in t (under the noise), so identical optima are rare at any width; at 2 w the cost is
-      within 0.2 % of exact, E_D within 0.011 deg, 0.3-0.5 % of frames pick another candidate, in 1/5
-      of the time. 3 w halves these gaps for 30 % more time.
-    Uniform random eps has no band that is safe (2 w: 64 % identical); that is what exact mode is for.
-    """
+    """``max(2 w, 8)`` reference frames: on structured eps it gave the exact mode's optimum in 98-100 % of trials
+    (the measurements: docs/experiments.md); uniform random eps has no safe band, that is what exact mode is for."""
     return max(2 * int(window), 8)
 
 

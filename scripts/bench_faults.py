@@ -1,0 +1,193 @@
+"""Benchmark: how much of a coaching fault the product shows, on real golf motion (issue 20's figures).
+
+The expert is the real swing 63_01; the performer the golfer's other real swing 64_04 (frames ``--frames``),
+clean and with one coaching fault of ``core.synthetic.faults`` at a time (its upper amplitude, its window from
+``core.phases`` on the performer's motion, contacts kept). Each motion is filmed (Workbench, the full MPFB2 body,
+plain backdrop, the render's exact masks given to the product) from the standard views
+(``faults.standard_views``) at ``--size``; the product is the batch's own job (``pipeline.run_job``, every default).
+A fault is *visible* in a view when it moves some joint's projection by >= 3 px at that size; only visible
+(fault, view) pairs are run.
+
+Figures (``overall`` holds the medians and shares over the visible pairs):
+* ``shown_share``: per frame of the fault's full-amplitude window, the change of each faulty bone's direction in
+  the truth (faulty minus clean, unit vectors in the heading frame, as d_B) and in the product's result (faulty
+  video minus clean video, same camera and settings); the second projected on the first, divided by the first's
+  squared length, summed over the fault's bones; the mean over the window's frames. 1: the fault shown whole.
+* ``faulty_bone_rank``: the rank of the faulty bone among the product's reported per-bone errors (against the
+  expert at its C) averaged over the window; ``top3_fraction`` in ``overall``.
+* ``false_alarm_deg`` (clean videos): over frames and bones whose true deviation from the expert (the truth
+  against the expert at C_oracle, per-bone d_B) is under 5 deg, the mean of reported error minus true deviation.
+* ``oracle_replay_deg`` / ``posture_error_deg`` (clean videos): the expert at C_oracle and the product against the
+  truth; ``stage3_per_frame_s``: stage 3's time per video frame (2 workers).
+
+    .venv/bin/python scripts/bench_faults.py [--faults a,b] [--views face_on,down_the_line] --json out.json
+"""
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
+
+EXPERT = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh"
+PERFORMER = SHARED_DATA / "cmu_golf" / "64_04_30fps.bvh"
+VISIBLE_PX = 3.0
+DEVIATING_DEG = 5.0
+
+
+def heading_directions(sk, postures):
+    """(F, J, 3) bone directions in each frame's heading frame (as d_B compares them)."""
+    from sportreg.core.body.posture_error import _unyaw, heading_yaw_rad
+    from sportreg.core.body.skeleton import forward_kinematics
+    fk = forward_kinematics(sk, postures)
+    return _unyaw(fk.bone_directions, heading_yaw_rad(fk, sk.index("LeftUpLeg"), sk.index("RightUpLeg")))
+
+
+def shown_share(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, window):
+    frames = np.arange(window[0], window[1] + 1)
+    d = [heading_directions(sk, m.select(frames)) for m in (truth_clean, truth_faulty, prod_clean, prod_faulty)]
+    j = [sk.index(b) for b in bones]
+    true_change = (d[1] - d[0])[:, j]
+    shown = (d[3] - d[2])[:, j]
+    num = np.einsum("fjc,fjc->f", shown, true_change)
+    den = np.einsum("fjc,fjc->f", true_change, true_change)
+    ok = den > 1e-8
+    return float(np.mean(num[ok] / den[ok])) if ok.any() else float("nan")
+
+
+def run_product(expert_path, work, camera, masks, fps, workers):
+    """The batch's job on one clip; (report, registration arrays, seconds)."""
+    from sportreg.core.job import RegistrationJob
+    from sportreg.core.refinement.registration import RegistrationParams
+    from sportreg.sportreg_addon.pipeline import run_job
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "camera.json").write_text(json.dumps(camera.to_dict()))
+    np.savez_compressed(work / "masks.npz", silhouettes=masks)
+    job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
+                          masks_path=str(work / "masks.npz"), registration=RegistrationParams(n_workers=workers),
+                          save_blend=False, export_comparison=False)
+    t0 = time.perf_counter()
+    res = run_job(job)
+    if res.status != "ok":
+        raise RuntimeError(f"{work}: {res.message}")
+    report = json.loads((work / "out" / "report.json").read_text())
+    return report, np.load(work / "out" / "registration.npz"), time.perf_counter() - t0
+
+
+def filmed(sk, body, motion, camera, work, fps):
+    from sportreg.sportreg_addon.video import VideoParams, render_performer_video
+    return render_performer_video(sk, body, motion, camera, work / "video.mp4", VideoParams(fps=fps),
+                                  rng=0).silhouettes
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"))
+    p.add_argument("--frames", type=int, nargs=2, default=(20, 90), metavar=("FIRST", "LAST"),
+                   help="the performer's frames (64_04) filmed")
+    p.add_argument("--faults", default=None, help="comma-separated golf faults (default: all)")
+    p.add_argument("--views", default="face_on,down_the_line,oblique")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--work", default=None, help="folder for the clips (default: a temporary one)")
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    load_sportreg()
+    import bpy
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.body.skeleton import PostureSequence
+    from sportreg.core.phases import detect_phases
+    from sportreg.core.synthetic.faults import GOLF_FAULTS, apply_fault, fault_visibility_px, standard_views
+    from sportreg.core.synthetic.real_pairs import oracle_correspondence
+    from sportreg.sportreg_addon.adapter import load_reference
+    import bench_real_pairs as rp
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    work = Path(args.work or tempfile.mkdtemp(prefix="sportreg-faults-"))
+    work.mkdir(parents=True, exist_ok=True)
+    expert = load_reference(EXPERT)
+    sk = expert.skeleton
+    perf = load_reference(PERFORMER).postures
+    truth = perf.select(np.arange(args.frames[0], args.frames[1] + 1))
+    phases = detect_phases(sk, truth, motion="golf")
+    body = rp.body_for(sk)
+    views = {k: v for k, v in standard_views(sk, truth, phases.handedness, *args.size).items()
+             if k in args.views.split(",")}
+    faults = [GOLF_FAULTS[n] for n in (args.faults.split(",") if args.faults else GOLF_FAULTS)]
+    fps = expert.postures.fps
+    oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
+    true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
+    figures, rows = {"phases": phases.frames()}, []
+
+    def product_postures(reg):
+        return PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], fps)
+
+    for view, camera in views.items():
+        clean_dir = work / view / "clean"
+        report, reg, seconds = run_product(EXPERT, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
+                                           fps, args.workers)
+        prod_clean = product_postures(reg)
+        reported = reg["per_bone_error_deg"]
+        low = true_dev < DEVIATING_DEG
+        figures[f"{view}.clean"] = {
+            "posture_error_deg": float(np.mean(posture_error_deg(sk, truth, prod_clean).mean_deg)),
+            "oracle_replay_deg": float(np.mean(posture_error_deg(sk, truth, expert.postures.select(oracle)).mean_deg)),
+            "false_alarm_deg": float(np.nanmean((reported - true_dev)[low])),
+            "stage3_per_frame_s": float(report["figures"]["stages34"]["timings_s"]["stage3"]) / truth.n_frames,
+            "case_seconds": seconds}
+        print(f"{view} clean: posture {figures[f'{view}.clean']['posture_error_deg']:.1f} deg (oracle replay "
+              f"{figures[f'{view}.clean']['oracle_replay_deg']:.1f}), false alarm "
+              f"{figures[f'{view}.clean']['false_alarm_deg']:.2f} deg, {seconds:.0f} s", flush=True)
+        for fault in faults:
+            amp = fault.amplitude_range_deg[1]
+            faulty, info = apply_fault(sk, truth, fault, amp, phases)
+            window = np.arange(info.window[0], info.window[1] + 1)
+            px = fault_visibility_px(sk, truth, faulty, camera, window)
+            row = {"fault": fault.name, "view": view, "amplitude_deg": amp, "window": list(info.window),
+                   "segments": list(info.segments), "visibility_px": px, "visible": px >= VISIBLE_PX}
+            if row["visible"]:
+                fdir = work / view / fault.name
+                _, freg, fsec = run_product(EXPERT, fdir, camera, filmed(sk, body, faulty, camera, fdir, fps), fps,
+                                            args.workers)
+                row["shown_share"] = shown_share(sk, truth, faulty, prod_clean, product_postures(freg),
+                                                 info.segments, info.window)
+                mean_err = np.nanmean(freg["per_bone_error_deg"][window], axis=0)
+                order = [sk.joint_names[j] for j in np.argsort(-np.nan_to_num(mean_err, nan=-1.0))]
+                row["faulty_bone_rank"] = min(order.index(b) + 1 for b in info.segments)
+                row["case_seconds"] = fsec
+            rows.append(row)
+            print(f"  {fault.name:20s} {view:14s} {px:5.1f} px" + (
+                f"  shown {row['shown_share']:.2f}, rank {row['faulty_bone_rank']}" if row["visible"] else
+                "  (not visible)"), flush=True)
+    visible = [r for r in rows if r["visible"]]
+    shares = [r["shown_share"] for r in visible if np.isfinite(r["shown_share"])]
+    clean = [v for k, v in figures.items() if k.endswith(".clean")]
+    figures["pairs"] = rows
+    figures["overall"] = {
+        "n_visible_pairs": len(visible), "n_pairs": len(rows),
+        "shown_share_median": float(np.median(shares)) if shares else float("nan"),
+        "shown_share_min": float(np.min(shares)) if shares else float("nan"),
+        "top3_fraction": float(np.mean([r["faulty_bone_rank"] <= 3 for r in visible])) if visible else float("nan"),
+        "false_alarm_deg": float(np.mean([c["false_alarm_deg"] for c in clean])),
+        "posture_error_deg": float(np.mean([c["posture_error_deg"] for c in clean])),
+        "oracle_replay_deg": float(np.mean([c["oracle_replay_deg"] for c in clean])),
+        "stage3_per_frame_s": float(np.median([c["stage3_per_frame_s"] for c in clean]))}
+    o = figures["overall"]
+    print(f"overall ({o['n_visible_pairs']} visible of {o['n_pairs']}): shown share median "
+          f"{o['shown_share_median']:.2f} (target >= 0.7), min {o['shown_share_min']:.2f} (>= 0.4); "
+          f"top-3 {o['top3_fraction']:.2f} (>= 0.8); "
+          f"false alarm {o['false_alarm_deg']:.2f} deg (<= 3); clean posture {o['posture_error_deg']:.1f} deg vs "
+          f"oracle replay {o['oracle_replay_deg']:.1f}; stage 3 {o['stage3_per_frame_s']:.2f} s per frame")
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=1, default=float))
+    print(f"clips in {work}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
