@@ -19,7 +19,7 @@ import multiprocessing
 import os
 import signal
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 
@@ -28,6 +28,7 @@ import numpy as np
 
 from .bp import BPParams, run_bp
 from .errors import ParameterError
+from .executors import frame_executor
 from .candidates import make_candidates
 from .joint_limits import cmu_default_limits
 from .posture_error import posture_error_deg
@@ -74,14 +75,16 @@ class RegistrationResult:
 
 
 def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
-             frame_store=None):
+             frame_store=None, scheduler=None):
     """Stages 3 and 4. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``): ``load(i)`` gives frame i's
     candidates when already computed (else None) and ``save(i, candidates)`` keeps them as they come, so an
-    interrupted run resumes at the next frame."""
+    interrupted run resumes at the next frame. ``scheduler``: None (stage 3 in ``params.n_workers`` local
+    processes), "local" or a Dask scheduler address (frames as Dask tasks; ``core.executors``)."""
     t0 = time.perf_counter()
     limits = cmu_default_limits(skeleton)
     starts = alignment.transformed_postures(skeleton, reference)
-    cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, frame_store)
+    cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, frame_store,
+                               scheduler)
     t3 = time.perf_counter()
     n_video, n_ref = len(masks), reference.n_frames
     # Stage 4's paths obey stage 2's rules (k, holds, open ends): they are in ``alignment``.
@@ -158,7 +161,7 @@ def _worker_init():
     signal.signal(signal.SIGINT, lambda *_: os._exit(130))
 
 
-def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, store):
+def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, store, scheduler=None):
     n = len(masks)
     cand_sets = [store.load(i) if store is not None else None for i in range(n)]
     todo = [i for i in range(n) if cand_sets[i] is None]
@@ -178,10 +181,10 @@ def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progre
     # 'fork': workers inherit the loaded modules (the add-on's package name is only known to this process)
     # and never touch bpy; where fork is missing (Windows) stage 3 runs in this process.
     workers = min(params.n_workers, len(todo))
-    if workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
+    if scheduler is None and workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
         log.info("stage 3: no 'fork' start method here, running %d frames in one process", len(todo))
         workers = 1
-    if workers <= 1:
+    if (scheduler is None and workers <= 1) or not todo:
         for i in todo:
             finished(i, _stage3_frame(skeleton, body, starts.select([i]), masks[i], camera, params, limits, i))
         return cand_sets
@@ -191,8 +194,7 @@ def _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progre
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
-                                 initializer=_worker_init) as pool:
+        with frame_executor(workers, scheduler, _worker_init) as pool:
             futures = {pool.submit(_stage3_frame, skeleton, body, starts.select([i]), masks[i], camera, params,
                                    limits, i): i for i in todo}
             try:

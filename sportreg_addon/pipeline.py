@@ -114,6 +114,7 @@ class RegistrationJob:
     min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
     plot_frames: int = 5  # video frames shown in registration_frames.png
     body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"
+    dask_scheduler: str | None = None  # stage-3 frames as Dask tasks: "local" or an address (core.executors)
 
     def __post_init__(self):
         if self.body_model not in BODY_KINDS:
@@ -510,7 +511,7 @@ def _stages34(run, ref, camera, masks, valid, stage2):
         if stage == "stage 3":
             run.progress("stage 3: posture candidates", i, n_)
     res = run.timed("stages 3-4", register, ref.skeleton, body, ref.postures, masks[valid], camera, stage2,
-                    reg_params, forward, frame_store=store)
+                    reg_params, forward, frame_store=store, scheduler=job.dask_scheduler)
     run.begin("stage 4 outputs")
     full_c = _interp_frames(res.correspondence, valid)
     eps = _nan_frames(res.frame_error_deg, valid)
