@@ -1,9 +1,11 @@
-"""Headless batch: ``python scripts/sportreg_batch.py --reference R --out DIR [--video V] [--masks M] [--camera C]``.
+"""Headless batch: ``python scripts/sportreg_batch.py --reference R --out DIR [--video V] [--masks M] [--camera C]``,
+or many jobs: ``python scripts/sportreg_batch.py --jobs JOBS.toml --out DIR [--workers N] [--dask-scheduler ADDR]``.
 
 Runs with the bpy module, or in a real Blender as
 ``blender -b --python scripts/sportreg_batch.py -- --reference R --out DIR``.
 Exit status: 0 ok, 2 bad input or a failed stage (message on stderr; report.json written either way),
-130 interrupted (Ctrl-C; run the same command again to resume).
+130 interrupted (Ctrl-C; run the same command again to resume). A job list exits 0 when every job is ok, else 2
+(130 when interrupted); its summary is DIR/jobs_summary.csv and .json (``core.jobs``).
 """
 
 import argparse
@@ -22,9 +24,16 @@ def parse_args(argv):
     if "--" in argv:  # blender -b --python script.py -- args
         argv = argv[argv.index("--") + 1:]
     p = argparse.ArgumentParser(description="sportreg: register a performer's video against a reference motion.")
-    p.add_argument("--reference", required=True, help="reference motion: .bvh, .fbx, .glb/.gltf or .blend")
+    p.add_argument("--reference", help="reference motion: .bvh, .fbx, .glb/.gltf or .blend (required without --jobs)")
     p.add_argument("--reference-armature", default=None, help="armature name in a .blend reference")
-    p.add_argument("--out", required=True, help="output folder (created if needed)")
+    p.add_argument("--out", required=True,
+                   help="output folder (created if needed); with --jobs the jobs' folders and the summary")
+    p.add_argument("--jobs", default=None,
+                   help="a job list (.toml or .csv, see docs/cli.md): many jobs, each in its own folder, --workers at "
+                        "a time; the other job options go in the list")
+    p.add_argument("--dask-scheduler", default=None,
+                   help="run on Dask: 'local' (a LocalCluster of --workers processes) or a scheduler address "
+                        "(tcp://host:8786); with --jobs whole jobs are the tasks, else stage-3 frames")
     p.add_argument("--masks", default=None,
                    help="performer's body regions: .npz (silhouettes) or a PNG folder; without it the video is "
                         "segmented")
@@ -60,14 +69,23 @@ def parse_args(argv):
                         "mannequin, with a warning, for a skeleton it cannot be bound to) or the capsule mannequin; "
                         "also `body_model` in --config (this option wins)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="processes for stage 3 (frames are independent; the result does not depend on it)")
+                   help="processes for stage 3 (frames are independent; the result does not depend on it); with "
+                        "--jobs, jobs at a time")
     p.add_argument("--paper-timing", action="store_true",
                    help="stage 2 as the paper's eq. 5-6 exactly: no holds, closed ends, no step or curvature penalty, "
                         "T chosen per frame (the default follows real performers: see docs)")
     p.add_argument("--no-cache", action="store_true", help="recompute every stage (ignore DIR/cache)")
     p.add_argument("--no-blend", action="store_true", help="do not write result.blend")
     p.add_argument("--no-export", action="store_true", help="do not write comparison.fbx / comparison.glb")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.jobs is None and args.reference is None:
+        p.error("the following arguments are required: --reference (or --jobs)")
+    list_options = ("help", "jobs", "out", "workers", "dask_scheduler")
+    given = [a.option_strings[0] for a in p._actions
+             if a.dest not in list_options and getattr(args, a.dest) != a.default]
+    if args.jobs is not None and given:
+        p.error(f"with --jobs, set {', '.join(given)} per job or under [defaults] in the job list")
+    return args
 
 
 def apply_settings(obj, settings, source, where=""):
@@ -142,6 +160,23 @@ def progress_line(stage, i, n, eta_s=None):
     print(text, flush=True)
 
 
+def run_job_list(args):
+    """--jobs: every job in its own process (core.jobs), here or on Dask; the exit status of the list."""
+    from sportreg.core import jobs
+    from sportreg.core.errors import SportregError
+    try:
+        outcomes = jobs.run_job_list(jobs.parse_job_list(args.jobs, args.out), args.out, args.workers,
+                                     args.dask_scheduler, lambda text: print(f"[sportreg] {text}", flush=True))
+    except SportregError as exc:
+        print(f"sportreg: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sportreg: interrupted; run the same command again to resume (summary in {args.out}).", file=sys.stderr)
+        return 130
+    print(f"[sportreg] summary: {Path(args.out).resolve() / jobs.SUMMARY_CSV} (and {jobs.SUMMARY_JSON})")
+    return jobs.exit_status(outcomes)
+
+
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
     # Our messages at INFO; Blender's exporters log every primitive at INFO, keep those quiet.
@@ -149,9 +184,13 @@ def main(argv=None):
     logging.getLogger("sportreg").setLevel(logging.INFO)
     load_sportreg()
     from sportreg.core.errors import SportregError
-
+    if args.jobs is not None:
+        return run_job_list(args)
     try:
         job = build_job(args)
+        if args.dask_scheduler is not None:
+            from sportreg.core.executors import check_scheduler
+            job = dataclasses.replace(job, dask_scheduler=check_scheduler(args.dask_scheduler))
     except SportregError as exc:
         print(f"sportreg: error: {exc}", file=sys.stderr)
         return 2
