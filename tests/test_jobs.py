@@ -6,7 +6,6 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from sportreg.core import jobs
@@ -163,30 +162,34 @@ def test_a_job_list_runs_every_job_and_a_bad_one_fails_alone(local_run):
     assert report["parameters"]["registration"]["n_workers"] == jobs.JOB_WORKERS
 
 
-def _figures(out):
-    """report.json's figures without their timings."""
-    figures = json.loads((out / "report.json").read_text())["figures"]
-    for section in figures.values():
-        section.pop("timings_s", None)
-    return figures
-
-
 def test_the_same_jobs_on_a_dask_local_cluster_give_identical_results(local_run, tmp_path):
     pytest.importorskip("distributed")
+    from bench_jobs import result_differences
     from sportreg.core.executors import local_cluster
     path, local_out, _ = local_run
-    # The brief's cluster: 2 worker processes, 1 thread each (local_cluster adds the sportreg preload).
+    # The issue's cluster: 2 worker processes, 1 thread each (local_cluster adds the sportreg preload).
     with local_cluster(2) as cluster:
         outcomes = jobs.run_job_list(jobs.parse_job_list(path, tmp_path / "out"), tmp_path / "out", 2,
                                      cluster.scheduler_address)
     assert [o.status for o in outcomes] == ["ok", "ok", "failed"]
     assert "reference file not found" in outcomes[2].message
     for name in ("frames2", "stage2_k2"):
-        assert _figures(tmp_path / "out" / name) == _figures(local_out / name)
-        for arrays in ("alignment.npz", "registration.npz"):
-            if (local_out / name / arrays).exists():
-                a, b = np.load(local_out / name / arrays), np.load(tmp_path / "out" / name / arrays)
-                assert sorted(a.files) == sorted(b.files)
-                for key in a.files:
-                    np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}/{arrays}:{key}")
-    assert (tmp_path / "out" / "stage2_k2" / "registration.npz").exists() is False
+        assert result_differences(local_out / name, tmp_path / "out" / name) == []
+    assert (local_out / "frames2" / "registration.npz").exists()  # the comparison covered stage 3's arrays
+
+
+def test_a_job_whose_dask_worker_is_killed_is_rerun_and_gives_the_same_results(local_run, tmp_path):
+    pytest.importorskip("distributed")
+    from bench_jobs import kill_a_worker_mid_run, result_differences
+    from sportreg.core.executors import local_cluster
+    path, local_out, _ = local_run
+    job = [j for j in jobs.parse_job_list(path, tmp_path / "out") if j.name == "frames2"]
+    with local_cluster(2) as cluster:
+        outcomes, killed, _ = kill_a_worker_mid_run(
+            cluster, tmp_path / "out", lambda: jobs.run_job_list(job, tmp_path / "out", 2, cluster.scheduler_address),
+            timeout_s=300)
+    assert killed == "frames2" and [o.status for o in outcomes] == ["ok"]
+    log = (tmp_path / "out" / "frames2" / jobs.JOB_LOG).read_text()
+    assert log.count("=== ") == 2  # the killed attempt and the rerun, which resumed from the cache
+    assert json.loads((tmp_path / "out" / "frames2" / "report.json").read_text())["cache"]["stage2"] == "reused"
+    assert result_differences(local_out / "frames2", tmp_path / "out" / "frames2") == []
