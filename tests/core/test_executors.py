@@ -1,6 +1,7 @@
 """Stage-3 frames as Dask tasks give exactly the serial result; scheduler addresses are checked."""
 
 import dataclasses
+import sys
 
 import numpy as np
 import pytest
@@ -16,6 +17,15 @@ from test_registration_workers import _assert_same_candidates, _case
 def test_a_bad_scheduler_address_is_refused_naming_the_setting(bad):
     with pytest.raises(ParameterError, match="`dask_scheduler`"):
         executors.check_scheduler(bad)
+
+
+def test_without_dask_the_process_pool_serves_and_asking_for_dask_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # `import distributed` now fails, as when not installed
+    with executors.frame_executor(1) as pool:
+        assert pool.submit(abs, -3).result() == 3
+    with pytest.raises(ParameterError, match="needs Dask: pip install"):
+        with executors.dask_client("local"):
+            pass
 
 
 def test_an_unreachable_scheduler_names_its_address():
