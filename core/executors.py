@@ -14,9 +14,11 @@ Dask (the ``distributed`` package) is imported only here and only when a schedul
 imports without it. Dask tasks get ``retries`` (an exception is retried; a task whose worker died is rescheduled by
 the scheduler itself). Results do not depend on the place: every task is a pure function of its arguments, with
 one caveat: numpy's BLAS rounds differently with its thread count (``OPENBLAS_NUM_THREADS=1`` against the default 2
-here changed stage-3 candidates by up to 2e-15), and Dask's nanny sets those variables to 1 in its workers. Our
-LocalCluster keeps this process's settings, job processes get the client's (``blas_thread_env``), and frames sent to
-workers with other settings log a warning.
+here changed stage-3 candidates by up to 2e-15), and Dask's nanny sets those variables to 1 in its workers
+(``distributed.nanny.pre-spawn-environ``), with ``MALLOC_TRIM_THRESHOLD_=65536``, which made a 2-frame job's process
+spend 6 s in the kernel instead of 0.3 s. So our LocalCluster's workers get this process's environment, a job's
+process gets the client's values of those variables (``client_env``), and frames sent to workers whose BLAS settings
+differ log a warning.
 """
 
 import logging
@@ -36,11 +38,12 @@ DASK_RETRIES = 2  # reruns of a task that raised; a killed worker's task is resc
 WORKER_PRELOAD_MODULE = "sportreg_dask_worker"
 SCRIPTS_DIR = Path(__file__).resolve().parent.parent / "scripts"
 BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+NANNY_ENV_VARS = BLAS_THREAD_VARS + ("MALLOC_TRIM_THRESHOLD_",)  # what Dask's nanny sets in its workers
 
 
-def blas_thread_env():
-    """This process's BLAS thread settings (None: unset), to give a job's process or a worker the same."""
-    return {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
+def client_env():
+    """This process's values (None: unset) of the variables Dask's nanny sets, to give a job's process the same."""
+    return {k: os.environ.get(k) for k in NANNY_ENV_VARS}
 
 
 def check_scheduler(scheduler):
@@ -72,9 +75,7 @@ def local_cluster(n_workers):
     """A Dask LocalCluster of ``n_workers`` processes, one thread each, whose workers can import ``sportreg``."""
     distributed = _distributed()
     import dask
-    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
-               if k not in BLAS_THREAD_VARS}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):  # workers get this process's environment
         return distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                         dashboard_address=None, preload=[worker_preload()])
 
@@ -127,7 +128,7 @@ def frame_executor(n_workers, scheduler=None, initializer=None):
             yield pool
         return
     with dask_client(scheduler, n_workers) as client, client.get_executor(pure=False, retries=DASK_RETRIES) as ex:
-        here = blas_thread_env()
+        here = {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
         theirs = client.run(lambda: {k: os.environ.get(k) for k in BLAS_THREAD_VARS})
         if any(env != here for env in theirs.values()):
             log.warning("stage 3 on Dask (%s): its workers' BLAS thread settings (%s) differ from this process's "

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from .atomic_io import atomic_write_json, atomic_write_text
 from .errors import InputFileError, ParameterError
-from .executors import SCRIPTS_DIR, blas_thread_env, check_scheduler, job_executor
+from .executors import SCRIPTS_DIR, check_scheduler, client_env, job_executor
 
 log = logging.getLogger(__name__)
 
@@ -251,9 +251,9 @@ def headline(report):
 HEADLINE_KEYS = tuple(headline({}))
 
 
-def run_job_process(spec, blas_env=None):
+def run_job_process(spec, env_vars=None):
     """Run one job in its own process of the batch script (on this machine or a Dask worker) and return its
-    JobOutcome; ``blas_env``: BLAS thread settings for the process (``executors.blas_thread_env``)."""
+    JobOutcome; ``env_vars``: values (None: unset) for the process's environment (``executors.client_env``)."""
     out = Path(spec.output_dir)
     t0, start_ns = time.perf_counter(), time.time_ns()
     try:
@@ -262,7 +262,7 @@ def run_job_process(spec, blas_env=None):
         return JobOutcome(spec.name, "failed", f"{out}: the output folder cannot be created ({exc.strerror or exc}).",
                           str(out), wall_s=0.0)
     env = dict(os.environ)
-    for key, value in (blas_env or {}).items():
+    for key, value in (env_vars or {}).items():
         if value is None:
             env.pop(key, None)
         else:
@@ -353,10 +353,10 @@ def run_job_list(jobs, summary_dir, n_workers=2, scheduler=None, progress=None):
     tally = _Tally(len(jobs), n_workers, progress)
     tally.tell(f"jobs: {len(jobs)} from {meta['job_list']} on {where}")
     write_summary(summary_dir, list(outcomes.values()), meta, 0.0)
-    blas = blas_thread_env()
+    env_vars = client_env()  # a Dask worker's environment is not this one (core.executors)
     with job_executor(n_workers, scheduler) as pool:
         # Dask keys name the job (dashboard, logs) and are new each run (a key still known would not be rerun).
-        futures = {pool.submit(run_job_process, job, blas,
+        futures = {pool.submit(run_job_process, job, env_vars,
                                **({"key": f"sportreg-job-{job.name}-{uuid.uuid4().hex[:8]}"} if scheduler else {})):
                    job for job in jobs}
         tally.line()
