@@ -96,6 +96,7 @@ class JobOutcome:
     output_dir: str
     exit_code: int | None = None
     wall_s: float | None = None
+    cpu_s: float | None = None  # the job's process and its stage-3 workers, user + system
     failed_stage: str | None = None
     figures: dict = field(default_factory=dict)  # headline figures from report.json (``headline``)
 
@@ -272,7 +273,8 @@ def run_job_process(spec, env_vars=None):
         fh.write(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} on {socket.gethostname()}: "
                  f"{shlex.join([sys.executable, *cmd[4:]])}\n")
         fh.flush()
-        code = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=SCRIPTS_DIR.parent).returncode
+        code, cpu_s = _wait(subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                             cwd=SCRIPTS_DIR.parent))
     report = {}
     path = out / "report.json"
     if path.is_file() and path.stat().st_mtime_ns >= start_ns:  # this run's report, not one left by an earlier run
@@ -281,8 +283,18 @@ def run_job_process(spec, env_vars=None):
     message = report.get("message") or _last_error(out / JOB_LOG) or f"the batch ended with exit status {code}."
     if code < 0:
         message = f"the job's process was ended by signal {-code}; {message}"
-    return JobOutcome(spec.name, status, message, str(out), code, round(time.perf_counter() - t0, 2),
+    return JobOutcome(spec.name, status, message, str(out), code, round(time.perf_counter() - t0, 2), cpu_s,
                       report.get("failed_stage"), headline(report))
+
+
+def _wait(proc):
+    """(exit code, CPU seconds) of ``proc``: wait4 gives this child's own CPU time (RUSAGE_CHILDREN would add the
+    jobs other threads wait on); None where there is no wait4."""
+    if not hasattr(os, "wait4"):
+        return proc.wait(), None
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, round(usage.ru_utime + usage.ru_stime, 2)
 
 
 def _last_error(log_path):
@@ -389,7 +401,7 @@ def write_summary(summary_dir, outcomes, meta, wall_s):
     counts = {s: sum(o.status == s for o in outcomes) for s in ("ok", "failed", "interrupted", "pending")}
     atomic_write_json(Path(summary_dir) / SUMMARY_JSON, {**meta, "wall_s": round(wall_s, 2), "counts": counts,
                                                          "jobs": [o.row() for o in outcomes]})
-    columns = ["name", "status", "exit_code", "wall_s", "failed_stage", *HEADLINE_KEYS, "message", "output_dir"]
+    columns = ["name", "status", "exit_code", "wall_s", "cpu_s", "failed_stage", *HEADLINE_KEYS, "message", "output_dir"]
     buf = io.StringIO()
     writer = csv.DictWriter(buf, columns, lineterminator="\n")
     writer.writeheader()

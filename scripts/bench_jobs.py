@@ -6,7 +6,7 @@ across jobs) and a fresh output folder (no cache shared between the runs). Targe
 over 2) >= 1.7, ``dask_overhead_ratio`` (Dask over the process pool, 2 workers) <= 1.1, and after the kill every job
 ok with results equal to the clean run's (``killed_worker_results_equal``). The Dask walls are of the job list only;
 starting the LocalCluster is ``dask_cluster_start_s``. Wall times on a shared machine depend on its other work: the
-load average is reported beside them.
+load average and the CPU time of the jobs' processes (``runs``) are reported beside them.
 """
 
 import argparse
@@ -62,11 +62,16 @@ def result_differences(out_a, out_b):
     return diffs
 
 
-def _run(jobs_mod, list_path, root, n_workers, scheduler=None):
+def _run(jobs_mod, list_path, root, n_workers, scheduler=None, figures=None, label=None):
+    """(wall s, outcomes by name) of one run of the list; ``figures[label]`` gets its CPU time and load."""
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     outcomes = jobs_mod.run_job_list(jobs_mod.parse_job_list(list_path, root), root, n_workers, scheduler,
                                      lambda text: print(f"[bench_jobs] {text}", flush=True))
     wall = time.perf_counter() - t0
+    if figures is not None:
+        figures[label] = {"jobs_cpu_s": round(sum(o.cpu_s or 0.0 for o in outcomes), 1),
+                          "load_average_1min_before": round(load, 2), "wall_s": round(wall, 2)}
     return wall, {o.name: o for o in outcomes}
 
 
@@ -118,20 +123,21 @@ def main(argv=None):
         base.mkdir(parents=True, exist_ok=True)
         list_path = base / "bench_jobs.toml"
         list_path.write_text(job_list_text(variants))
-        wall_1, out_1 = _run(jobs, list_path, base / "pool1", 1)
-        wall_2, out_2 = _run(jobs, list_path, base / "pool2", 2)
+        runs = figures.setdefault("runs", {})
+        wall_1, out_1 = _run(jobs, list_path, base / "pool1", 1, None, runs, "pool1")
+        wall_2, out_2 = _run(jobs, list_path, base / "pool2", 2, None, runs, "pool2")
         t0 = time.perf_counter()
         with local_cluster(2) as cluster:
             figures["dask_cluster_start_s"] = round(time.perf_counter() - t0, 2)
-            wall_d, out_d = _run(jobs, list_path, base / "dask2", 2, cluster.scheduler_address)
+            wall_d, out_d = _run(jobs, list_path, base / "dask2", 2, cluster.scheduler_address, runs, "dask2")
         with local_cluster(2) as cluster:
             out_k, killed, pid = kill_a_worker_mid_run(
                 cluster, base / "killed", lambda: _run(jobs, list_path, base / "killed", 2, cluster.scheduler_address)[1])
-        runs = {"pool1": out_1, "pool2": out_2, "dask2": out_d, "killed": out_k or {}}
+        outs = {"pool1": out_1, "pool2": out_2, "dask2": out_d, "killed": out_k or {}}
         figures["all_ok"] = {k: len(v) == len(variants) and all(o.status == "ok" for o in v.values())
-                             for k, v in runs.items()}
+                             for k, v in outs.items()}
         same = {k: all(not result_differences(out_2[n].output_dir, o.output_dir) for n, o in v.items())
-                for k, v in runs.items() if k != "pool2" and figures["all_ok"][k]}
+                for k, v in outs.items() if k != "pool2" and figures["all_ok"][k]}
         figures.update(
             wall_1_worker_s=round(wall_1, 2), wall_2_workers_s=round(wall_2, 2), wall_dask_2_workers_s=round(wall_d, 2),
             speedup_2_workers=round(wall_1 / wall_2, 3), dask_overhead_ratio=round(wall_d / wall_2, 3),

@@ -154,9 +154,10 @@ def test_a_job_list_runs_every_job_and_a_bad_one_fails_alone(local_run):
         "message"] and bad["failed_stage"] == "import reference"
     ok = by_name["frames2"]
     assert ok["status"] == "ok" and ok["n_video_frames"] == 2 and ok["posture_vs_truth_deg"] < 15.0
+    assert 1.0 < ok["cpu_s"] < 4 * ok["wall_s"]  # the job's own process (bpy import alone takes ~0.5 s)
     assert by_name["stage2_k2"]["mean_posture_error_deg"] is None  # stopped after stage 2
     rows = (out / jobs.SUMMARY_CSV).read_text().splitlines()
-    assert rows[0].startswith("name,status,exit_code,wall_s,") and len(rows) == 4
+    assert rows[0].startswith("name,status,exit_code,wall_s,cpu_s,") and len(rows) == 4
     assert "stage 3: posture candidates 2/2" in (out / "frames2" / jobs.JOB_LOG).read_text()
     report = json.loads((out / "frames2" / "report.json").read_text())
     assert report["parameters"]["registration"]["n_workers"] == jobs.JOB_WORKERS
