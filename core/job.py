@@ -62,6 +62,7 @@ class RegistrationJob:
     min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
     plot_frames: int = 5  # video frames shown in registration_frames.png
     body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"
+    dask_scheduler: str | None = None  # stage-3 frames as Dask tasks: "local" or an address (core.executors)
 
     def __post_init__(self):
         if self.body_model not in BODY_KINDS:
