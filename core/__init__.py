@@ -4,5 +4,5 @@ One subpackage per stage of the paper (camera: 1, temporal: 2, postures: 3, refi
 share (body, imaging, segmentation, io, synthetic cases).
 """
 
-from . import (body, camera, errors, imaging, io, job, phases, postures, refinement, segmentation,  # noqa: F401
-               status, synthetic, temporal)
+from . import (body, camera, errors, executors, imaging, io, job, jobs, phases, postures, refinement,  # noqa: F401
+               segmentation, status, synthetic, temporal)
