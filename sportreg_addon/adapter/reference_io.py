@@ -28,6 +28,7 @@ class ReferenceMotion:
     postures: object  # core PostureSequence
     source_path: str
     scale_m_per_unit: float
+    imported: tuple = ()  # every object and collection the import added (the armature among them)
 
 
 def _new_objects(before):
@@ -96,7 +97,9 @@ def load_reference(path, bvh_scale_m_per_unit=None, armature_name=None, required
     ``required_joints``: joint names a body model needs; a skeleton lacking any of
     them is rejected with every missing name listed.
     """
+    before = set(bpy.data.objects) | set(bpy.data.collections)
     ob, scale = import_reference(path, bvh_scale_m_per_unit, armature_name)
+    imported = tuple(x for x in (*bpy.data.objects, *bpy.data.collections) if x not in before)
     skeleton = skeleton_from_armature(ob)
     if required_joints is not None:
         try:
@@ -104,7 +107,7 @@ def load_reference(path, bvh_scale_m_per_unit=None, armature_name=None, required
         except SkeletonMismatchError as exc:
             raise SkeletonMismatchError(f"{path}: {exc}") from None
     postures = postures_from_armature(ob, skeleton, source=str(path))
-    return ReferenceMotion(ob, skeleton, postures, str(path), scale)
+    return ReferenceMotion(ob, skeleton, postures, str(path), scale, imported)
 
 
 def export_reference(ob, path, frame_start, frame_end):
@@ -133,9 +136,25 @@ def export_armatures(obs, path, frame_start, frame_end):
                                  add_leaf_bones=False, bake_anim=True, bake_anim_simplify_factor=0.0,
                                  bake_anim_use_all_actions=False, bake_anim_use_nla_strips=False)
     elif suffix == ".glb":
-        bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLB", use_selection=True,
-                                  export_animations=True, export_animation_mode="ACTIVE_ACTIONS",
-                                  export_force_sampling=True)
+        # A skinned mesh parented to its armature becomes a child node, which the glTF validator warns about
+        # (NODE_SKINNED_MESH_NON_ROOT); unparented for the export, the exporter finds the armature through the
+        # Armature modifier and writes root skinned nodes. Blender's importer parents them again.
+        skinned = [ch for ob in obs for ch in ob.children
+                   if ch.type == "MESH" and any(m.type == "ARMATURE" and m.object == ob for m in ch.modifiers)]
+        kept = [(ch, ch.parent, ch.matrix_parent_inverse.copy(), ch.matrix_basis.copy()) for ch in skinned]
+        try:
+            for ch, *_ in kept:
+                world = ch.matrix_world.copy()
+                ch.parent = None
+                ch.matrix_world = world
+            bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLB", use_selection=True,
+                                      export_animations=True, export_animation_mode="ACTIVE_ACTIONS",
+                                      export_force_sampling=True)
+        finally:
+            for ch, parent, inverse, basis in kept:
+                ch.parent = parent
+                ch.matrix_parent_inverse = inverse
+                ch.matrix_basis = basis
     else:
         raise InputFileError(path, f"cannot export '{suffix}'; use .fbx or .glb.")
     return path
