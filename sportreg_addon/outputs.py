@@ -3,7 +3,10 @@
 Everything is keyed on the video's timeline (video frame t' at scene frame t' + 1), at the video's
 frame rate: the reference matched to each video frame (B_C(t') moved by T_t'), the performer's chosen
 candidate, the other candidates (hidden), the video behind the camera, the posture error as animated
-custom properties (Graph Editor) and bone colours by mean error.
+custom properties (Graph Editor) and bone colours by mean error. Each character is one armature
+(``reference_armature``, ``performer_armature``) and one skinned body mesh (``reference_body``,
+``performer_body``, ``core.body.skinned``); what the reference's import added goes into the excluded collection
+``sportreg_import``.
 """
 
 import logging
@@ -16,8 +19,8 @@ from bpy_extras import anim_utils
 
 from ..core.io.atomic import atomic_output, commit_output
 from ..core.imaging.plots import error_bgr
-from .adapter import (FIRST_FRAME, armature_from_skeleton, body_objects, camera_to_blender, export_armatures,
-                      set_scene_fps, set_video_background, write_postures)
+from .adapter import (FIRST_FRAME, armature_from_skeleton, camera_to_blender, export_armatures, set_scene_fps,
+                      set_video_background, skinned_body_object, write_postures)
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +30,7 @@ class ResultScene:
     """Inputs of the result scene; postures on video frames unless said otherwise."""
 
     skeleton: object
-    body: object  # body model for the reference and performer meshes (or None)
+    body: object  # core.body.skinned.SkinnedBody for the reference and performer meshes (or None)
     reference_motion: object  # the reference as imported (its own frames and fps)
     matched_reference: object  # T_t'(B_C(t')) per video frame
     performer: object = None  # chosen candidate per video frame
@@ -37,6 +40,7 @@ class ResultScene:
     camera: object = None
     video_path: str | None = None
     video_fps: float | None = None
+    imported: tuple = ()  # objects and collections the reference's import added (ReferenceMotion.imported)
 
 
 def _collection(name, parent):
@@ -45,23 +49,49 @@ def _collection(name, parent):
     return coll
 
 
-BODY_RGBA = {"sportreg_reference": (0.55, 0.65, 0.8, 1.0), "sportreg_performer": (0.9, 0.5, 0.15, 1.0)}
+BODY_RGBA = {"reference": (0.55, 0.65, 0.8, 1.0), "performer": (0.9, 0.5, 0.15, 1.0)}
+IMPORT_COLLECTION = "sportreg_import"
 
 
 def _material(name, rgba):
     mat = bpy.data.materials.new(name)
     mat.diffuse_color = rgba  # the viewport's Solid shading shows this colour
+    bsdf = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree is not None else None
+    if bsdf is not None:
+        bsdf.inputs["Base Color"].default_value = rgba  # what the FBX and glTF exporters read
     return mat
 
 
-def _armature(rs, name, postures, collection, with_body):
-    ob = armature_from_skeleton(rs.skeleton, name=name, collection=collection)
+def _armature(rs, role, postures, collection, with_body):
+    """``{role}_armature`` animated with ``postures``, with the skinned ``{role}_body`` when ``with_body``."""
+    ob = armature_from_skeleton(rs.skeleton, name=f"{role}_armature", collection=collection)
     if with_body and rs.body is not None:
-        mat = _material(f"{name}_body", BODY_RGBA.get(name, (0.7, 0.7, 0.7, 1.0)))
-        for part in body_objects(rs.body, rs.skeleton, ob, collection=collection, name_prefix=f"{name}_body"):
-            part.data.materials.append(mat)
-    write_postures(ob, rs.skeleton, postures, action_name=f"{name}_action", frame_start=FIRST_FRAME)
+        body = skinned_body_object(rs.body, ob, f"{role}_body", collection=collection)
+        body.data.materials.append(_material(f"{role}_body", BODY_RGBA.get(role, (0.7, 0.7, 0.7, 1.0))))
+    write_postures(ob, rs.skeleton, postures, action_name=f"{role}_action", frame_start=FIRST_FRAME)
     return ob
+
+
+def _tidy_import(imported, scene):
+    """The reference's import leftovers (its armature, an importer's extra objects) out of sight, kept for reference:
+    moved from wherever the importer put them into ``sportreg_import``, excluded from the view layer."""
+    coll = bpy.data.collections.new(IMPORT_COLLECTION)
+    scene.collection.children.link(coll)
+    new_collections = {c for c in imported if isinstance(c, bpy.types.Collection)}
+    for item in imported:
+        if item in new_collections:
+            parents = [c for c in (scene.collection, *bpy.data.collections) if item.name in c.children]
+            if not any(p in new_collections for p in parents):  # nested ones come along with their parent
+                for parent in parents:
+                    parent.children.unlink(item)
+                coll.children.link(item)
+        elif not any(c in new_collections for c in item.users_collection):
+            for owner in list(item.users_collection):
+                owner.objects.unlink(item)
+            coll.objects.link(item)
+    for layer in scene.view_layers:
+        layer.layer_collection.children[coll.name].exclude = True
+    return coll
 
 
 def _key_custom(ob, data_path, values):
@@ -109,20 +139,20 @@ def build_result_scene(rs, scene=None):
     n_video = rs.matched_reference.n_frames
     root = _collection("sportreg", scene.collection)
     objects = {}
-    objects["reference"] = _armature(rs, "sportreg_reference", rs.matched_reference, root, True)
+    objects["reference"] = _armature(rs, "reference", rs.matched_reference, root, True)
     # The reference as recorded (its own frames), kept as an action to switch to in the Action editor.
     source = write_postures(objects["reference"], rs.skeleton, rs.reference_motion,
-                            action_name="sportreg_reference_motion")
+                            action_name="reference_recorded_motion")
     source.use_fake_user = True
     ad = objects["reference"].animation_data
-    ad.action = bpy.data.actions["sportreg_reference_action"]
+    ad.action = bpy.data.actions["reference_action"]
     ad.action_slot = ad.action.slots[0]
     if rs.performer is not None:
-        objects["performer"] = _armature(rs, "sportreg_performer", rs.performer, root, True)
+        objects["performer"] = _armature(rs, "performer", rs.performer, root, True)
         _error_properties(objects["performer"], rs)
         alt = _collection("sportreg_candidates", root)
         for k, postures in enumerate(rs.alternatives or []):
-            objects[f"candidate_{k + 2}"] = _armature(rs, f"sportreg_candidate_{k + 2}", postures, alt, False)
+            objects[f"candidate_{k + 2}"] = _armature(rs, f"candidate_{k + 2}", postures, alt, False)
         alt.hide_viewport = True
         alt.hide_render = True
     if rs.camera is not None:
@@ -133,6 +163,8 @@ def build_result_scene(rs, scene=None):
         objects["camera"] = cam_ob
         if rs.video_path:
             set_video_background(cam_ob, bpy.data.movieclips.load(str(Path(rs.video_path).resolve())))
+    if rs.imported:
+        _tidy_import(rs.imported, scene)
     set_scene_fps(scene, rs.video_fps or rs.reference_motion.fps)
     scene.frame_start = FIRST_FRAME
     scene.frame_end = FIRST_FRAME + n_video - 1

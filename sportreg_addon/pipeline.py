@@ -26,7 +26,8 @@ DP (``core.refinement.registration``). Then what the user gets back: ``report.js
 * Body model H of stages 2-4: ``job.body_model`` (``core.body.asset.make_body``), by default the MPFB2 solver
   body (3,500 triangles) fitted to the reference skeleton from the asset shipped in ``core/assets``; built once
   per run, listed under "body_model" in the report. A skeleton the MPFB2 body cannot be bound to (CMU joints
-  missing) falls back to the mannequin with a warning. ``result.blend`` shows the mannequin.
+  missing) falls back to the mannequin with a warning. ``result.blend`` and the comparison exports show one
+  skinned mesh per character, the full MPFB2 body where it binds (``core.body.skinned.skinned_body``).
 """
 
 import hashlib
@@ -39,13 +40,13 @@ import numpy as np
 
 from ..core.temporal.alignment import AlignmentResult, align_time
 from ..core.body.asset import default_body_asset_path, make_body
-from ..core.body.model import mannequin
 from ..core.camera.sources import undistort_frames
 from ..core.postures.candidates import CandidateSet
 from ..core.errors import InputFileError, ParameterError, SkeletonMismatchError, SportregError
 from ..core.body.joint_limits import cmu_default_limits
 from ..core.synthetic.performer_case import load_truth
 from ..core.body.posture_error import posture_error_deg
+from ..core.body.skinned import skinned_body
 from ..core.refinement.registration import register
 from ..core.io.report import per_bone_summary
 from ..core.body.skeleton import PostureSequence, forward_kinematics
@@ -370,10 +371,10 @@ def _outputs(run, ref, camera, video, staged):
     if not job.save_blend and not (job.export_comparison and reg is not None):
         return
     run.begin("result.blend")
-    rs = ResultScene(ref.skeleton, mannequin(ref.skeleton) if "LeftUpLeg" in ref.skeleton.joint_names else None,
+    rs = ResultScene(ref.skeleton, skinned_body(ref.skeleton) if "LeftUpLeg" in ref.skeleton.joint_names else None,
                      ref.postures, matched if matched is not None else ref.postures, camera=camera,
                      video_path=job.video_path if job.video_path and Path(job.video_path).is_file() else None,
-                     video_fps=run.report["video"].get("fps"))
+                     video_fps=run.report["video"].get("fps"), imported=ref.imported)
     if reg is not None:
         rs.performer = reg["performer"]
         rs.alternatives = _alternatives(reg["result"], valid)

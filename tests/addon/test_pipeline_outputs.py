@@ -29,16 +29,19 @@ def finished(tmp_path_factory):
     calls = []
     result = run_job(small_job(out), lambda stage, i, n, eta_s=None: calls.append((stage, i, n, eta_s)))
     heads = {}
-    for name in ("sportreg_reference", "sportreg_performer"):
+    for name in ("reference_armature", "performer_armature"):
         ob = bpy.data.objects[name]
         bones = [b.name for b in ob.data.bones]
         heads[name] = (bones, joint_heads_world(ob, range(1, N_FRAMES + 1), bones))
-    yield out, result, calls, heads
+    # The bodies as the exports left them in the scene (the GLB export unparents them for a while).
+    bodies = {name: (bpy.data.objects[name].parent.name, np.array(bpy.data.objects[name].matrix_world))
+              for name in ("reference_body", "performer_body")}
+    yield out, result, calls, heads, bodies
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
 def test_report_tables_and_progress(finished):
-    out, result, calls, _ = finished
+    out, result, calls, *_ = finished
     assert result.status == "ok", result.message
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "ok" and report["failed_stage"] is None
@@ -101,14 +104,16 @@ def test_result_blend_holds_the_registration(finished):
         assert scene.camera == cam and cam.data.background_images[0].source == "MOVIE_CLIP"
         clip = cam.data.background_images[0].clip
         assert clip.frame_duration == 40 and clip.frame_start == 1
-        perf = bpy.data.objects["sportreg_performer"]
-        bodies = [ch for ch in bpy.data.objects if ch.type == "MESH" and ch.parent == perf]
-        assert bodies and bodies[0].data.materials[0].name == "sportreg_performer_body"
-        ref = bpy.data.objects["sportreg_reference"]
-        assert ref.animation_data.action.name == "sportreg_reference_action"
-        assert "sportreg_reference_motion" in bpy.data.actions
-        alts = [ob for ob in bpy.data.objects if ob.name.startswith("sportreg_candidate_")]
+        perf = bpy.data.objects["performer_armature"]
+        assert bpy.data.objects["performer_body"].data.materials[0].name == "performer_body"
+        ref = bpy.data.objects["reference_armature"]
+        assert ref.animation_data.action.name == "reference_action"
+        assert "reference_recorded_motion" in bpy.data.actions
+        alts = [ob for ob in bpy.data.objects if ob.name.startswith("candidate_")]
         assert len(alts) == 2 and all(ob.animation_data.action for ob in alts)
+        assert all(ob.type == "ARMATURE" and not ob.children for ob in alts)
+        assert {ob.users_collection[0].name for ob in alts} == {"sportreg_candidates"}
+        assert bpy.data.collections["sportreg_candidates"].hide_viewport
         # Errors as animated custom properties: the curve gives back report.json's values on each frame.
         for f in range(N_FRAMES):
             scene.frame_set(f + 1)
@@ -125,11 +130,79 @@ def test_result_blend_holds_the_registration(finished):
         bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
+def _evaluated_world(ob):
+    import bpy
+    ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    co = np.empty(len(ev.data.vertices) * 3)
+    ev.data.vertices.foreach_get("co", co)
+    mw = np.array(ev.matrix_world)
+    return co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]
+
+
+def _vertex_weights(body):
+    """(V, groups) weights read back vertex by vertex from the mesh."""
+    w = np.zeros((len(body.data.vertices), len(body.vertex_groups)))
+    for v in body.data.vertices:
+        for g in v.groups:
+            w[v.index, g.group] = g.weight
+    return w
+
+
+def test_result_blend_one_skinned_body_per_character(finished):
+    import bpy
+    from sportreg.core.body.skeleton import forward_kinematics
+    from sportreg.core.body.skinned import skinned_body
+    from sportreg.sportreg_addon.adapter import postures_from_armature, skeleton_from_armature
+    bpy.ops.wm.open_mainfile(filepath=str(finished[0] / "result.blend"))
+    try:
+        scene = bpy.context.scene
+        # The root holds the characters' collection (camera included) and the excluded import leftovers only.
+        assert not scene.collection.objects
+        assert {c.name for c in scene.collection.children} == {"sportreg", "sportreg_import"}
+        assert {ob.name for ob in bpy.data.collections["sportreg"].objects} == {
+            "reference_armature", "reference_body", "performer_armature", "performer_body", "sportreg_camera"}
+        imported = bpy.data.collections["sportreg_import"]
+        assert [(ob.name, ob.type) for ob in imported.objects] == [("sample_swing", "ARMATURE")]
+        assert scene.view_layers[0].layer_collection.children["sportreg_import"].exclude
+        assert sorted(ob.name for ob in bpy.data.objects if ob.type == "MESH") == ["performer_body", "reference_body"]
+        for role in ("reference", "performer"):
+            arm, body = bpy.data.objects[f"{role}_armature"], bpy.data.objects[f"{role}_body"]
+            assert body.parent == arm and body.parent_type == "OBJECT" and len(body.data.vertices) == 13380
+            assert [(m.type, m.object) for m in body.modifiers] == [("ARMATURE", arm)]
+            deforming = {b.name for b in arm.data.bones if b.use_deform}
+            assert deforming == set(arm.data.bones.keys())  # the MPFB2 body binds every CMU joint
+            groups = [g.name for g in body.vertex_groups]
+            assert set(groups) == deforming
+            w = _vertex_weights(body)
+            np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-6)
+            # Blender deforms the mesh as core's linear blend skinning of the same body and pose does.
+            skeleton = skeleton_from_armature(arm)
+            fk = forward_kinematics(skeleton, postures_from_armature(arm, skeleton, 1, N_FRAMES))
+            core_body = skinned_body(skeleton)
+            hand = groups.index("LeftHand")
+            near = int(np.argmax(w[:, hand]))  # a vertex of the left hand
+            at, in_hand = [], []
+            for f in (1, N_FRAMES):
+                scene.frame_set(f)
+                world = _evaluated_world(body)
+                np.testing.assert_allclose(world, core_body.posed_vertices(skeleton, fk, f - 1), atol=1e-4)
+                m = np.array(arm.matrix_world) @ np.array(arm.pose.bones["LeftHand"].matrix)
+                at.append(world[near])
+                in_hand.append(np.linalg.inv(m) @ np.append(world[near], 1.0))
+            assert np.linalg.norm(at[1] - at[0]) > 0.01, role  # the hand moves between the frames ...
+            assert np.linalg.norm(in_hand[1] - in_hand[0]) < 0.003, role  # ... and the vertex goes with it
+    finally:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
 @pytest.mark.parametrize("suffix", ["fbx", "glb"])
 def test_comparison_exports_reimport_within_a_millimetre(finished, suffix):
     import bpy
+    from bpy_extras import anim_utils
     from sportreg.sportreg_addon.adapter import joint_heads_world
-    out, _, _, heads = finished
+    out, _, _, heads, bodies = finished
+    for name, (parent, world) in bodies.items():
+        assert parent == name.replace("_body", "_armature") and np.allclose(world, np.eye(4)), name
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     # glTF stores seconds: import at the video's rate, as the file was written.
@@ -145,12 +218,26 @@ def test_comparison_exports_reimport_within_a_millimetre(finished, suffix):
         frames = frames * scene.render.fps_base
     try:
         arms = {ob.name: ob for ob in bpy.data.objects if ob.type == "ARMATURE"}
-        assert set(heads) <= set(arms), sorted(arms)
+        assert set(heads) == set(arms), sorted(arms)
         for name, (bones, want) in heads.items():
             got = joint_heads_world(arms[name], frames, bones)
             assert np.abs(got - want).max() < 1e-3, name
-        meshes = [ob for ob in bpy.data.objects if ob.type == "MESH" and ob.name != "Icosphere"]
-        assert len(meshes) > 20  # both bodies came along
+            ad = arms[name].animation_data
+            channelbag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+            # A key per video frame (the glTF importer keeps only the ends of a constant channel).
+            assert max(len(fc.keyframe_points) for fc in channelbag.fcurves) == N_FRAMES, name
+        # One skinned body per armature (the glTF importer adds "Icosphere" meshes as bone shapes).
+        meshes = {ob.name: ob for ob in bpy.data.objects if ob.type == "MESH" and not ob.name.startswith("Icosphere")}
+        assert set(meshes) == {"reference_body", "performer_body"}
+        for name, body in meshes.items():
+            arm = arms[name.replace("_body", "_armature")]
+            assert body.parent == arm and [(m.type, m.object) for m in body.modifiers] == [("ARMATURE", arm)]
+            assert len(body.data.vertices) == 13380 and {g.name for g in body.vertex_groups} == set(heads[arm.name][0])
+            posed = []
+            for f in (frames[0], frames[-1]):
+                scene.frame_set(int(round(f)))
+                posed.append(_evaluated_world(body))
+            assert np.linalg.norm(posed[1] - posed[0], axis=1).max() > 0.01, name  # the skin follows the motion
     finally:
         bpy.ops.wm.read_factory_settings(use_empty=True)
 
