@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from .body.asset import BODY_KINDS
 from .camera.sources import CameraEstimateParams
 from .errors import ParameterError
+from .executors import check_scheduler
 from .refinement.registration import RegistrationParams
 from .segmentation.params import SegmentationParams
 from .status import JobStatus
@@ -75,6 +76,7 @@ class RegistrationJob:
             raise ParameterError(f"`min_mask_area_px` must be >= 0, got {self.min_mask_area_px}.")
         if self.camera_crop_tolerance_px < 0:
             raise ParameterError(f"`camera_crop_tolerance_px` must be >= 0, got {self.camera_crop_tolerance_px}.")
+        object.__setattr__(self, "dask_scheduler", check_scheduler(self.dask_scheduler))
 
 
 @dataclass(kw_only=True)

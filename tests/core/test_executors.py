@@ -19,6 +19,13 @@ def test_a_bad_scheduler_address_is_refused_naming_the_setting(bad):
         executors.check_scheduler(bad)
 
 
+def test_a_job_with_a_bad_scheduler_is_refused_when_built():
+    from sportreg.core.job import RegistrationJob
+    with pytest.raises(ParameterError, match="`dask_scheduler`"):
+        RegistrationJob("ref.bvh", "out", dask_scheduler="tcp://host:8786 extra")
+    assert RegistrationJob("ref.bvh", "out", dask_scheduler=" local").dask_scheduler == "local"
+
+
 def test_without_dask_the_process_pool_serves_and_asking_for_dask_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # `import distributed` now fails, as when not installed
     with executors.frame_executor(1) as pool:
