@@ -24,6 +24,7 @@ Figures (``overall`` holds the medians and shares over the visible pairs):
 """
 
 import argparse
+import hashlib
 import json
 import sys
 import tempfile
@@ -61,16 +62,27 @@ def shown_share(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, w
     return float(np.mean(num[ok] / den[ok])) if ok.any() else float("nan")
 
 
-def run_product(expert_path, work, camera, masks, fps, workers):
-    """The batch's job on one clip; (report, registration arrays, seconds)."""
+def registration_overrides(pairs):
+    """``--set name=value`` pairs as RegistrationParams fields (numbers parsed as such)."""
+    out = {}
+    for pair in pairs or ():
+        name, _, value = pair.partition("=")
+        out[name] = json.loads(value)
+    return out
+
+
+def run_product(expert_path, work, camera, masks, fps, workers, overrides=None):
+    """The batch's job on one clip (RegistrationParams ``overrides`` on the defaults); (report, registration
+    arrays, seconds)."""
     from sportreg.core.job import RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.sportreg_addon.pipeline import run_job
     work.mkdir(parents=True, exist_ok=True)
     (work / "camera.json").write_text(json.dumps(camera.to_dict()))
     np.savez_compressed(work / "masks.npz", silhouettes=masks)
+    params = RegistrationParams(n_workers=workers, **(overrides or {}))
     job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
-                          masks_path=str(work / "masks.npz"), registration=RegistrationParams(n_workers=workers),
+                          masks_path=str(work / "masks.npz"), registration=params,
                           save_blend=False, export_comparison=False)
     t0 = time.perf_counter()
     res = run_job(job)
@@ -81,9 +93,18 @@ def run_product(expert_path, work, camera, masks, fps, workers):
 
 
 def filmed(sk, body, motion, camera, work, fps):
+    """The clip's exact masks, rendered once per motion and camera (kept in ``work`` under their digest)."""
     from sportreg.sportreg_addon.video import VideoParams, render_performer_video
-    return render_performer_video(sk, body, motion, camera, work / "video.mp4", VideoParams(fps=fps),
-                                  rng=0).silhouettes
+    digest = hashlib.sha256(json.dumps(camera.to_dict(), sort_keys=True).encode() + motion.root_translation_m.tobytes()
+                            + motion.local_rotations_wxyz.tobytes()).hexdigest()[:16]
+    kept = work / f"filmed-{digest}.npz"
+    if kept.is_file():
+        return np.load(kept)["silhouettes"]
+    masks = render_performer_video(sk, body, motion, camera, work / "video.mp4", VideoParams(fps=fps),
+                                   rng=0).silhouettes
+    work.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(kept, silhouettes=masks)
+    return masks
 
 
 def main(argv=None):
@@ -95,8 +116,11 @@ def main(argv=None):
     p.add_argument("--views", default="face_on,down_the_line,oblique")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--work", default=None, help="folder for the clips (default: a temporary one)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a RegistrationParams field for the product (e.g. n_passes=2); repeatable")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    overrides = registration_overrides(args.set)
     load_sportreg()
     import bpy
     from sportreg.core.body.posture_error import posture_error_deg
@@ -122,7 +146,7 @@ def main(argv=None):
     fps = expert.postures.fps
     oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
     true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
-    figures, rows = {"phases": phases.frames()}, []
+    figures, rows = {"phases": phases.frames(), "registration_overrides": overrides}, []
 
     def product_postures(reg):
         return PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], fps)
@@ -130,7 +154,7 @@ def main(argv=None):
     for view, camera in views.items():
         clean_dir = work / view / "clean"
         report, reg, seconds = run_product(EXPERT, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
-                                           fps, args.workers)
+                                           fps, args.workers, overrides)
         prod_clean = product_postures(reg)
         reported = reg["per_bone_error_deg"]
         low = true_dev < DEVIATING_DEG
@@ -153,16 +177,24 @@ def main(argv=None):
             if row["visible"]:
                 fdir = work / view / fault.name
                 _, freg, fsec = run_product(EXPERT, fdir, camera, filmed(sk, body, faulty, camera, fdir, fps), fps,
-                                            args.workers)
+                                            args.workers, overrides)
                 row["shown_share"] = shown_share(sk, truth, faulty, prod_clean, product_postures(freg),
                                                  info.segments, info.window)
                 mean_err = np.nanmean(freg["per_bone_error_deg"][window], axis=0)
                 order = [sk.joint_names[j] for j in np.argsort(-np.nan_to_num(mean_err, nan=-1.0))]
                 row["faulty_bone_rank"] = min(order.index(b) + 1 for b in info.segments)
+                # The same rank in the truth (the faulty motion against the expert at C_oracle): the best a
+                # product can do where the performer's other bones differ from the expert by more.
+                true_faulty = np.mean(posture_error_deg(sk, expert.postures.select(oracle), faulty).per_bone_deg[window],
+                                      axis=0)
+                true_faulty[~np.isfinite(mean_err)] = np.nan  # the bones the product scores
+                true_order = [sk.joint_names[j] for j in np.argsort(-np.nan_to_num(true_faulty, nan=-1.0))]
+                row["true_faulty_bone_rank"] = min(true_order.index(b) + 1 for b in info.segments)
                 row["case_seconds"] = fsec
             rows.append(row)
             print(f"  {fault.name:20s} {view:14s} {px:5.1f} px" + (
-                f"  shown {row['shown_share']:.2f}, rank {row['faulty_bone_rank']}" if row["visible"] else
+                f"  shown {row['shown_share']:.2f}, rank {row['faulty_bone_rank']} (truth "
+                f"{row['true_faulty_bone_rank']})" if row["visible"] else
                 "  (not visible)"), flush=True)
     visible = [r for r in rows if r["visible"]]
     shares = [r["shown_share"] for r in visible if np.isfinite(r["shown_share"])]
@@ -173,6 +205,8 @@ def main(argv=None):
         "shown_share_median": float(np.median(shares)) if shares else float("nan"),
         "shown_share_min": float(np.min(shares)) if shares else float("nan"),
         "top3_fraction": float(np.mean([r["faulty_bone_rank"] <= 3 for r in visible])) if visible else float("nan"),
+        "true_top3_fraction": float(np.mean([r["true_faulty_bone_rank"] <= 3 for r in visible])) if visible
+        else float("nan"),
         "false_alarm_deg": float(np.mean([c["false_alarm_deg"] for c in clean])),
         "posture_error_deg": float(np.mean([c["posture_error_deg"] for c in clean])),
         "oracle_replay_deg": float(np.mean([c["oracle_replay_deg"] for c in clean])),

@@ -307,17 +307,20 @@ def _stages34(run, ref, camera, masks, valid, stage2):
     body = run.body
     reg_params = job.registration
     key3 = stage_key("stage3", run.stage2_key, reg_params.bp, reg_params.n_candidates)
-    store = run.cache.frames("stage3", key3, [CandidateSet, PostureSequence])
+    # A later pass starts from the last one's stage-4 result: its key takes every parameter but the workers.
+    later = replace(reg_params, n_workers=1, n_passes=1)
+    stores = [run.cache.frames("stage3", key3 if p == 0 else stage_key("stage3 pass", key3, later, p),
+                               [CandidateSet, PostureSequence]) for p in range(reg_params.n_passes)]
     n = int(valid.sum())
-    reused = sum(store.has(i) for i in range(n)) if job.use_cache else 0
-    run.report["cache"]["stage3"] = f"{reused} of {n} frames reused"
-    run.begin("stage 3: posture candidates", reused, n)
+    reused = sum(store.has(i) for store in stores for i in range(n)) if job.use_cache else 0
+    run.report["cache"]["stage3"] = f"{reused} of {n * len(stores)} frames reused"
+    run.begin("stage 3: posture candidates", reused, n * len(stores))
 
     def forward(stage, i, n_):
         if stage == "stage 3":
             run.progress("stage 3: posture candidates", i, n_)
     res = run.timed("stages 3-4", register, ref.skeleton, body, ref.postures, masks[valid], camera, stage2,
-                    reg_params, forward, frame_store=store, scheduler=job.dask_scheduler)
+                    reg_params, forward, frame_store=stores.__getitem__, scheduler=job.dask_scheduler)
     run.begin("stage 4 outputs")
     full_c = _interp_frames(res.correspondence, valid)
     eps = _nan_frames(res.frame_error_deg, valid)

@@ -52,12 +52,19 @@ class RegistrationParams:
     # Gaussian std in video frames; 0 keeps each frame's candidate as is (docs/experiments.md)
     deviation_smoothing_frames: float = 1.5
     band_half_width: int | None = None  # reference frames; None: refinement.default_band_half_width
+    # Stage 3 again from the last pass's performer (its deviation smoothed over ``pass_smoothing_frames``), the
+    # prior centred there: a deviation the video shows over many frames is followed further each pass
+    n_passes: int = 1
+    pass_smoothing_frames: float = 3.0
     n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)
 
     def __post_init__(self):
+        if self.n_passes < 1:
+            raise ParameterError(f"`n_passes` must be >= 1, got {self.n_passes}.")
         if self.n_workers < 1:
             raise ParameterError(f"`n_workers` must be >= 1, got {self.n_workers}.")
-        for name in ("smoothness_per_deg", "stage2_pull_deg_per_frame", "deviation_smoothing_frames"):
+        for name in ("smoothness_per_deg", "stage2_pull_deg_per_frame", "deviation_smoothing_frames",
+                     "pass_smoothing_frames"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ParameterError(f"`{name}` must be finite and >= 0, got {value}.")
@@ -85,17 +92,40 @@ class RegistrationResult:
 
 def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
              frame_store=None, scheduler=None):
-    """Stages 3 and 4. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``): ``load(i)`` gives frame i's
-    candidates when already computed (else None) and ``save(i, candidates)`` keeps them as they come, so an
-    interrupted run resumes at the next frame. ``scheduler``: None (stage 3 in ``params.n_workers`` local
-    processes), "local" or a Dask scheduler address (frames as Dask tasks; ``core.executors``)."""
+    """Stages 3 and 4, ``params.n_passes`` times. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``, or a
+    callable giving pass p's store): ``load(i)`` gives frame i's candidates when already computed (else None) and
+    ``save(i, candidates)`` keeps them as they come, so an interrupted run resumes at the next frame.
+    ``scheduler``: None (stage 3 in ``params.n_workers`` local processes), "local" or a Dask scheduler address
+    (frames as Dask tasks; ``core.executors``)."""
     t0 = time.perf_counter()
     limits = cmu_default_limits(skeleton)
     starts = alignment.transformed_postures(skeleton, reference)
-    cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits, progress, frame_store,
-                               scheduler)
-    t3 = time.perf_counter()
-    n_video, n_ref = len(masks), reference.n_frames
+    timings = {"stage3": 0.0, "stage4": 0.0}
+    for p in range(params.n_passes):
+        store = frame_store(p) if callable(frame_store) else (frame_store if p == 0 else None)
+        cand_sets = _stage3_frames(skeleton, body, starts, masks, camera, params, limits,
+                                   _pass_progress(progress, p, params.n_passes), store, scheduler)
+        t3 = time.perf_counter()
+        res, chosen_raw = _stage4(skeleton, reference, alignment, cand_sets, params)
+        t4 = time.perf_counter()
+        timings["stage3"] += t3 - t0
+        timings["stage4"] += t4 - t3
+        t0 = t4
+        starts = smooth_deviation(reference.select(res.correspondence), chosen_raw, params.pass_smoothing_frames)
+    res.timings_s = timings
+    return res
+
+
+def _pass_progress(progress, p, n_passes):
+    """Stage 3's progress over all passes: pass p's frame i of n is step p n + i of n_passes n."""
+    if progress is None:
+        return None
+    return lambda stage, i, n: progress(stage, p * n + i, n_passes * n)
+
+
+def _stage4(skeleton, reference, alignment, cand_sets, params):
+    """The refinement DP over ``cand_sets``; (RegistrationResult, the chosen candidates before the smoothing)."""
+    n_video, n_ref = len(cand_sets), reference.n_frames
     # Stage 4's paths obey stage 2's rules (k, holds, open ends): they are in ``alignment``.
     w = window_size(n_ref, n_video, alignment.k)
     half = default_band_half_width(w) if params.band_half_width is None else params.band_half_width
@@ -111,18 +141,17 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
     dp = refinement_dp(eps, params.smoothness_per_deg, alignment.k, alignment.open_begin, alignment.open_end,
                        alignment.allow_repeats, stage2_correspondence=c2, band_half_width=half,
                        stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
-    t4 = time.perf_counter()
     chosen = dp.candidate
-    performer = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m
-                                                for i, l in enumerate(chosen)]),
-                                np.concatenate([cand_sets[i].postures[max(l, 0)].local_rotations_wxyz
-                                                for i, l in enumerate(chosen)]), reference.fps)
+    raw = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m
+                                          for i, l in enumerate(chosen)]),
+                          np.concatenate([cand_sets[i].postures[max(l, 0)].local_rotations_wxyz
+                                          for i, l in enumerate(chosen)]), reference.fps)
     corr = np.where(dp.correspondence >= 0, dp.correspondence, c2)
-    performer = smooth_deviation(reference.select(corr), performer, params.deviation_smoothing_frames)
+    performer = smooth_deviation(reference.select(corr), raw, params.deviation_smoothing_frames)
     err = posture_error_deg(skeleton, reference.select(corr), performer)
     return RegistrationResult(status=dp.status, message=dp.message, candidates=cand_sets, chosen=chosen,
                               correspondence=corr, performer=performer, frame_error_deg=err.mean_deg,
-                              per_bone_error_deg=err.per_bone_deg, timings_s={"stage3": t3 - t0, "stage4": t4 - t3})
+                              per_bone_error_deg=err.per_bone_deg), raw
 
 
 def smooth_deviation(reference, performer, sigma_frames):

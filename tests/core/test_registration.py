@@ -75,3 +75,48 @@ def test_deviation_smoothing_equals_the_truncated_renormalised_gaussian():
         got = smooth_deviation(ref, perf, sigma)
         np.testing.assert_allclose(got.local_rotations_wxyz, want_q, rtol=0, atol=1e-12)
         np.testing.assert_allclose(got.root_translation_m, weights @ perf.root_translation_m, rtol=0, atol=1e-12)
+
+
+def test_a_second_pass_starts_from_the_first_passes_performer():
+    """n_passes = 2: pass 2's BP starts (and its prior is centred) on pass 1's smoothed performer, each pass has
+    its own frame store, and the progress covers both passes."""
+    from sportreg.core.refinement import registration as reg
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    ref = procedural_swing(sk, 30)
+    case = make_performer_case(sk, ref, PerformerCaseParams(n_video_frames=4, width_px=160, height_px=120,
+                                                            max_deviation_deg=10.0, seed=3), body=body)
+    stage2 = align_time(sk, body, ref, case.silhouettes, case.camera, AlignmentParams(yaw_offsets_deg=(0.0,)))
+    one = RegistrationParams(bp=BPParams(n_particles=6, n_iterations=2), n_candidates=3)
+    first = register(sk, body, ref, case.silhouettes, case.camera, stage2, one)
+    seen, steps = [], []
+    real = reg._stage3_frame
+
+    def spy(skeleton, body_, start, *args):
+        seen.append(start)
+        return real(skeleton, body_, start, *args)
+
+    class Store:
+        def __init__(self):
+            self.saved = {}
+
+        def load(self, i):
+            return None
+
+        def save(self, i, cs):
+            self.saved[i] = cs
+    stores = [Store(), Store()]
+    reg._stage3_frame = spy
+    try:
+        two = register(sk, body, ref, case.silhouettes, case.camera, stage2,
+                       RegistrationParams(bp=one.bp, n_candidates=3, n_passes=2),
+                       progress=lambda stage, i, n: steps.append((i, n)), frame_store=stores.__getitem__)
+    finally:
+        reg._stage3_frame = real
+    assert two.status == "ok" and len(seen) == 8 and all(len(s.saved) == 4 for s in stores)
+    assert steps[-1] == (8, 8)
+    expected = reg.smooth_deviation(ref.select(first.correspondence), reg._stage4(
+        sk, ref, stage2, first.candidates, one)[1], one.pass_smoothing_frames)
+    for i in range(4):
+        np.testing.assert_allclose(seen[4 + i].local_rotations_wxyz[0], expected.local_rotations_wxyz[i], atol=1e-12)
+    assert any(not np.allclose(seen[i].local_rotations_wxyz, seen[4 + i].local_rotations_wxyz) for i in range(4))
