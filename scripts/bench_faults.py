@@ -63,11 +63,18 @@ def shown_share(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, w
 
 
 def registration_overrides(pairs):
-    """``--set name=value`` pairs as RegistrationParams fields (numbers parsed as such)."""
-    out = {}
+    """``--set name=value`` pairs as RegistrationParams fields (values parsed as JSON; ``bp.name`` a BPParams
+    field)."""
+    out, bp = {}, {}
     for pair in pairs or ():
         name, _, value = pair.partition("=")
-        out[name] = json.loads(value)
+        if name.startswith("bp."):
+            bp[name[3:]] = json.loads(value)
+        else:
+            out[name] = json.loads(value)
+    if bp:
+        from sportreg.core.postures.bp import BPParams
+        out["bp"] = BPParams(**bp)
     return out
 
 
@@ -117,11 +124,11 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--work", default=None, help="folder for the clips (default: a temporary one)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="a RegistrationParams field for the product (e.g. n_passes=2); repeatable")
+                   help="a RegistrationParams field for the product (e.g. n_passes=2, bp.prior_deg=20); repeatable")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
-    overrides = registration_overrides(args.set)
     load_sportreg()
+    overrides = registration_overrides(args.set)
     import bpy
     from sportreg.core.body.posture_error import posture_error_deg
     from sportreg.core.body.skeleton import PostureSequence
@@ -146,7 +153,7 @@ def main(argv=None):
     fps = expert.postures.fps
     oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
     true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
-    figures, rows = {"phases": phases.frames(), "registration_overrides": overrides}, []
+    figures, rows = {"phases": phases.frames(), "registration_overrides": {k: str(v) for k, v in overrides.items()}}, []
 
     def product_postures(reg):
         return PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], fps)
