@@ -11,6 +11,8 @@ from .body.asset import BODY_KINDS
 from .camera.sources import CameraEstimateParams
 from .errors import ParameterError
 from .executors import check_scheduler
+from .phases import MOTIONS
+from .refinement.noise_band import NoiseBandParams
 from .refinement.registration import RegistrationParams
 from .segmentation.params import SegmentationParams
 from .status import JobStatus
@@ -34,6 +36,32 @@ class DefaultCameraParams:
             raise ParameterError(f"`fov_x_deg` must be in (1, 170) degrees, got {self.fov_x_deg}.")
         if self.width_px < 8 or self.height_px < 8:
             raise ParameterError(f"image size must be at least 8x8 px, got {self.width_px}x{self.height_px}.")
+
+
+@dataclass(frozen=True)
+class PhaseSettings:
+    """Which key events to find on the reference (``core.phases.detect_phases``) and map to the video.
+
+    ``event_frames``: {event name: reference frame} given by the user; they replace (or add to) the detected ones.
+    """
+
+    motion: str = "auto"  # "auto", "golf", "pitch" or "generic"
+    handedness: str | None = None  # None or "auto": from the motion; "right" or "left"
+    event_frames: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.motion not in MOTIONS:
+            raise ParameterError(f"`phases.motion` must be one of {', '.join(MOTIONS)}, got {self.motion!r}.")
+        hand = None if self.handedness in (None, "auto") else self.handedness
+        if hand not in (None, "right", "left"):
+            raise ParameterError(f"`phases.handedness` must be 'auto', 'right' or 'left', got {self.handedness!r}.")
+        object.__setattr__(self, "handedness", hand)
+        if not isinstance(self.event_frames, dict):
+            raise ParameterError(f"`phases.event_frames` must be a table of event name = reference frame, got "
+                                 f"{self.event_frames!r}.")
+        for name, frame in self.event_frames.items():
+            if isinstance(frame, bool) or not isinstance(frame, (int, float)) or not frame >= 0:
+                raise ParameterError(f"`phases.event_frames.{name}` must be a reference frame >= 0, got {frame!r}.")
 
 
 @dataclass(frozen=True)
@@ -64,6 +92,8 @@ class RegistrationJob:
     plot_frames: int = 5  # video frames shown in registration_frames.png
     body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"
     dask_scheduler: str | None = None  # stage-3 frames as Dask tasks: "local" or an address (core.executors)
+    phases: PhaseSettings = field(default_factory=PhaseSettings)  # key events of the motion (report "phases")
+    noise_band: NoiseBandParams = field(default_factory=NoiseBandParams)  # the per-bone error's noise band
 
     def __post_init__(self):
         if self.body_model not in BODY_KINDS:

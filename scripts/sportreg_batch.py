@@ -73,6 +73,14 @@ def parse_args(argv):
     p.add_argument("--paper-timing", action="store_true",
                    help="stage 2 as the paper's eq. 5-6 exactly: no holds, closed ends, no step or curvature penalty, "
                         "T chosen per frame (the default follows real performers: see docs)")
+    p.add_argument("--motion", choices=("auto", "golf", "pitch", "generic"), default=None,
+                   help="kind of motion whose key events (phases) are found on the reference and mapped to the video "
+                        "(default auto: golf, then pitch, else the still poses); also `phases.motion` in --config")
+    p.add_argument("--handedness", choices=("auto", "right", "left"), default=None,
+                   help="the performer's handedness for the phases (default: found from the motion)")
+    p.add_argument("--phase", action="append", default=None, metavar="NAME=FRAME",
+                   help="a key event at a reference frame (0-based), replacing the detected one of that name or "
+                        "adding one; repeat for several (e.g. --phase top=64 --phase impact=82.5)")
     p.add_argument("--no-cache", action="store_true", help="recompute every stage (ignore DIR/cache)")
     p.add_argument("--no-blend", action="store_true", help="do not write result.blend")
     p.add_argument("--no-export", action="store_true", help="do not write comparison.fbx / comparison.glb")
@@ -115,7 +123,31 @@ def build_job(args):
         job = dataclasses.replace(job, alignment=dataclasses.replace(job.alignment, **overrides))
     if args.body is not None:
         job = dataclasses.replace(job, body_model=args.body)
+    phases = {}
+    if args.motion is not None:
+        phases["motion"] = args.motion
+    if args.handedness is not None:
+        phases["handedness"] = args.handedness
+    if args.phase:
+        phases["event_frames"] = {**job.phases.event_frames, **_phase_frames(args.phase)}
+    if phases:
+        job = dataclasses.replace(job, phases=dataclasses.replace(job.phases, **phases))
     return job
+
+
+def _phase_frames(items):
+    """--phase NAME=FRAME options as {name: frame}."""
+    from sportreg.core.errors import ParameterError
+    out = {}
+    for item in items:
+        name, sep, frame = item.partition("=")
+        try:
+            out[name.strip()] = float(frame)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ParameterError(f"`--phase {item}`: expected NAME=FRAME with FRAME a reference frame number.")
+    return out
 
 
 def _duration(seconds):

@@ -10,6 +10,7 @@ from ..core.io.atomic import atomic_savez, atomic_write_image
 from ..core.imaging.overlay import contact_sheet, draw_skeleton
 from ..core.imaging.plots import draw_bones, error_bgr, error_curve, heading_views, skeleton_tile
 from ..core.imaging.raster import rasterize_mask
+from ..core.refinement.noise_band import within_noise
 from ..core.segmentation import overlay as mask_overlay
 from ..core.imaging.silhouette import region_edges
 from ..core.body.skeleton import forward_kinematics
@@ -64,7 +65,8 @@ def plots(run, ref, camera, masks, valid, reg, matched):
     names = ref.skeleton.joint_names
     eps, per_bone = reg["eps"], reg["per_bone"]
     worst = list(run.report["per_bone_summary"])[:3]
-    img = error_curve(eps, [(f"{b}", per_bone[:, names.index(b)]) for b in worst],
+    quiet = within_noise(per_bone, reg["band"])
+    img = error_curve(eps, [(f"{b}", per_bone[:, names.index(b)], quiet[:, names.index(b)]) for b in worst],
                       skipped=np.nonzero(~valid)[0].tolist(), fps=run.report["video"]["fps"],
                       title="posture error d_B per video frame, and the 3 worst bones")
     png = run.out / "error_curve.png"

@@ -47,6 +47,7 @@ from ..core.body.joint_limits import cmu_default_limits
 from ..core.synthetic.performer_case import load_truth
 from ..core.body.posture_error import posture_error_deg
 from ..core.body.skinned import skinned_body
+from ..core.refinement.noise_band import per_bone_band_deg
 from ..core.refinement.registration import register
 from ..core.io.report import per_bone_summary
 from ..core.body.skeleton import PostureSequence, forward_kinematics
@@ -55,6 +56,7 @@ from ..core.io.video import read_video
 from ..core.job import JobResult
 from ..core.status import JobStatus, PathStatus
 from .adapter import load_reference
+from .coach_outputs import band_figures, coach_outputs
 from .figures import alignment_overlay, plots, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 from .job_inputs import load_camera, read_job_masks
@@ -325,13 +327,15 @@ def _stages34(run, ref, camera, masks, valid, stage2):
     performer = _hold_frames(res.performer, valid)
     chosen_full = np.full(len(valid), -1)
     chosen_full[valid] = res.chosen
-    write_registration(run, ref.skeleton, res, valid, full_c, chosen_full, eps, per_bone, performer)
+    band = _nan_frames(per_bone_band_deg(ref.skeleton, res.candidates, res.chosen, job.noise_band), valid)
+    band[:, ~np.isfinite(per_bone).any(axis=0)] = np.nan  # unscored bones have no error to band
+    write_registration(run, ref.skeleton, res, valid, full_c, chosen_full, eps, per_bone, performer, band)
     names = ref.skeleton.joint_names
     scored = np.isfinite(per_bone).any(axis=0)
     summary = per_bone_summary(per_bone, names)
     ncand_full = np.zeros(len(valid), int)
     ncand_full[valid] = [len(cs.postures) for cs in res.candidates]
-    write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_full, names, scored, summary)
+    write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_full, names, scored, summary, band)
     fig = {"status": res.status, "mean_posture_error_deg": float(np.nanmean(eps)), "timings_s": res.timings_s,
            "worst_bones_deg": {k: v["mean_deg"] for k, v in list(summary.items())[:5]}}
     if job.truth_dir:
@@ -341,13 +345,16 @@ def _stages34(run, ref, camera, masks, valid, stage2):
         true_perf = PostureSequence(truth["performer_root_translation_m"][:nv],
                                     truth["performer_local_rotations_wxyz"][:nv], ref.postures.fps)
         fig["posture_vs_truth_deg"] = float(np.mean(posture_error_deg(ref.skeleton, true_perf, performer).mean_deg))
+        true_error = posture_error_deg(ref.skeleton, ref.postures.select(full_c), true_perf).per_bone_deg
+        fig.update(band_figures(np.where(valid[:, None], per_bone, np.nan), true_error, band))
     run.result.figures["stages34"] = fig
     run.report["frames"].update(correspondence=full_c.tolist(), posture_error_deg=eps.tolist(),
                                 chosen_candidate=chosen_full.tolist(), n_candidates=ncand_full.tolist())
     run.report["epsilon_deg"] = eps.tolist()
     run.report["per_bone_error_deg"] = {names[j]: per_bone[:, j].tolist() for j in range(len(names)) if scored[j]}
     run.report["per_bone_summary"] = summary
-    return {"result": res, "correspondence": full_c, "eps": eps, "per_bone": per_bone, "performer": performer}
+    return {"result": res, "correspondence": full_c, "eps": eps, "per_bone": per_bone, "performer": performer,
+            "band": band}
 
 
 def _matched_reference(ref, stage2, valid, correspondence):
@@ -368,6 +375,8 @@ def _outputs(run, ref, camera, video, staged):
         if reg is not None:
             run.begin("plots")
             run.timed("plots", plots, run, ref, camera, masks, valid, reg, matched)
+            run.begin("phases and joint angles")
+            reg["coach"] = run.timed("phases and joint angles", coach_outputs, run, ref, reg, matched, valid)
     if not job.save_blend and not (job.export_comparison and reg is not None):
         return
     run.begin("result.blend")

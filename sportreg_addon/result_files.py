@@ -77,8 +77,9 @@ def write_alignment(run, res, full_c, valid):
     run.wrote("alignment_arrays", npz)
 
 
-def write_registration(run, skeleton, res, valid, full_c, chosen_full, eps, per_bone, performer):
-    """Stages 3-4's result (``res``, a RegistrationResult on the registered frames) and every frame's candidates."""
+def write_registration(run, skeleton, res, valid, full_c, chosen_full, eps, per_bone, performer, band):
+    """Stages 3-4's result (``res``, a RegistrationResult on the registered frames), every frame's candidates and
+    the per-bone error's noise band ``band`` (n_video_frames, J)."""
     npz = run.out / "registration.npz"
     # Every frame's candidates (the UI switches between them), NaN-padded to the largest set; NaN on skipped frames.
     n_l = max(len(cs.postures) for cs in res.candidates)
@@ -89,7 +90,7 @@ def write_registration(run, skeleton, res, valid, full_c, chosen_full, eps, per_
         for l, p in enumerate(cs.postures):
             cand_root[i, l], cand_rot[i, l] = p.root_translation_m[0], p.local_rotations_wxyz[0]
     atomic_savez(npz, correspondence=full_c, registered_frames=np.nonzero(valid)[0], chosen_candidate=chosen_full,
-                 frame_error_deg=eps, per_bone_error_deg=per_bone,
+                 frame_error_deg=eps, per_bone_error_deg=per_bone, per_bone_band_deg=band,
                  performer_root_translation_m=performer.root_translation_m,
                  performer_local_rotations_wxyz=performer.local_rotations_wxyz,
                  candidate_root_translation_m=cand_root, candidate_local_rotations_wxyz=cand_rot,
@@ -97,8 +98,9 @@ def write_registration(run, skeleton, res, valid, full_c, chosen_full, eps, per_
     run.wrote("registration_arrays", npz)
 
 
-def write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_full, names, scored, summary):
-    """The posture error per frame, per frame and bone (the ``scored`` bones) and per bone (``summary``)."""
+def write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_full, names, scored, summary, band):
+    """The posture error per frame, per frame and bone (the ``scored`` bones, with their noise ``band``) and per
+    bone (``summary``)."""
     fps = run.report["video"]["fps"]
     csv = run.out / "posture_error_per_frame.csv"
     atomic_write_text(csv, per_frame_csv({
@@ -108,7 +110,7 @@ def write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_ful
         "n_candidates": ncand_full.tolist()}))
     run.wrote("per_frame_csv", csv)
     csv = run.out / "posture_error_per_bone.csv"
-    atomic_write_text(csv, per_frame_per_bone_csv(full_c, eps, per_bone, names, scored))
+    atomic_write_text(csv, per_frame_per_bone_csv(full_c, eps, per_bone, names, scored, band))
     run.wrote("posture_error_csv", csv)
     csv = run.out / "bone_error_summary.csv"
     atomic_write_text(csv, per_bone_csv(summary))

@@ -14,6 +14,7 @@ from ..body.posture_error import heading_yaw_rad
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 REFERENCE_BGR = (230, 230, 230)
 SERIES_BGR = ((0, 165, 255), (255, 200, 0), (200, 90, 255), (90, 220, 90))
+NOISE_BGR = (205, 205, 205)  # a value inside its noise band: the method cannot tell it from noise
 
 
 def error_bgr(error_deg, max_error_deg=30.0):
@@ -50,8 +51,9 @@ def _nice_step(span, n=5):
 
 
 def error_curve(frame_error_deg, series=(), skipped=(), fps=None, size_px=(900, 420), title="posture error"):
-    """Line plot of d_B over video frames; ``series``: (label, values) drawn thinner (e.g. the worst bones);
-    ``skipped``: frames without a result, shaded."""
+    """Line plot of d_B over video frames; ``series``: (label, values) or (label, values, within_noise) drawn
+    thinner (e.g. the worst bones), light grey on the frames where ``within_noise`` (bool) says the value is
+    inside its noise band; ``skipped``: frames without a result, shaded."""
     w, h = size_px
     left, right, top, bottom = 60, 20, 34, 46
     img = np.full((h, w, 3), 255, np.uint8)
@@ -59,7 +61,7 @@ def error_curve(frame_error_deg, series=(), skipped=(), fps=None, size_px=(900, 
     n = len(y)
     if n == 0:
         raise ParameterError("`frame_error_deg` is empty.")
-    finite = np.concatenate([y[np.isfinite(y)]] + [np.asarray(v, float)[np.isfinite(v)] for _, v in series])
+    finite = np.concatenate([y[np.isfinite(y)]] + [np.asarray(s[1], float)[np.isfinite(s[1])] for s in series])
     y_max = max(float(finite.max()) if finite.size else 1.0, 1.0) * 1.1
     step = _nice_step(y_max)
     y_max = step * np.ceil(y_max / step)
@@ -100,10 +102,17 @@ def error_curve(frame_error_deg, series=(), skipped=(), fps=None, size_px=(900, 
                 cv2.circle(img, run[0], thickness + 1, color, -1, cv2.LINE_AA)
             run = []
     legend = [("d_B (mean over bones)", (40, 40, 40), 2)]
-    for k, (label, values) in enumerate(series):
+    muted_any = False
+    for k, (label, values, *muted) in enumerate(series):
         color = SERIES_BGR[k % len(SERIES_BGR)]
         polyline(values, color, 1)
+        if muted:
+            within = np.asarray(muted[0], bool)
+            polyline(np.where(within, values, np.nan), NOISE_BGR, 2)
+            muted_any = muted_any or bool(within.any())
         legend.append((label, color, 1))
+    if muted_any:
+        legend.append(("within the noise band", NOISE_BGR, 2))
     polyline(y, (40, 40, 40), 2)
     for k, (label, color, t) in enumerate(legend):
         yy = top + 16 + 16 * k

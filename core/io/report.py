@@ -40,6 +40,11 @@ def _table(header, rows):
     return "\n".join([",".join(header)] + [",".join(_cell(v) for v in row) for row in rows]) + "\n"
 
 
+def table_csv(header, rows):
+    """A CSV table of ``rows`` (sequences of cells) under ``header``; empty cells for None and NaN."""
+    return _table(list(header), rows)
+
+
 def per_frame_csv(columns):
     """``columns``: ordered {name: sequence of length n_video}; one row per video frame."""
     names = list(columns)
@@ -47,12 +52,22 @@ def per_frame_csv(columns):
     return _table(["video_frame"] + names, [[i] + [columns[c][i] for c in names] for i in range(n)])
 
 
-def per_frame_per_bone_csv(correspondence, frame_error_deg, per_bone_error_deg, bone_names, scored):
-    """Per video frame: the matched reference frame, d_B, and every scored bone's error."""
+def per_frame_per_bone_csv(correspondence, frame_error_deg, per_bone_error_deg, bone_names, scored, band_deg=None):
+    """Per video frame: the matched reference frame, d_B, and every scored bone's error; with ``band_deg``
+    (n_frames, J) then every scored bone's noise band ``<bone>_band_deg`` and ``<bone>_within_noise`` (1: the
+    error is below its band, 0: above it, empty: no error)."""
     cols = [j for j in range(len(bone_names)) if scored[j]]
     header = ["video_frame", "reference_frame", "mean_deg"] + [bone_names[j] + "_deg" for j in cols]
-    rows = [[i, int(correspondence[i]), frame_error_deg[i]] + [per_bone_error_deg[i, j] for j in cols]
-            for i in range(len(frame_error_deg))]
+    if band_deg is not None:
+        header += [bone_names[j] + "_band_deg" for j in cols] + [bone_names[j] + "_within_noise" for j in cols]
+    rows = []
+    for i in range(len(frame_error_deg)):
+        row = [i, int(correspondence[i]), frame_error_deg[i]] + [per_bone_error_deg[i, j] for j in cols]
+        if band_deg is not None:
+            flags = [int(per_bone_error_deg[i, j] < band_deg[i, j]) if np.isfinite(per_bone_error_deg[i, j])
+                     and np.isfinite(band_deg[i, j]) else None for j in cols]
+            row += [band_deg[i, j] for j in cols] + flags
+        rows.append(row)
     return _table(header, rows)
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline_jobs import N_FRAMES, small_job
+from pipeline_jobs import CASE, N_FRAMES, small_job
 
 VALIDATOR_VERSION = "2.0.0-dev.3.10"
 
@@ -24,10 +24,14 @@ def finished(tmp_path_factory):
     import bpy
     from sportreg.sportreg_addon.adapter import joint_heads_world
     from sportreg.sportreg_addon.pipeline import run_job
+    from sportreg.core.job import PhaseSettings
     bpy.ops.wm.read_factory_settings(use_empty=True)
     out = tmp_path_factory.mktemp("job")
     calls = []
-    result = run_job(small_job(out), lambda stage, i, n, eta_s=None: calls.append((stage, i, n, eta_s)))
+    # A user's event at reference frame 4 (inside the 3-frame clip) beside the detected ones (the sample's still
+    # poses, beyond the clip).
+    job = small_job(out, phases=PhaseSettings(event_frames={"address": 4.0}), truth_dir=str(CASE))
+    result = run_job(job, lambda stage, i, n, eta_s=None: calls.append((stage, i, n, eta_s)))
     heads = {}
     for name in ("reference_armature", "performer_armature"):
         ob = bpy.data.objects[name]
@@ -79,6 +83,49 @@ def test_report_tables_and_progress(finished):
     assert calls[-1][:3] == ("done", 1, 1)
 
 
+def test_phases_joint_angles_and_noise_band(finished):
+    out = finished[0]
+    report = json.loads((out / "report.json").read_text())
+    phases = report["phases"]
+    assert phases["status"] == "ok" and phases["motion"] == "generic" and phases["handedness"] is None
+    c = report["frames"]["correspondence"]
+    by_name = {e["name"]: e for e in phases["events"]}
+    assert set(e["source"] for e in phases["events"]) == {"detected", "user"}
+    first = next((i for i, ci in enumerate(c) if ci >= 4.0), None)
+    assert by_name["address"] == {"name": "address", "reference_frame": 4.0, "video_frame": first, "source": "user"}
+    assert by_name["still_1"]["video_frame"] is None and "Not in the video clip" in phases["message"]
+    # Per phase in the clip: every scored bone's error and band, every joint angle's difference.
+    diffs = report["phase_differences"]
+    assert set(diffs) == {e["name"] for e in phases["events"] if e["video_frame"] is not None}
+    address = diffs["address"]
+    assert set(address["bones"]) == set(report["per_bone_error_deg"])
+    assert address["bones"]["LeftArm"]["error_deg"] == pytest.approx(report["per_bone_error_deg"]["LeftArm"][first])
+    assert 0 <= address["joint_angles"]["left_elbow.flexion_deg"]["performer_deg"] < 180
+    rows = list(csv.DictReader((out / "phase_differences.csv").open()))
+    assert {r["kind"] for r in rows} == {"bone_error", "angle_difference"}
+    assert len([r for r in rows if r["phase"] == "address" and r["kind"] == "bone_error"]) == len(address["bones"])
+    # joint_angles.csv: performer, expert and their difference per video frame.
+    angles = list(csv.DictReader((out / "joint_angles.csv").open()))
+    assert len(angles) == N_FRAMES
+    for prefix in ("performer", "expert", "difference"):
+        assert f"{prefix}.left_elbow.flexion_deg" in angles[0] and f"{prefix}.pelvis.rotation_deg" in angles[0]
+    r0 = angles[first]
+    assert float(r0["difference.left_knee.flexion_deg"]) == pytest.approx(
+        float(r0["performer.left_knee.flexion_deg"]) - float(r0["expert.left_knee.flexion_deg"]), abs=2e-3)
+    # The noise band: in registration.npz, and a flag per bone in the per-bone table.
+    reg = np.load(out / "registration.npz")
+    band, err = reg["per_bone_band_deg"], reg["per_bone_error_deg"]
+    assert band.shape == err.shape == (N_FRAMES, len(reg["joint_names"]))
+    assert np.array_equal(np.isfinite(band), np.isfinite(err)) and (band[np.isfinite(band)] > 0).all()
+    table = list(csv.DictReader((out / "posture_error_per_bone.csv").open()))
+    j = list(reg["joint_names"]).index("LeftArm")
+    assert [int(r["LeftArm_within_noise"]) for r in table] == [int(e < b) for e, b in zip(err[:, j], band[:, j])]
+    np.testing.assert_allclose([float(r["LeftArm_band_deg"]) for r in table], band[:, j], atol=1e-3)
+    # With the truth (the sample case), the band's calibration is measured.
+    fig = report["figures"]["stages34"]
+    assert 0 <= fig["band_coverage"] <= 1 and fig["band_pairs"] > 0
+
+
 def test_plots_are_drawn(finished):
     import cv2
     out = finished[0]
@@ -87,6 +134,8 @@ def test_plots_are_drawn(finished):
     assert (np.abs(curve.astype(int) - (40, 40, 40)).sum(axis=-1) < 30).sum() > 200  # the d_B line is there
     frames = cv2.imread(str(out / "registration_frames.png"))
     assert frames.shape == (3 * 240, N_FRAMES * 320, 3)  # overlay, front, side rows
+    table = cv2.imread(str(out / "phase_table.png"))  # rows bones, one column per phase in the clip
+    assert table is not None and table.shape[0] > 300 and table.shape[1] >= 130 + 104
     front = frames[240:480]
     assert (front.astype(int).sum(axis=-1) > 500).sum() > 300  # the reference skeleton, light grey, drawn
 
