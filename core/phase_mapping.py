@@ -76,3 +76,12 @@ def phase_differences(events, series, window_frames=DEFAULT_WINDOW_FRAMES):
             values[name] = {"at_event_deg": float(y[v]), "window_mean_deg": _window_mean(y, v, window_frames)}
         out[e["name"]] = {"video_frame": int(v), "reference_frame": e["reference_frame"], "values": values}
     return out
+
+
+def phase_timing_errors(true_phases, events):
+    """{event name: |video frame - the truth's frame|} (video frames) for the mapped events that the truth's
+    phases (a ``PhaseResult`` detected on the performer's true motion, in video frames) also have; an event the
+    product could not place in the clip (video frame None) while the truth has it counts as None."""
+    truth = true_phases.frames()
+    return {e["name"]: None if e["video_frame"] is None else float(abs(e["video_frame"] - truth[e["name"]]))
+            for e in events if e["name"] in truth}

@@ -19,11 +19,22 @@ Figures (``overall`` holds the medians and shares over the visible pairs):
   against the expert at C_oracle, per-bone d_B) is under 5 deg, the mean of reported error minus true deviation.
 * ``oracle_replay_deg`` / ``posture_error_deg`` (clean videos): the expert at C_oracle and the product against the
   truth; ``stage3_per_frame_s``: stage 3's time per video frame (2 workers).
+* ``phase_error_frames`` (clean videos, issue 23): per golf event, |the product's video frame of the event (found on
+  the expert, mapped through its C) - the event found on the performer's true motion| in video frames;
+  ``phase_error_frames_median`` / ``_max`` in ``overall`` (over views and events; ``phase_events_missing``: events
+  the product did not place in the clip).
+* ``fault_angle_error_deg`` (visible pairs, issue 23): the joint angle the fault changes (``FaultSpec.angle``), its
+  reported difference (the faulty video's performer minus the matched expert, ``joint_angles.csv``) against the
+  truth's (the faulty truth minus the expert at C_oracle), each the mean over the fault's full-amplitude window:
+  |reported - truth|; ``fault_angle_within_8deg_fraction`` in ``overall``.
+``--quick`` runs a tiny BP (10 particles, 3 iterations, 3 candidates) to check the code paths: its figures mean
+nothing.
 
     .venv/bin/python scripts/bench_faults.py [--faults a,b] [--views face_on,down_the_line] --json out.json
 """
 
 import argparse
+import csv
 import json
 import sys
 import tempfile
@@ -61,7 +72,20 @@ def shown_share(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, w
     return float(np.mean(num[ok] / den[ok])) if ok.any() else float("nan")
 
 
-def run_product(expert_path, work, camera, masks, fps, workers):
+def quick_registration(workers):
+    """A tiny BP (``--quick``): the code paths run in minutes, the figures mean nothing."""
+    from sportreg.core.postures.bp import BPParams
+    from sportreg.core.refinement.registration import RegistrationParams
+    return RegistrationParams(bp=BPParams(n_particles=10, n_iterations=3), n_candidates=3, n_workers=workers)
+
+
+def csv_column(path, name):
+    """One column of a result CSV as floats (NaN for empty cells)."""
+    with open(path, newline="") as f:
+        return np.array([float(r[name]) if r[name] != "" else np.nan for r in csv.DictReader(f)])
+
+
+def run_product(expert_path, work, camera, masks, fps, workers, quick=False):
     """The batch's job on one clip; (report, registration arrays, seconds)."""
     from sportreg.core.job import RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
@@ -69,8 +93,9 @@ def run_product(expert_path, work, camera, masks, fps, workers):
     work.mkdir(parents=True, exist_ok=True)
     (work / "camera.json").write_text(json.dumps(camera.to_dict()))
     np.savez_compressed(work / "masks.npz", silhouettes=masks)
+    params = quick_registration(workers) if quick else RegistrationParams(n_workers=workers)
     job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
-                          masks_path=str(work / "masks.npz"), registration=RegistrationParams(n_workers=workers),
+                          masks_path=str(work / "masks.npz"), registration=params,
                           save_blend=False, export_comparison=False)
     t0 = time.perf_counter()
     res = run_job(job)
@@ -96,13 +121,17 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--work", default=None, help="folder for the clips (default: a temporary one)")
     p.add_argument("--json", default=None)
+    p.add_argument("--quick", action="store_true", help="a tiny BP, to check the code paths (figures meaningless)")
     args = p.parse_args(argv)
     load_sportreg()
     import bpy
+    from sportreg.core.body.joint_angles import angle_difference_deg, joint_angles_deg
+    from sportreg.core.phase_mapping import phase_timing_errors
     from sportreg.core.body.posture_error import posture_error_deg
     from sportreg.core.body.skeleton import PostureSequence
     from sportreg.core.phases import detect_phases
-    from sportreg.core.synthetic.faults import GOLF_FAULTS, apply_fault, fault_visibility_px, standard_views
+    from sportreg.core.synthetic.faults import (GOLF_FAULTS, apply_fault, fault_visibility_px, side_angle,
+                                                standard_views)
     from sportreg.core.synthetic.real_pairs import oracle_correspondence
     from sportreg.sportreg_addon.adapter import load_reference
     import bench_real_pairs as rp
@@ -122,6 +151,7 @@ def main(argv=None):
     fps = expert.postures.fps
     oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
     true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
+    expert_angles = joint_angles_deg(sk, expert.postures.select(oracle))
     figures, rows = {"phases": phases.frames()}, []
 
     def product_postures(reg):
@@ -130,7 +160,7 @@ def main(argv=None):
     for view, camera in views.items():
         clean_dir = work / view / "clean"
         report, reg, seconds = run_product(EXPERT, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
-                                           fps, args.workers)
+                                           fps, args.workers, args.quick)
         prod_clean = product_postures(reg)
         reported = reg["per_bone_error_deg"]
         low = true_dev < DEVIATING_DEG
@@ -139,7 +169,7 @@ def main(argv=None):
             "oracle_replay_deg": float(np.mean(posture_error_deg(sk, truth, expert.postures.select(oracle)).mean_deg)),
             "false_alarm_deg": float(np.nanmean((reported - true_dev)[low])),
             "stage3_per_frame_s": float(report["figures"]["stages34"]["timings_s"]["stage3"]) / truth.n_frames,
-            "case_seconds": seconds}
+            "case_seconds": seconds, "phase_error_frames": phase_timing_errors(phases, report["phases"]["events"])}
         print(f"{view} clean: posture {figures[f'{view}.clean']['posture_error_deg']:.1f} deg (oracle replay "
               f"{figures[f'{view}.clean']['oracle_replay_deg']:.1f}), false alarm "
               f"{figures[f'{view}.clean']['false_alarm_deg']:.2f} deg, {seconds:.0f} s", flush=True)
@@ -153,21 +183,33 @@ def main(argv=None):
             if row["visible"]:
                 fdir = work / view / fault.name
                 _, freg, fsec = run_product(EXPERT, fdir, camera, filmed(sk, body, faulty, camera, fdir, fps), fps,
-                                            args.workers)
+                                            args.workers, args.quick)
                 row["shown_share"] = shown_share(sk, truth, faulty, prod_clean, product_postures(freg),
                                                  info.segments, info.window)
                 mean_err = np.nanmean(freg["per_bone_error_deg"][window], axis=0)
                 order = [sk.joint_names[j] for j in np.argsort(-np.nan_to_num(mean_err, nan=-1.0))]
                 row["faulty_bone_rank"] = min(order.index(b) + 1 for b in info.segments)
                 row["case_seconds"] = fsec
+                if fault.angle:
+                    angle = row["fault_angle"] = side_angle(fault.angle, phases.handedness)
+                    reported = csv_column(fdir / "out" / "joint_angles.csv", f"difference.{angle}")[window]
+                    true_diff = angle_difference_deg(joint_angles_deg(sk, faulty)[angle], expert_angles[angle])[window]
+                    row.update(fault_angle_reported_deg=float(np.nanmean(reported)),
+                               fault_angle_truth_deg=float(np.mean(true_diff)))
+                    row["fault_angle_error_deg"] = abs(row["fault_angle_reported_deg"] - row["fault_angle_truth_deg"])
             rows.append(row)
+            angle_note = (f", {row['fault_angle']} reported {row['fault_angle_reported_deg']:+.1f} vs truth "
+                          f"{row['fault_angle_truth_deg']:+.1f} deg" if "fault_angle_error_deg" in row else "")
             print(f"  {fault.name:20s} {view:14s} {px:5.1f} px" + (
-                f"  shown {row['shown_share']:.2f}, rank {row['faulty_bone_rank']}" if row["visible"] else
+                f"  shown {row['shown_share']:.2f}, rank {row['faulty_bone_rank']}{angle_note}" if row["visible"] else
                 "  (not visible)"), flush=True)
     visible = [r for r in rows if r["visible"]]
     shares = [r["shown_share"] for r in visible if np.isfinite(r["shown_share"])]
     clean = [v for k, v in figures.items() if k.endswith(".clean")]
     figures["pairs"] = rows
+    timing = [e for c in clean for e in c["phase_error_frames"].values()]
+    placed = [e for e in timing if e is not None]
+    angled = [r["fault_angle_error_deg"] for r in visible if "fault_angle_error_deg" in r]
     figures["overall"] = {
         "n_visible_pairs": len(visible), "n_pairs": len(rows),
         "shown_share_median": float(np.median(shares)) if shares else float("nan"),
@@ -176,13 +218,21 @@ def main(argv=None):
         "false_alarm_deg": float(np.mean([c["false_alarm_deg"] for c in clean])),
         "posture_error_deg": float(np.mean([c["posture_error_deg"] for c in clean])),
         "oracle_replay_deg": float(np.mean([c["oracle_replay_deg"] for c in clean])),
-        "stage3_per_frame_s": float(np.median([c["stage3_per_frame_s"] for c in clean]))}
+        "stage3_per_frame_s": float(np.median([c["stage3_per_frame_s"] for c in clean])),
+        "phase_error_frames_median": float(np.median(placed)) if placed else float("nan"),
+        "phase_error_frames_max": float(np.max(placed)) if placed else float("nan"),
+        "phase_events_missing": len(timing) - len(placed),
+        "fault_angle_error_deg_median": float(np.median(angled)) if angled else float("nan"),
+        "fault_angle_within_8deg_fraction": float(np.mean(np.array(angled) <= 8.0)) if angled else float("nan")}
     o = figures["overall"]
     print(f"overall ({o['n_visible_pairs']} visible of {o['n_pairs']}): shown share median "
           f"{o['shown_share_median']:.2f} (target >= 0.7), min {o['shown_share_min']:.2f} (>= 0.4); "
           f"top-3 {o['top3_fraction']:.2f} (>= 0.8); "
           f"false alarm {o['false_alarm_deg']:.2f} deg (<= 3); clean posture {o['posture_error_deg']:.1f} deg vs "
-          f"oracle replay {o['oracle_replay_deg']:.1f}; stage 3 {o['stage3_per_frame_s']:.2f} s per frame")
+          f"oracle replay {o['oracle_replay_deg']:.1f}; stage 3 {o['stage3_per_frame_s']:.2f} s per frame; phase "
+          f"timing median {o['phase_error_frames_median']:.1f}, max {o['phase_error_frames_max']:.1f} video frames "
+          f"(target <= 2; {o['phase_events_missing']} events not placed); fault angle within 8 deg "
+          f"{o['fault_angle_within_8deg_fraction']:.2f} (median error {o['fault_angle_error_deg_median']:.1f} deg)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1, default=float))
     print(f"clips in {work}")

@@ -92,9 +92,10 @@ def _phase_outputs(run, ref, reg, events, angles):
     phases = list(section)
     values = np.array([[section[p]["bones"][names[j]]["window_mean_error_deg"] for p in phases] for j in bones])
     quiet = np.array([[section[p]["bones"][names[j]]["within_noise"] for p in phases] for j in bones])
+    motion = run.report["phases"]["motion"]
     img = phase_table([names[j] for j in bones], phases, values, quiet,
                       [f"video {section[p]['video_frame']}" for p in phases],
-                      title=f"per-bone error at each phase, mean over +-2 video frames ({run.report['phases']['motion']})")
+                      title=f"per-bone error at each phase, mean over +-2 video frames ({motion})")
     path = run.out / "phase_table.png"
     atomic_write_image(path, img)
     run.wrote("phase_table_plot", path)

@@ -8,7 +8,8 @@ right, for both sides. Each is built once on the rest pose and then carried by i
 turns with the bone (twist included) and needs no landmark the skeleton lacks (CMU hands are 6 mm bones):
 
 * the body frame N of the rest pose: Z = right (the hip joints' line, horizontal), Y = world up, X = Y x Z;
-* pelvis (bone Hips) = N; thorax (Spine1), thigh (UpLeg), shank (Leg), upper arm (Arm), forearm (ForeArm):
+* pelvis (bone Hips) = N; thorax (Spine1; long axis hips -> neck), head (Head; neck -> head), thigh (UpLeg),
+  shank (Leg), upper arm (Arm), forearm (ForeArm):
   N turned by the smallest rotation taking "up" onto the segment's rest long axis (distal joint -> proximal
   joint), i.e. the segment in anatomical neutral swung to where the rest pose has it; foot = the shank's rest
   frame (the rest pose's ankle is neutral); hand: Y = the forearm's rest axis, Z across the palm towards the
@@ -34,7 +35,7 @@ from .skeleton import forward_kinematics, match_joint_names
 
 SIDES = ("left", "right")
 UP = np.array([0.0, 0.0, 1.0])
-NEEDED = ("Hips", "LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot", "Spine1", "Neck",
+NEEDED = ("Hips", "LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot", "Spine1", "Neck", "Head",
           "LeftArm", "RightArm", "LeftForeArm", "RightForeArm", "LeftHand", "RightHand")
 
 
@@ -66,7 +67,8 @@ def _rest_frames(skeleton, rest):
     def swung(distal, proximal):
         axis = _unit(rest_x[ix(proximal)] - rest_x[ix(distal)])
         return min_rotation_matrix(UP, axis) @ n_frame
-    frames = {"pelvis": (ix("Hips"), n_frame), "thorax": (ix("Spine1"), swung("Hips", "Neck"))}
+    frames = {"pelvis": (ix("Hips"), n_frame), "thorax": (ix("Spine1"), swung("Hips", "Neck")),
+              "head": (ix("Head"), swung("Neck", "Head"))}
     for side in SIDES:
         b = _bones(side)
         hip, knee, ankle = (f"{side.capitalize()}{n}" for n in ("UpLeg", "Leg", "Foot"))
@@ -132,8 +134,8 @@ def _included_deg(fk, skeleton, a, b, c):
 
 def joint_angles_deg(skeleton, postures):
     """{"<joint>.<angle>_deg": (n_frames,) degrees}: hips, knees, ankles, shoulders, elbows, wrists (left_ and
-    right_), the trunk (thorax in the pelvis), the trunk in the world and the pelvis in the world; names, axes
-    and signs in ``docs/joint_angles.md``."""
+    right_), the trunk (thorax in the pelvis), the neck (head in the thorax), the trunk in the world and the
+    pelvis in the world; names, axes and signs in ``docs/joint_angles.md``."""
     seg, world, fk = segment_frames(skeleton, postures)
     world = np.broadcast_to(world, seg["pelvis"].shape)
     out = {}
@@ -159,6 +161,8 @@ def joint_angles_deg(skeleton, postures):
         out.update({f"{side}_wrist.flexion_deg": z, f"{side}_wrist.ulnar_deviation_deg": -m * x})
     z, x, y = _cardan_deg(seg["pelvis"], seg["thorax"], "ZXY").T
     out.update({"trunk.tilt_deg": -z, "trunk.side_bend_deg": x, "trunk.rotation_deg": y})
+    z, x, y = _cardan_deg(seg["thorax"], seg["head"], "ZXY").T
+    out.update({"neck.flexion_deg": -z, "neck.side_bend_deg": x, "neck.rotation_deg": y})
     y, x, z = _cardan_deg(world, seg["thorax"], "YXZ").T
     out.update({"trunk_world.tilt_deg": -z, "trunk_world.side_bend_deg": x, "trunk_world.rotation_deg": y})
     y, x, z = _cardan_deg(world, seg["pelvis"], "YXZ").T

@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import ParameterError
 from .plots import FONT, NOISE_BGR, error_bgr
 
-CELL_W, CELL_H, LABEL_W, HEADER_H = 104, 20, 130, 52
+CELL_W, CELL_H, LABEL_W, HEADER_H, MIN_W = 104, 20, 130, 52, 600
 
 
 def phase_table(row_names, column_names, values_deg, within_noise=None, column_notes=None, title="",
@@ -22,7 +22,7 @@ def phase_table(row_names, column_names, values_deg, within_noise=None, column_n
     muted = np.zeros(v.shape, bool) if within_noise is None else np.asarray(within_noise, bool)
     if muted.shape != v.shape:
         raise ParameterError(f"`within_noise` must have the shape of `values_deg` {v.shape}, got {muted.shape}.")
-    w = LABEL_W + CELL_W * max(len(column_names), 1) + 10
+    w = max(LABEL_W + CELL_W * max(len(column_names), 1) + 10, MIN_W)  # the title and the key fit
     h = HEADER_H + CELL_H * len(row_names) + 30
     img = np.full((h, w, 3), 255, np.uint8)
     cv2.putText(img, title, (8, 16), FONT, 0.45, (30, 30, 30), 1, cv2.LINE_AA)

@@ -57,6 +57,7 @@ class FaultSpec:
     amplitude_range_deg: tuple = (5.0, 20.0)
     ramp_s: float = 0.1
     hands_on_club: bool = False
+    angle: str | None = None  # the joint angle it changes (``body.joint_angles``; "lead_"/"trail_" for the side)
 
     def __post_init__(self):
         if not self.changes:
@@ -98,45 +99,56 @@ def _c(joint, component, weight=1.0):
 GOLF_FAULTS = {f.name: f for f in (
     FaultSpec(name="chicken_wing", description="lead elbow flexed through impact",
               changes=(_c("LeadForeArm", "swing_b"),), start=("downswing_start", "impact", 0.6),
-              end=("impact", "finish", 0.3), hands_on_club=True),
+              end=("impact", "finish", 0.3), hands_on_club=True, angle="lead_elbow.flexion_deg"),
     FaultSpec(name="early_extension", description="pelvis towards the ball, trunk rising in the downswing",
               changes=(_c("LowerBack", "swing_a", -1.0), _c("LeadUpLeg", "swing_a", 0.7)),
-              start="downswing_start", end="impact", hands_on_club=True),
+              start="downswing_start", end="impact", hands_on_club=True, angle="trunk.tilt_deg"),
     FaultSpec(name="straight_trail_knee", description="trail knee straightened in the backswing",
               changes=(_c("TrailLeg", "swing_a", -1.0),), start=("takeaway", "top", 0.5), end="top",
-              hands_on_club=True),
+              hands_on_club=True, angle="trail_knee.flexion_deg"),
     FaultSpec(name="reverse_spine", description="upper body leaning towards the target at the top",
               changes=(_c("Spine", "swing_b", 0.5), _c("Spine1", "swing_b", 0.5)),
-              start=("takeaway", "top", 0.7), end="downswing_start", hands_on_club=True),
+              start=("takeaway", "top", 0.7), end="downswing_start", hands_on_club=True,
+              angle="trunk.side_bend_deg"),
     FaultSpec(name="sway", description="pelvis away from the target in the backswing",
               changes=(_c("LeadUpLeg", "swing_b", 1.0),), start=("takeaway", "top", 0.5), end="top",
-              amplitude_range_deg=(3.0, 10.0), hands_on_club=True),
+              amplitude_range_deg=(3.0, 10.0), hands_on_club=True, angle="lead_hip.abduction_deg"),
     FaultSpec(name="over_the_top", description="trail elbow out and shoulders open early in the downswing",
               changes=(_c("TrailArm", "swing_a", 1.0), _c("Spine1", "twist", 0.5)), start="downswing_start",
-              end=("downswing_start", "impact", 0.6), hands_on_club=True),
+              end=("downswing_start", "impact", 0.6), hands_on_club=True, angle="trail_shoulder.abduction_deg"),
     FaultSpec(name="early_release", description="lead wrist uncocked before impact",
               changes=(_c("LeadHand", "swing_a", -1.0),), start=("downswing_start", "impact", 0.3), end="impact",
-              hands_on_club=True),
+              hands_on_club=True, angle="lead_wrist.flexion_deg"),
     FaultSpec(name="head_lift", description="head up before impact",
               changes=(_c("Neck", "swing_a", -0.5), _c("Head", "swing_a", -0.5)),
-              start=("downswing_start", "impact", 0.6), end="impact", hands_on_club=True),
+              start=("downswing_start", "impact", 0.6), end="impact", hands_on_club=True,
+              angle="neck.flexion_deg"),
 )}
 
 PITCH_FAULTS = {f.name: f for f in (
     FaultSpec(name="early_trunk_rotation", description="trunk turned towards the plate before foot plant",
               changes=(_c("LowerBack", "twist", 0.3), _c("Spine", "twist", 0.35), _c("Spine1", "twist", 0.35)),
-              start=("leg_lift", "foot_plant", 0.5), end="foot_plant"),
+              start=("leg_lift", "foot_plant", 0.5), end="foot_plant", angle="trunk.rotation_deg"),
     FaultSpec(name="low_elbow", description="throwing elbow low at foot plant",
               changes=(_c("TrailArm", "swing_a", -1.0),), start=("leg_lift", "foot_plant", 0.7),
-              end=("foot_plant", "release", 0.5)),
+              end=("foot_plant", "release", 0.5), angle="trail_shoulder.abduction_deg"),
     FaultSpec(name="collapsing_front_knee", description="front knee flexing after foot plant",
-              changes=(_c("LeadLeg", "swing_a", 1.0),), start=("foot_plant", "release", 0.5), end="follow_through"),
+              changes=(_c("LeadLeg", "swing_a", 1.0),), start=("foot_plant", "release", 0.5), end="follow_through",
+              angle="lead_knee.flexion_deg"),
 )}
 
 
 def side_joint(name, handedness="right"):
     """'LeadArm' -> 'LeftArm' for a right-hander ('RightArm' for a left-hander); other names unchanged."""
     for prefix, sides in (("Lead", ("Left", "Right")), ("Trail", ("Right", "Left"))):
+        if name.startswith(prefix):
+            return sides[handedness == "left"] + name[len(prefix):]
+    return name
+
+
+def side_angle(name, handedness="right"):
+    """'lead_elbow.flexion_deg' -> 'left_elbow.flexion_deg' for a right-hander; other names unchanged."""
+    for prefix, sides in (("lead_", ("left_", "right_")), ("trail_", ("right_", "left_"))):
         if name.startswith(prefix):
             return sides[handedness == "left"] + name[len(prefix):]
     return name

@@ -64,7 +64,8 @@ def test_particle_spread_adds_in_quadrature_on_the_node_s_bones(skel):
     assert band[0, j] == pytest.approx(np.hypot(8.0 / np.sqrt(2), 3.0), abs=1e-6)
     alone = per_bone_band_deg(skel, [_set(skel, [], [0.05], spread)], [0], params)
     assert alone[0, j] == pytest.approx(3.0) and alone[0, skel.index("RightArm")] == 0.0
-    off = per_bone_band_deg(skel, [_set(skel, [], [0.05], spread)], [0], NoiseBandParams(scale=1.0, use_particles=False))
+    no_particles = NoiseBandParams(scale=1.0, use_particles=False)
+    off = per_bone_band_deg(skel, [_set(skel, [], [0.05], spread)], [0], no_particles)
     assert off[0, j] == 0.0
 
 

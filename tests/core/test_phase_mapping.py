@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from sportreg.core.errors import ParameterError
-from sportreg.core.phase_mapping import map_events, phase_differences, phases_section, video_frame_of
+from sportreg.core.phase_mapping import (map_events, phase_differences, phase_timing_errors, phases_section,
+                                         video_frame_of)
 from sportreg.core.phases import PhaseEvent, PhaseResult, detect_phases
 from sportreg.core.status import PhaseStatus
 from sportreg.core.synthetic.sample_motion import cmu_like_skeleton
@@ -73,3 +74,11 @@ def test_a_motion_without_phases_gives_no_phase_and_no_events():
     section = phases_section(still, map_events(still, np.arange(20)))
     assert section["status"] == "no_phase" and section["events"] == []
     assert "no phase found" in section["message"]
+
+
+def test_timing_errors_against_the_truth_s_phases():
+    truth = _result([("address", 1.6, "detected"), ("top", 9.0, "detected")])
+    events = [{"name": "address", "reference_frame": 2.0, "video_frame": 3, "source": "detected"},
+              {"name": "top", "reference_frame": 6.4, "video_frame": None, "source": "detected"},
+              {"name": "finish", "reference_frame": 9.0, "video_frame": 9, "source": "detected"}]
+    assert phase_timing_errors(truth, events) == {"address": pytest.approx(1.4), "top": None}
