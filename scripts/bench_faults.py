@@ -72,13 +72,6 @@ def shown_share(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, w
     return float(np.mean(num[ok] / den[ok])) if ok.any() else float("nan")
 
 
-def quick_registration(workers):
-    """A tiny BP (``--quick``): the code paths run in minutes, the figures mean nothing."""
-    from sportreg.core.postures.bp import BPParams
-    from sportreg.core.refinement.registration import RegistrationParams
-    return RegistrationParams(bp=BPParams(n_particles=10, n_iterations=3), n_candidates=3, n_workers=workers)
-
-
 def csv_column(path, name):
     """One column of a result CSV as floats (NaN for empty cells)."""
     with open(path, newline="") as f:
@@ -93,6 +86,7 @@ def run_product(expert_path, work, camera, masks, fps, workers, quick=False):
     work.mkdir(parents=True, exist_ok=True)
     (work / "camera.json").write_text(json.dumps(camera.to_dict()))
     np.savez_compressed(work / "masks.npz", silhouettes=masks)
+    from bench_real_pairs import quick_registration
     params = quick_registration(workers) if quick else RegistrationParams(n_workers=workers)
     job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
                           masks_path=str(work / "masks.npz"), registration=params,

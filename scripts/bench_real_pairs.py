@@ -20,7 +20,14 @@ Per case and in ``overall`` (means over the cases):
   same run ``uniform_replay_deg`` (the expert resampled uniformly onto the clip), ``oracle_replay_deg`` (the
   expert at C_oracle) and ``product_c_replay_deg`` (the expert at the product's own C);
 * ``stage2_mean_cost`` (E_C of the match), ``stage2_motion_contrast`` (``core.temporal.alignment.motion_contrast``),
-  ``case_seconds`` (the product's run) per case.
+  ``case_seconds`` (the product's run) per case;
+* ``phase_error_frames`` (issue 23): per key event, |the product's video frame of the event (found on the expert,
+  mapped through its C; report "phases") - the same event found on the performer's true motion (``core.phases``,
+  the product's motion kind and handedness)|, in video frames; None for an event the product did not place in the
+  clip. ``overall``: ``phase_error_frames_median`` / ``_max`` over the golf and pitch cases' events
+  (``phase_events_missing``: the events not placed).
+``--quick`` runs a tiny BP (10 particles, 3 iterations, 3 candidates) to check the code paths: its figures mean
+nothing.
 Mismatched pairs (``--mismatch``: a swing against the golfer standing at address or bending down, a lay-up
 against the golf expert) run stage 2 only and report their E_C and the product's warning.
 """
@@ -177,7 +184,25 @@ def make_case(case, work, size, body, plate):
     return expert_path, sk, expert.postures, truth, video.silhouettes
 
 
-def run_case(case, work, size, body, plate, workers):
+def quick_registration(workers):
+    """A tiny BP (``--quick``): the code paths run in minutes, the figures mean nothing."""
+    from sportreg.core.postures.bp import BPParams
+    from sportreg.core.refinement.registration import RegistrationParams
+    return RegistrationParams(bp=BPParams(n_particles=10, n_iterations=3), n_candidates=3, n_workers=workers)
+
+
+def phase_figures(sk, truth, report):
+    """{"phase_motion", "phase_error_frames"} of a finished run (empty when the product found no phase)."""
+    from sportreg.core.phase_mapping import phase_timing_errors
+    from sportreg.core.phases import detect_phases
+    found = report.get("phases") or {}
+    if found.get("status") != "ok":
+        return {"phase_motion": found.get("motion"), "phase_error_frames": {}}
+    true_phases = detect_phases(sk, truth, motion=found["motion"], handedness=found["handedness"])
+    return {"phase_motion": found["motion"], "phase_error_frames": phase_timing_errors(true_phases, found["events"])}
+
+
+def run_case(case, work, size, body, plate, workers, quick=False):
     from sportreg.core.body.posture_error import posture_error_deg
     from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame, oracle_correspondence
     from sportreg.core.refinement.registration import RegistrationParams
@@ -191,7 +216,8 @@ def run_case(case, work, size, body, plate, workers):
                           video_path=str(work / "video.mp4"),
                           masks_path=None if case.plate else str(work / "masks.npz"),
                           clean_plate_path=str(work / "plate.png") if case.plate else None,
-                          registration=RegistrationParams(n_workers=workers), last_stage=2 if case.mismatch else 4,
+                          registration=quick_registration(workers) if quick else RegistrationParams(n_workers=workers),
+                          last_stage=2 if case.mismatch else 4,
                           save_blend=False, export_comparison=False)
     res = run_job(job)
     seconds = time.perf_counter() - t_made
@@ -234,6 +260,7 @@ def run_case(case, work, size, body, plate, workers):
         "yaw_deg": float(np.median(align["yaw_deg"])), "yaw_distinct": int(len(np.unique(align["yaw_deg"]))),
         "oracle_c_first_last": [int(c_or[0]), int(c_or[-1])], "product_c_first_last": [int(c_prod[0]), int(c_prod[-1])],
         "timings_s": {h: v for h, v in report.get("timings_s", {}).items()}})
+    fig.update(phase_figures(sk, truth, report))
     np.savez_compressed(work / "bench.npz", oracle=c_or, product=c_prod, stage2=c2, moving=moving)
     return fig
 
@@ -252,6 +279,7 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
     p.add_argument("--work", default=None, help="folder for the cases' files (default: a temporary one)")
     p.add_argument("--json", default=None)
+    p.add_argument("--quick", action="store_true", help="a tiny BP, to check the code paths (figures meaningless)")
     args = p.parse_args(argv)
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
@@ -271,7 +299,7 @@ def main(argv=None):
     plate = plate_image(*args.size)
     figures = {}
     for case in cases:
-        f = figures[case.name] = run_case(case, work / case.name, args.size, body, plate, args.workers)
+        f = figures[case.name] = run_case(case, work / case.name, args.size, body, plate, args.workers, args.quick)
         if f["status"] != "ok":
             print(f"{case.name}: {f['status']}: {f['message']}")
         elif case.mismatch:
@@ -288,6 +316,7 @@ def main(argv=None):
                   f"{f['stage2_mean_cost']:.3f}, motion contrast {f['stage2_motion_contrast']:.3f}; "
                   f"yaw {f['yaw_deg']:.1f}"
                   + (f"; masks IoU {f['mask_iou_median']:.2f}" if "mask_iou_median" in f else "")
+                  + f"; phases ({f['phase_motion']}) off by {f['phase_error_frames']} video frames"
                   + f"; {f['case_seconds']:.0f} s")
     done = [n for n, f in figures.items() if f["status"] == "ok" and "posture_error_deg" in f]
     if done:
@@ -295,11 +324,19 @@ def main(argv=None):
         o["median_posture_error_deg"] = float(np.median([figures[n]["posture_error_deg"] for n in done]))
         o["n_cases"] = len(done)
         o["product_c_minus_oracle_replay_deg"] = o["product_c_replay_deg"] - o["oracle_replay_deg"]
+        timing = [e for n in done if figures[n]["phase_motion"] in ("golf", "pitch")
+                  for e in figures[n]["phase_error_frames"].values()]
+        placed = [e for e in timing if e is not None]
+        o.update(phase_error_frames_median=float(np.median(placed)) if placed else float("nan"),
+                 phase_error_frames_max=float(np.max(placed)) if placed else float("nan"),
+                 phase_events_missing=len(timing) - len(placed))
         print(f"overall ({len(done)} cases): |C - C_oracle| {o['moving_mean_abs_error_vs_oracle_frames']:.2f} moving "
               f"(target <= 1.0) / {o['mean_abs_error_vs_oracle_frames']:.2f} all (target <= 2.0); posture "
               f"{o['posture_error_deg']:.1f} deg (median {o['median_posture_error_deg']:.1f}) vs replays: uniform "
               f"{o['uniform_replay_deg']:.1f}, oracle {o['oracle_replay_deg']:.1f}, product C "
-              f"{o['product_c_replay_deg']:.1f} (target within 0.5 of the oracle's)")
+              f"{o['product_c_replay_deg']:.1f} (target within 0.5 of the oracle's); phase timing median "
+              f"{o['phase_error_frames_median']:.1f}, max {o['phase_error_frames_max']:.1f} video frames (target <= 2; "
+              f"{o['phase_events_missing']} events not placed)")
     print(f"case files in {work}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))

@@ -93,3 +93,18 @@ def test_fault_parameters_are_checked(motions):
         apply_fault(sk, clean, backwards, 10.0, phases)
     with pytest.raises(ParameterError, match="no phase event"):
         apply_fault(sk, clean, PITCH_FAULTS["low_elbow"], 10.0, phases)
+
+
+def test_every_fault_names_a_joint_angle_it_changes():
+    from sportreg.core.body.joint_angles import joint_angles_deg
+    from sportreg.core.synthetic.faults import side_angle
+    from sportreg.core.synthetic.sample_motion import cmu_like_skeleton
+    skel = cmu_like_skeleton()
+    keys = set(joint_angles_deg(skel, skel.rest_posture(1)))
+    for fault in list(GOLF_FAULTS.values()) + list(PITCH_FAULTS.values()):
+        assert fault.angle, fault.name
+        for hand in ("right", "left"):
+            assert side_angle(fault.angle, hand) in keys, (fault.name, hand)
+    assert side_angle("lead_elbow.flexion_deg") == "left_elbow.flexion_deg"
+    assert side_angle("trail_knee.flexion_deg", "left") == "left_knee.flexion_deg"
+    assert side_angle("trunk.tilt_deg", "left") == "trunk.tilt_deg"
