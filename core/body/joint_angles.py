@@ -117,10 +117,16 @@ def segment_frames(skeleton, postures):
 
 
 def _cardan_deg(proximal, distal, order):
+    """(F, 3) Cardan angles (degrees, in ``order``) of ``distal`` in ``proximal``. Of the two equivalent answers,
+    (a, b, c) with |b| <= 90 and (a + 180, 180 - b, c + 180), the one with the smaller first and last angles: an
+    arm raised past 90 deg of abduction reads as that, not as 180 deg of flexion and -180 of rotation."""
     rel = np.swapaxes(proximal, -1, -2) @ distal
     with warnings.catch_warnings():  # gimbal lock (e.g. a T-pose shoulder): scipy's defined answer is kept
         warnings.simplefilter("ignore", UserWarning)
-        return np.degrees(Rotation.from_matrix(rel).as_euler(order))
+        a = np.degrees(Rotation.from_matrix(rel).as_euler(order))
+    alt = angle_difference_deg(np.stack([a[:, 0] + 180.0, 180.0 - a[:, 1], a[:, 2] + 180.0], axis=1), 0.0)
+    use = np.abs(alt[:, [0, 2]]).sum(axis=1) < np.abs(a[:, [0, 2]]).sum(axis=1) - 1e-9
+    return np.where(use[:, None], alt, a)
 
 
 def _included_deg(fk, skeleton, a, b, c):

@@ -98,6 +98,17 @@ def test_mirrored_postures_give_equal_left_and_right_angles(skel):
     assert a["left_elbow.flexion_deg"] == pytest.approx(50.0, abs=1e-6)
 
 
+def test_an_arm_raised_above_the_head_reads_as_abduction(skel):
+    # From the T-pose's 90 deg, 60 deg more about the anterior axis (the left hand going up): 150 deg abduction,
+    # not the equivalent 180 deg flexion, 30 deg abduction, -180 deg rotation.
+    a = angles(skel, turned(skel, [("LeftArm", ANTERIOR, 60.0)]))
+    assert a["left_shoulder.abduction_deg"] == pytest.approx(150.0, abs=1e-6)
+    assert a["left_shoulder.flexion_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert a["left_shoulder.internal_rotation_deg"] == pytest.approx(0.0, abs=1e-6)
+    b = angles(skel, turned(skel, [("LeftArm", -ANTERIOR, 60.0)]))  # brought down to 30 deg from the side
+    assert b["left_shoulder.abduction_deg"] == pytest.approx(30.0, abs=1e-6)
+
+
 def test_knee_flexion_is_positive_and_the_hip_rotation_sign(skel):
     rest = angles(skel, skel.rest_posture(1))
     a = angles(skel, turned(skel, [("LeftLeg", -RIGHT, 60.0)]))  # the shank swings backwards
