@@ -42,13 +42,19 @@ def turned(skel, turns, base=None):
         j = skel.index(name)
         for k in _subtree(skel, j):
             world[:, k] = g @ world[:, k]
-        if j == 0:
-            root = root  # the root turns about its own head: its position stays
     return PostureSequence(root, local_rotations_from_world(skel, world))
 
 
 def angles(skel, posture):
     return {k: float(v[0]) for k, v in joint_angles_deg(skel, posture).items()}
+
+
+def expect(skel, turns, values, abs_deg=1e-6):
+    """The posture made by ``turns`` has the angles ``values`` {key: degrees}."""
+    a = angles(skel, turned(skel, turns))
+    for key, value in values.items():
+        assert a[key] == pytest.approx(value, abs=abs_deg), key
+    return a
 
 
 def test_rest_pose_gives_the_documented_zeros(skel):
@@ -101,12 +107,11 @@ def test_mirrored_postures_give_equal_left_and_right_angles(skel):
 def test_an_arm_raised_above_the_head_reads_as_abduction(skel):
     # From the T-pose's 90 deg, 60 deg more about the anterior axis (the left hand going up): 150 deg abduction,
     # not the equivalent 180 deg flexion, 30 deg abduction, -180 deg rotation.
-    a = angles(skel, turned(skel, [("LeftArm", ANTERIOR, 60.0)]))
-    assert a["left_shoulder.abduction_deg"] == pytest.approx(150.0, abs=1e-6)
-    assert a["left_shoulder.flexion_deg"] == pytest.approx(0.0, abs=1e-6)
-    assert a["left_shoulder.internal_rotation_deg"] == pytest.approx(0.0, abs=1e-6)
-    b = angles(skel, turned(skel, [("LeftArm", -ANTERIOR, 60.0)]))  # brought down to 30 deg from the side
-    assert b["left_shoulder.abduction_deg"] == pytest.approx(30.0, abs=1e-6)
+    expect(skel, [("LeftArm", ANTERIOR, 60.0)], {"left_shoulder.abduction_deg": 150.0,
+                                                 "left_shoulder.flexion_deg": 0.0,
+                                                 "left_shoulder.internal_rotation_deg": 0.0})
+    # Brought down to 30 deg from the side.
+    expect(skel, [("LeftArm", -ANTERIOR, 60.0)], {"left_shoulder.abduction_deg": 30.0})
 
 
 def test_knee_flexion_is_positive_and_the_hip_rotation_sign(skel):
@@ -115,39 +120,29 @@ def test_knee_flexion_is_positive_and_the_hip_rotation_sign(skel):
     assert a["left_knee.flexion_deg"] - rest["left_knee.flexion_deg"] == pytest.approx(60.0, abs=1e-6)
     # Internal rotation turns the thigh's front towards the midline: for the left thigh, towards the right,
     # i.e. clockwise seen from above (about -Z).
-    b = angles(skel, turned(skel, [("LeftUpLeg", -UP, 15.0)]))
-    assert b["left_hip.internal_rotation_deg"] == pytest.approx(15.0, abs=1e-6)
-    c = angles(skel, turned(skel, [("RightUpLeg", UP, 15.0)]))
-    assert c["right_hip.internal_rotation_deg"] == pytest.approx(15.0, abs=1e-6)
+    expect(skel, [("LeftUpLeg", -UP, 15.0)], {"left_hip.internal_rotation_deg": 15.0})
+    expect(skel, [("RightUpLeg", UP, 15.0)], {"right_hip.internal_rotation_deg": 15.0})
 
 
 def test_pelvis_rotation_trunk_rotation_and_tilt(skel):
     # The whole body turned 30 deg towards its left (counter-clockwise seen from above): only the pelvis and the
     # trunk in the world change, every joint angle stays.
-    a = angles(skel, turned(skel, [("Hips", UP, 30.0)]))
-    assert a["pelvis.rotation_deg"] == pytest.approx(30.0, abs=1e-6)
-    assert a["trunk_world.rotation_deg"] == pytest.approx(30.0, abs=1e-6)
-    assert a["trunk.rotation_deg"] == pytest.approx(0.0, abs=1e-6)
-    assert a["left_hip.flexion_deg"] == pytest.approx(0.0, abs=1e-6)
+    expect(skel, [("Hips", UP, 30.0)], {"pelvis.rotation_deg": 30.0, "trunk_world.rotation_deg": 30.0,
+                                        "trunk.rotation_deg": 0.0, "left_hip.flexion_deg": 0.0})
     # The trunk bent 25 deg forward at the lower back (about the left axis: the top goes forward).
-    b = angles(skel, turned(skel, [("LowerBack", -RIGHT, 25.0)]))
-    assert b["trunk.tilt_deg"] == pytest.approx(25.0, abs=1e-6)
-    assert b["trunk_world.tilt_deg"] == pytest.approx(25.0, abs=1e-6)
-    assert b["pelvis.tilt_deg"] == pytest.approx(0.0, abs=1e-6)
+    expect(skel, [("LowerBack", -RIGHT, 25.0)], {"trunk.tilt_deg": 25.0, "trunk_world.tilt_deg": 25.0,
+                                                 "pelvis.tilt_deg": 0.0})
     # Side bend to the right, and the pelvis's obliquity (the left hip up).
-    c = angles(skel, turned(skel, [("LowerBack", ANTERIOR, 12.0)]))
-    assert c["trunk.side_bend_deg"] == pytest.approx(12.0, abs=1e-6)
-    d = angles(skel, turned(skel, [("Hips", ANTERIOR, 8.0)]))
-    assert d["pelvis.obliquity_deg"] == pytest.approx(8.0, abs=1e-6)
+    expect(skel, [("LowerBack", ANTERIOR, 12.0)], {"trunk.side_bend_deg": 12.0})
+    expect(skel, [("Hips", ANTERIOR, 8.0)], {"pelvis.obliquity_deg": 8.0})
     x = forward_kinematics(skel, turned(skel, [("Hips", ANTERIOR, 8.0)])).joint_xyz_m[0]
     assert x[skel.index("LeftUpLeg"), 2] > x[skel.index("RightUpLeg"), 2]
 
 
 def test_wrist_flexion_towards_the_palm(skel):
     # The sample's palms face down (its thumbs point forward): flexion takes the hand down.
-    a = angles(skel, turned(skel, [("LeftHand", -ANTERIOR, 20.0)]))  # the left hand about the posterior axis: down
-    assert a["left_wrist.flexion_deg"] == pytest.approx(20.0, abs=1e-6)
-    assert a["left_wrist.ulnar_deviation_deg"] == pytest.approx(0.0, abs=1e-6)
+    # The left hand about the posterior axis: down.
+    expect(skel, [("LeftHand", -ANTERIOR, 20.0)], {"left_wrist.flexion_deg": 20.0, "left_wrist.ulnar_deviation_deg": 0.0})
 
 
 def test_a_real_motion_gives_finite_plausible_angles(skel):
