@@ -10,6 +10,7 @@ video frames (``valid``: the registered ones).
 import numpy as np
 
 from ..core.body.joint_angles import angle_difference_deg, joint_angles_deg
+from ..core.errors import ParameterError
 from ..core.imaging.phase_table import phase_table
 from ..core.io.atomic import atomic_write_image, atomic_write_text
 from ..core.io.report import per_frame_csv, table_csv
@@ -20,6 +21,14 @@ from ..core.status import PhaseStatus
 
 CSV_FIELDS = ("phase", "reference_frame", "video_frame", "kind", "name", "value_deg", "window_mean_deg",
               "band_deg", "within_noise", "performer_deg", "expert_deg")
+
+
+def check_phase_settings(settings, reference_path, n_ref_frames):
+    """The user's event frames lie on the reference: checked when it is read, not after stage 3."""
+    for name, frame in settings.event_frames.items():
+        if not frame <= n_ref_frames - 1:
+            raise ParameterError(f"`phases.event_frames.{name}` = {frame} is beyond the reference "
+                                 f"{reference_path} (frames 0..{n_ref_frames - 1}).")
 
 
 def coach_outputs(run, ref, reg, matched, valid):

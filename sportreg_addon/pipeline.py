@@ -56,7 +56,7 @@ from ..core.io.video import read_video
 from ..core.job import JobResult
 from ..core.status import JobStatus, PathStatus
 from .adapter import load_reference
-from .coach_outputs import band_figures, coach_outputs
+from .coach_outputs import band_figures, check_phase_settings, coach_outputs
 from .figures import alignment_overlay, plots, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 from .job_inputs import load_camera, read_job_masks
@@ -145,6 +145,7 @@ def _run_stages(run):
     if ref.postures.n_frames < 2:
         raise InputFileError(job.reference_path, f"the reference has {ref.postures.n_frames} frame; a motion "
                                                  "needs at least 2.")
+    check_phase_settings(job.phases, job.reference_path, ref.postures.n_frames)
     fk = forward_kinematics(ref.skeleton, ref.postures)
     travel_m = float(np.linalg.norm(fk.joint_xyz_m - fk.joint_xyz_m[:1], axis=-1).max())
     if travel_m < MIN_REFERENCE_TRAVEL_M:

@@ -70,3 +70,14 @@ def test_user_events_map_through_c_and_fill_the_table(tmp_path):
     img = cv2.imread(str(tmp_path / "phase_table.png"))
     assert img is not None and img.shape[1] > 130
     json.dumps(run.report)  # the sections are plain JSON
+
+
+def test_a_user_event_beyond_the_reference_fails_before_any_stage(tmp_path):
+    import bpy
+    from pipeline_jobs import small_job
+    from sportreg.sportreg_addon.pipeline import run_job
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    result = run_job(small_job(tmp_path, phases=PhaseSettings(event_frames={"top": 5000})))
+    assert result.status == "failed" and "phases.event_frames.top" in result.message
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["failed_stage"] == "import reference"
