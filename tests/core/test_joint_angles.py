@@ -142,7 +142,8 @@ def test_pelvis_rotation_trunk_rotation_and_tilt(skel):
 def test_wrist_flexion_towards_the_palm(skel):
     # The sample's palms face down (its thumbs point forward): flexion takes the hand down.
     # The left hand about the posterior axis: down.
-    expect(skel, [("LeftHand", -ANTERIOR, 20.0)], {"left_wrist.flexion_deg": 20.0, "left_wrist.ulnar_deviation_deg": 0.0})
+    expect(skel, [("LeftHand", -ANTERIOR, 20.0)], {"left_wrist.flexion_deg": 20.0,
+                                                   "left_wrist.ulnar_deviation_deg": 0.0})
 
 
 def test_a_real_motion_gives_finite_plausible_angles(skel):
