@@ -32,7 +32,8 @@ from ..postures.body_tree import CMU_BP_JOINTS
 
 @dataclass(frozen=True)
 class NoiseBandParams:
-    # The band's multiple of the combined spread: 1.48 gave 68 % coverage on the sample (docs/outputs.md).
+    # The band's multiple of the combined spread: 1.48 gave 68 % coverage on the sample, 1.5 gives 0.683 there and
+    # 0.711 with another BP seed (docs/outputs.md).
     scale: float = 1.5
     distance_temperature: float = 0.1  # relative d_S excess that divides a candidate's weight by e
     use_particles: bool = True  # include the BP particles' spread
