@@ -60,6 +60,7 @@ class RegistrationJob:
     reference_armature: str | None = None  # armature name in a .blend reference (default: the animated one)
     use_cache: bool = True  # reuse finished stages from <output_dir>/cache
     export_comparison: bool = True  # comparison.fbx and comparison.glb (needs stages 3-4)
+    comparison_video: bool = True  # comparison.mp4, the video beside the expert (needs stages 3-4)
     min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
     plot_frames: int = 5  # video frames shown in registration_frames.png
     body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"

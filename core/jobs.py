@@ -46,7 +46,8 @@ JOB_KEYS = {
     "truth": "path", "config": "path", "camera_id": "str", "reference_armature": "str", "body": "str",
     "dask_scheduler": "str", "bvh_scale": "float", "k": "float", "yaw_deg": "float", "camera_distance_m": "float",
     "stages": "int", "max_video_frames": "int", "workers": "int", "image_size": "size",
-    "paper_timing": "flag", "no_cache": "flag", "no_blend": "flag", "no_export": "flag"}
+    "paper_timing": "flag", "no_cache": "flag", "no_blend": "flag", "no_export": "flag",
+    "no_video": "flag"}
 JOB_WORKERS = 1  # a job's stage-3 processes unless it says `workers`: a job list's parallelism is across jobs
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 # The job's process asks the kernel to kill it when the process that started it dies (Linux PR_SET_PDEATHSIG): a

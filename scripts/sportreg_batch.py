@@ -76,6 +76,8 @@ def parse_args(argv):
     p.add_argument("--no-cache", action="store_true", help="recompute every stage (ignore DIR/cache)")
     p.add_argument("--no-blend", action="store_true", help="do not write result.blend")
     p.add_argument("--no-export", action="store_true", help="do not write comparison.fbx / comparison.glb")
+    p.add_argument("--no-video", action="store_true",
+                   help="do not write comparison.mp4 (the video beside the expert; about 0.1 s per video frame)")
     args = p.parse_args(argv)
     if args.jobs is None and args.reference is None:
         p.error("the following arguments are required: --reference (or --jobs)")
@@ -103,7 +105,7 @@ def build_job(args):
         registration=RegistrationParams(n_workers=max(args.workers, 1)),
         last_stage=args.stages, max_video_frames=args.max_video_frames, save_blend=not args.no_blend,
         camera_id=args.camera_id, reference_armature=args.reference_armature, use_cache=not args.no_cache,
-        export_comparison=not args.no_export, clean_plate_path=args.clean_plate)
+        export_comparison=not args.no_export, comparison_video=not args.no_video, clean_plate_path=args.clean_plate)
     if args.config:
         settings = read_settings(args.config)
         for fixed in ("reference_path", "output_dir"):

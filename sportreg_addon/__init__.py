@@ -3,10 +3,10 @@
 import bpy
 
 from . import adapter  # noqa: F401  (bpy <-> core conversion)
-from . import operators, panels, run_driver, ui_results
+from . import operators, operators_coaching, panels, run_driver, ui_results
 from .properties import SportregSceneProperties
 
-classes = (SportregSceneProperties, *operators.classes, *panels.classes)
+classes = (SportregSceneProperties, *operators.classes, *operators_coaching.classes, *panels.classes)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

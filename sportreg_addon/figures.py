@@ -36,7 +36,8 @@ def write_reference(run, ref, fk, camera):
     run.result.figures["reference"]["joints_visible_fraction"] = float(camera.in_image(uv).mean())
 
 
-def _background(masks, video):
+def background_frames(masks, video):
+    """The video frames behind the overlays, or the masks drawn grey where there is no video."""
     if video is not None:
         return video[0][:len(masks)]
     return np.repeat((masks[..., None] * 120).astype(np.uint8), 3, axis=-1)
@@ -44,7 +45,7 @@ def _background(masks, video):
 
 def alignment_overlay(run, ref, body, camera, masks, valid, res, video):
     """Aligned reference silhouette outlines (red) over the video or the masks, 8 registered frames."""
-    frames = _background(masks, video)
+    frames = background_frames(masks, video)
     moved = forward_kinematics(ref.skeleton, res.transformed_postures(ref.skeleton, ref.postures))
     vi = np.nonzero(valid)[0]
     picks = np.unique(np.linspace(0, len(vi) - 1, min(8, len(vi))).round().astype(int))
@@ -72,7 +73,7 @@ def plots(run, ref, camera, masks, valid, reg, matched):
     run.wrote("error_curve_plot", png)
 
     perf = reg["performer"]
-    frames = _background(masks, run.video)
+    frames = background_frames(masks, run.video)
     vi = np.nonzero(valid)[0]
     picks = vi[np.unique(np.linspace(0, len(vi) - 1, min(run.job.plot_frames, len(vi))).round().astype(int))]
     fk_perf = forward_kinematics(ref.skeleton, perf)

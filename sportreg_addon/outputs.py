@@ -3,7 +3,8 @@
 Everything is keyed on the video's timeline (video frame t' at scene frame t' + 1), at the video's
 frame rate: the reference matched to each video frame (B_C(t') moved by T_t'), the performer's chosen
 candidate, the other candidates (hidden), the video behind the camera, the posture error as animated
-custom properties (Graph Editor) and bone colours by mean error. Each character is one armature
+custom properties (Graph Editor) and bone colours by mean error; the phases as timeline markers, the joint
+angles and the error's noise band as animated custom properties (``coaching``). Each character is one armature
 (``reference_armature``, ``performer_armature``) and one skinned body mesh (``reference_body``,
 ``performer_body``, ``core.body.skinned``); what the reference's import added goes into the excluded collection
 ``sportreg_import``.
@@ -15,12 +16,12 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy_extras import anim_utils
 
 from ..core.io.atomic import atomic_output, commit_output
 from ..core.imaging.plots import error_bgr
-from .adapter import (FIRST_FRAME, armature_from_skeleton, camera_to_blender, export_armatures, set_scene_fps,
-                      set_video_background, skinned_body_object, write_postures)
+from .adapter import (FIRST_FRAME, armature_from_skeleton, camera_to_blender, export_armatures, key_custom_property,
+                      set_scene_fps, set_video_background, skinned_body_object, write_postures)
+from .coaching import show_coaching
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +42,9 @@ class ResultScene:
     video_path: str | None = None
     video_fps: float | None = None
     imported: tuple = ()  # objects and collections the reference's import added (ReferenceMotion.imported)
+    phase_events: list | None = None  # report.json "phases" events: name, reference_frame, video_frame, source
+    joint_angles_deg: dict | None = None  # {"performer"|"expert"|"difference": {key: (n_video,) deg}}
+    per_bone_band_deg: np.ndarray | None = None  # (n_video, J) noise band of the per-bone error
 
 
 def _collection(name, parent):
@@ -51,6 +55,7 @@ def _collection(name, parent):
 
 BODY_RGBA = {"reference": (0.55, 0.65, 0.8, 1.0), "performer": (0.9, 0.5, 0.15, 1.0)}
 IMPORT_COLLECTION = "sportreg_import"
+ERRORS_GROUP = "sportreg errors"
 
 
 def _material(name, rgba):
@@ -94,25 +99,11 @@ def _tidy_import(imported, scene):
     return coll
 
 
-def _key_custom(ob, data_path, values):
-    """Animated float custom property (keys on finite values only) in ``ob``'s active action."""
-    ad = ob.animation_data
-    channelbag = anim_utils.action_ensure_channelbag_for_slot(ad.action, ad.action_slot)
-    values = np.asarray(values, dtype=float)
-    frames = np.arange(FIRST_FRAME, FIRST_FRAME + len(values), dtype=float)
-    ok = np.isfinite(values)
-    fc = channelbag.fcurves.new(data_path, index=0, group_name="sportreg errors")
-    fc.keyframe_points.add(int(ok.sum()))
-    fc.keyframe_points.foreach_set("co", np.column_stack([frames[ok], values[ok]]).ravel())
-    fc.keyframe_points.foreach_set("interpolation", np.full(int(ok.sum()), 1, dtype=np.int32))
-    fc.update()
-
-
 def _error_properties(ob, rs):
     ob["posture_error_deg"] = 0.0
     ob.id_properties_ui("posture_error_deg").update(description="d_B of this frame against the matched reference "
                                                                 "frame, degrees")
-    _key_custom(ob, '["posture_error_deg"]', rs.frame_error_deg)
+    key_custom_property(ob, '["posture_error_deg"]', rs.frame_error_deg, ERRORS_GROUP, FIRST_FRAME)
     ok = np.isfinite(rs.per_bone_error_deg)
     counts = ok.sum(axis=0)
     mean = np.where(counts > 0, np.where(ok, rs.per_bone_error_deg, 0.0).sum(axis=0) / np.maximum(counts, 1), np.nan)
@@ -130,7 +121,7 @@ def _error_properties(ob, rs):
         pb = ob.pose.bones[name]
         pb["error_deg"] = 0.0
         pb["mean_error_deg"] = float(mean[j])
-        _key_custom(ob, pb.path_from_id('["error_deg"]'), column)
+        key_custom_property(ob, pb.path_from_id('["error_deg"]'), column, ERRORS_GROUP, FIRST_FRAME)
 
 
 def build_result_scene(rs, scene=None):
@@ -150,6 +141,8 @@ def build_result_scene(rs, scene=None):
     if rs.performer is not None:
         objects["performer"] = _armature(rs, "performer", rs.performer, root, True)
         _error_properties(objects["performer"], rs)
+        show_coaching(scene, objects["performer"], rs.skeleton, "error_deg", rs.phase_events, rs.joint_angles_deg,
+                      rs.per_bone_band_deg)
         alt = _collection("sportreg_candidates", root)
         for k, postures in enumerate(rs.alternatives or []):
             objects[f"candidate_{k + 2}"] = _armature(rs, f"candidate_{k + 2}", postures, alt, False)

@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import ui_results
+from . import coaching, ui_results
 
 
 class _SportregPanel:
@@ -116,6 +116,14 @@ class SPORTREG_PT_inspect(_SportregPanel, bpy.types.Panel):
             row = box.row()
             row.label(text=name)
             row.label(text=f"{err:.1f} deg")
+        phases = coaching.phases_of(perf)
+        if phases:
+            box = layout.box()
+            box.label(text="Phases", icon="MARKER_HLT")
+            for index, (name, frame) in enumerate(phases):
+                op = box.operator("sportreg.jump_phase", text=f"{name}: frame {frame}",
+                                  depress=frame == scene.frame_current)
+                op.index = index
         box = layout.box()
         box.label(text="Worst frames")
         box.prop(props, "n_worst_frames")
@@ -129,6 +137,7 @@ class SPORTREG_PT_inspect(_SportregPanel, bpy.types.Panel):
         for c in range(n):
             row.operator("sportreg.set_candidate", text=str(c)).candidate = c
         layout.operator("sportreg.export_comparison", icon="EXPORT")
+        layout.operator("sportreg.export_comparison_video", icon="FILE_MOVIE")
 
 
 classes = (SPORTREG_PT_main, SPORTREG_PT_setup, SPORTREG_PT_solver, SPORTREG_PT_run, SPORTREG_PT_inspect)

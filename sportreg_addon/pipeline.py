@@ -6,7 +6,8 @@ video); forward kinematics and the joint-limit check; the performer's body regio
 or the video segmented by ``core.segmentation.segment``); stage 2, the temporal correspondence C and rigid
 transform T (``core.temporal.alignment``), then stages 3-4, posture candidates per video frame and the refinement
 DP (``core.refinement.registration``). Then what the user gets back: ``report.json``, arrays and CSV tables
-(``result_files``), PNG plots (``figures``), ``result.blend``, ``comparison.fbx`` / ``comparison.glb`` (``outputs``).
+(``result_files``), PNG plots (``figures``), ``comparison.mp4`` (``comparison_video``), ``result.blend``,
+``comparison.fbx`` / ``comparison.glb`` (``outputs``).
 
 * Progress: ``progress(stage, i, n)``, called with ``eta_s=`` (seconds left in the stage, or None)
   when the callback accepts that keyword.
@@ -55,7 +56,8 @@ from ..core.io.video import read_video
 from ..core.job import JobResult
 from ..core.status import JobStatus, PathStatus
 from .adapter import load_reference
-from .figures import alignment_overlay, plots, write_reference
+from .comparison_video import ComparisonInputs, write_comparison_video
+from .figures import alignment_overlay, background_frames, plots, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 from .job_inputs import load_camera, read_job_masks
 from .progress import StageProgress
@@ -368,6 +370,8 @@ def _outputs(run, ref, camera, video, staged):
         if reg is not None:
             run.begin("plots")
             run.timed("plots", plots, run, ref, camera, masks, valid, reg, matched)
+            if job.comparison_video:
+                _comparison_video(run, ref, camera, masks, reg, matched)
     if not job.save_blend and not (job.export_comparison and reg is not None):
         return
     run.begin("result.blend")
@@ -379,6 +383,7 @@ def _outputs(run, ref, camera, video, staged):
         rs.performer = reg["performer"]
         rs.alternatives = _alternatives(reg["result"], valid)
         rs.frame_error_deg, rs.per_bone_error_deg = reg["eps"], reg["per_bone"]
+        rs.phase_events = (run.report.get("phases") or {}).get("events")
     objects = run.timed("result scene", build_result_scene, rs)
     if job.save_blend:
         path = run.out / "result.blend"
@@ -390,6 +395,24 @@ def _outputs(run, ref, camera, video, staged):
             path = run.out / f"comparison.{suffix}"
             run.timed(f"write comparison.{suffix}", export_comparison, objects, path, rs.matched_reference.n_frames)
             run.wrote(f"comparison_{suffix}", path)
+
+
+def _comparison_video(run, ref, camera, masks, reg, matched):
+    """comparison.mp4; a failure to encode is a warning (the registration's outputs stand without it)."""
+    run.begin("comparison.mp4")
+    fps = run.report["video"].get("fps") or ref.postures.fps
+    inputs = ComparisonInputs(ref.skeleton, run.body, camera, background_frames(masks, run.video), reg["performer"],
+                              matched, reg["correspondence"], reg["eps"], reg["per_bone"], fps,
+                              (run.report.get("phases") or {}).get("events"))
+    path = run.out / "comparison.mp4"
+    try:
+        run.result.figures["comparison_video"] = run.timed(
+            "write comparison.mp4", write_comparison_video, path, inputs,
+            progress=lambda stage, i, n: run.progress("comparison.mp4", i, n))
+    except SportregError as exc:
+        run.warn(f"{path}: not written: {exc}")
+        return
+    run.wrote("comparison_video", path)
 
 
 def _alternatives(res, valid):

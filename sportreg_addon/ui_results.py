@@ -5,9 +5,11 @@ the performer's recovered armature and the matched reference B_C(t') placed by s
 T_t' (both with the mannequin body, keyed on video frames: video frame i is scene frame
 ``FIRST_FRAME + i``), the posture error eps_t' and each bone's error as animated custom
 properties (Graph Editor curves), bones and body parts coloured by the current frame's error,
-the worst frames, and switching a frame's posture between its stage-3 candidates.
+the worst frames, and switching a frame's posture between its stage-3 candidates; the phases as timeline
+markers and the error's noise band (``coaching``, from report.json and registration.npz when the run wrote them).
 """
 
+import json
 import logging
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from ..core.errors import InputFileError
 from ..core.body.posture_error import posture_error_deg
 from ..core.body.skeleton import PostureSequence, Skeleton
 from .adapter import FIRST_FRAME, armature_from_skeleton, body_objects, write_postures
+from .coaching import clear_phase_markers, show_coaching
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +74,13 @@ class LoadedResults:
         self.matched_reference = transformed_postures(self.skeleton, self.reference, self.correspondence,
                                                       np.asarray(ali["yaw_deg"])[:n],
                                                       np.asarray(ali["translation_m"])[:n], np.asarray(ali["pivot_m"]))
+        # The coaching view's inputs, where the run wrote them (runs of older versions did not).
+        self.per_bone_band_deg = np.asarray(reg["per_bone_band_deg"], float) if "per_bone_band_deg" in reg else None
+        report = self.folder / "report.json"
+        try:
+            self.phase_events = (json.loads(report.read_text()).get("phases") or {}).get("events")
+        except (OSError, ValueError):
+            self.phase_events = None  # no report (results copied without it): no phase markers
         self.candidates = None
         if all(k in reg for k in CANDIDATE_KEYS):  # (F, L, 3) and (F, L, J, 4), NaN where a frame has fewer
             self.candidates = (np.asarray(reg[CANDIDATE_KEYS[0]]), np.asarray(reg[CANDIDATE_KEYS[1]]))
@@ -99,6 +109,7 @@ def _results_collection(scene):
 
 def clear_results(scene):
     """Remove previously loaded results (the collection's objects, their data and actions)."""
+    clear_phase_markers(scene)
     coll = bpy.data.collections.get(COLLECTION)
     if coll is None:
         return
@@ -159,6 +170,7 @@ def load_results(scene, folder, offset_m=0.0):
     perf_ob["sportreg_n_candidates"] = ([0] * res.n_video_frames if res.candidates is None else
                                         np.isfinite(res.candidates[0][:, :, 0]).sum(axis=1).tolist())
     _store_errors(perf_ob, res.skeleton, res.frame_error_deg, res.per_bone_error_deg)
+    show_coaching(scene, perf_ob, res.skeleton, BONE_ERROR_PROP, res.phase_events, None, res.per_bone_band_deg)
     scene.frame_start = FIRST_FRAME
     scene.frame_end = max(scene.frame_end, FIRST_FRAME + res.n_video_frames - 1)
     colour_by_error(scene)

@@ -294,6 +294,25 @@ def _composite(bgra, plate, background_bgr, noise_sd_u8, rng):
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
+def rendered_frames_bgr(skeleton, body, postures, camera, params=VideoParams(), rng=None):
+    """Yield ``(k, BGR uint8 (H, W, 3))`` for each posture: ``body`` rendered by Workbench from ``camera``
+    over ``params.background_rgb_u8`` (with ``params.noise_sd_u8``), in the same dedicated scene as
+    :func:`render_performer_video`, removed when the generator finishes or is closed."""
+    if camera.has_distortion:
+        raise ParameterError("`camera` has lens distortion, which Blender cannot render; pass the undistorted camera.")
+    background_bgr = np.array(params.background_rgb_u8[::-1], dtype=np.float32)
+    rng = np.random.default_rng(rng)
+    tmp = os.path.join(_SHM_DIR, f"sportreg_frames_{os.getpid()}_{id(background_bgr)}.tif")
+    try:
+        with _PerformerScene(skeleton, body, postures, camera, params) as ps:
+            for k in range(postures.n_frames):
+                bgra = ps.render_rgba(ps.frame_start + k, params.render_aa, tmp)
+                yield k, _composite(bgra, None, background_bgr, params.noise_sd_u8, rng)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
 def render_performer_video(skeleton, body, postures, camera, out_path=None, params=VideoParams(), progress=None,
                            *, background=None, png_dir=None, silhouettes_path=None, keep_frames=False, rng=None):
     """Render ``postures`` of ``body`` as seen by ``camera`` (a distortion-free PinholeCamera), one

@@ -244,3 +244,19 @@ def write_postures(ob, skeleton, postures, action_name=None, frame_start=None):
     for c in range(3):
         put(root_path, c, skeleton.joint_names[0], location[:, c])
     return action
+
+
+def key_custom_property(ob, data_path, values, group, frame_start):
+    """Linear keys of ``values`` (one per frame from ``frame_start``; NaN frames get no key) on the animated
+    custom property ``data_path`` of ``ob``'s active action (its slot's channelbag)."""
+    ad = ob.animation_data
+    channelbag = anim_utils.action_ensure_channelbag_for_slot(ad.action, ad.action_slot)
+    values = np.asarray(values, dtype=float)
+    frames = np.arange(frame_start, frame_start + len(values), dtype=float)
+    ok = np.isfinite(values)
+    fc = channelbag.fcurves.new(data_path, index=0, group_name=group)
+    fc.keyframe_points.add(int(ok.sum()))
+    fc.keyframe_points.foreach_set("co", np.column_stack([frames[ok], values[ok]]).ravel())
+    fc.keyframe_points.foreach_set("interpolation", np.full(int(ok.sum()), 1, dtype=np.int32))  # LINEAR
+    fc.update()
+    return fc
