@@ -75,7 +75,7 @@ class ComparisonInputs:
 
 
 def write_comparison_video(path, inputs, params=ComparisonVideoParams(), progress=None):
-    """Write ``path`` (an .mp4); returns its figures (frames, size, fps, codec, bytes, seconds)."""
+    """Write ``path`` (an .mp4); returns its figures (frames, size, fps, codec, bytes, timings_s)."""
     t0 = time.perf_counter()
     report = progress or (lambda stage, i, n: None)
     path = Path(path)
@@ -115,7 +115,7 @@ def write_comparison_video(path, inputs, params=ComparisonVideoParams(), progres
     if problem:
         raise SportregError(problem)
     return {"n_frames": n, "width_px": size[0], "height_px": size[1], "fps": float(inputs.fps), "codec": codec,
-            "bytes": path.stat().st_size, "seconds": round(time.perf_counter() - t0, 3)}
+            "bytes": path.stat().st_size, "timings_s": {"total": round(time.perf_counter() - t0, 3)}}
 
 
 def h264_available():
