@@ -56,13 +56,15 @@ def job_from_settings(settings):
         alignment=AlignmentParams(k=float(s["k"]), initial_yaw_deg=float(s["initial_yaw_deg"] or 0.0)),
         registration=registration, last_stage=last_stage,
         max_video_frames=s["max_video_frames"], save_blend=bool(s["save_blend"]),
+        comparison_video=True if s["comparison_video"] is None else bool(s["comparison_video"]),
         body_model=s["body_model"] or RegistrationJob.body_model)
 
 
 def settings_keys():
     return ("reference_path", "output_dir", "masks_path", "camera_path", "camera_id", "video_path", "clean_plate_path",
             "truth_dir", "bvh_scale_m_per_unit", "k", "initial_yaw_deg", "last_stage", "max_video_frames",
-            "n_candidates", "smoothness_per_deg", "deviation_smoothing_frames", "save_blend", "body_model")
+            "n_candidates", "smoothness_per_deg", "deviation_smoothing_frames", "save_blend", "body_model",
+            "comparison_video")
 
 
 class BackgroundJob:

@@ -57,6 +57,25 @@ def phases_of(ob):
     return list(zip(ob[PHASE_NAMES_PROP], (int(f) for f in ob[PHASE_FRAMES_PROP])))
 
 
+def jump_to(op, scene, targets, index, what):
+    """Operator body of the jump buttons: go to ``targets[index]`` = (scene frame, message); report it."""
+    if not 0 <= index < len(targets):
+        op.report({"ERROR"}, f"only {len(targets)} {what} in the results")
+        return {"CANCELLED"}
+    frame, message = targets[index]
+    scene.frame_set(frame)
+    op.report({"INFO"}, message)
+    return {"FINISHED"}
+
+
+def angle_curves(skeleton, performer, expert, joint_angles_deg):
+    """``ResultScene.joint_angles_deg`` from ``joint_angles_deg(skeleton, postures) -> {key: (F,) deg}``
+    (``core.body.joint_angles``): the performer's, the expert's and their difference, wrapped to [-180, 180)."""
+    perf, exp = joint_angles_deg(skeleton, performer), joint_angles_deg(skeleton, expert)
+    diff = {k: (np.asarray(perf[k]) - np.asarray(exp[k]) + 180.0) % 360.0 - 180.0 for k in perf if k in exp}
+    return {"performer": perf, "expert": exp, "difference": diff}
+
+
 def key_joint_angles(ob, joint_angles_deg):
     """``{"performer"|"expert"|"difference": {key: (n_video,) deg}}`` as custom properties keyed per frame."""
     for role, prefix in ANGLE_PREFIX.items():

@@ -16,6 +16,7 @@ from ..core.segmentation import SegmentationParams, segment_video
 from ..core.status import SegmentationStatus
 from ..core.io.video import read_clean_plate, read_masks, read_video
 from . import ui_results
+from .coaching import jump_to
 from .adapter import (FIRST_FRAME, camera_to_blender, export_reference, load_reference, set_scene_fps,
                       set_video_background)
 from .run_driver import RunDriver, load_results_into, output_dir, results_dir, running_job
@@ -413,13 +414,8 @@ class SPORTREG_OT_jump_worst_frame(bpy.types.Operator):
 
     def execute(self, context):
         worst = ui_results.worst_frames(_props(context).performer_armature, self.rank + 1)
-        if len(worst) <= self.rank:
-            self.report({"ERROR"}, f"only {len(worst)} video frames in the results")
-            return {"CANCELLED"}
-        frame, err = worst[self.rank]
-        context.scene.frame_set(frame)
-        self.report({"INFO"}, f"Frame {frame}: posture error {err:.1f} deg")
-        return {"FINISHED"}
+        return jump_to(self, context.scene, [(f, f"Frame {f}: posture error {e:.1f} deg") for f, e in worst],
+                       self.rank, "video frames")
 
 
 class SPORTREG_OT_set_candidate(bpy.types.Operator):

@@ -5,36 +5,32 @@ from pathlib import Path
 import bpy
 
 from ..core.errors import InputFileError, SportregError
-from .coaching import phases_of
+from .coaching import jump_to, phases_of
 from .comparison_video import inputs_from_results, write_comparison_video
 from .run_driver import results_dir
+
+
+def _phases(context):
+    return phases_of(context.scene.sportreg.performer_armature)
 
 
 class SPORTREG_OT_jump_phase(bpy.types.Operator):
     """Go to the video frame of a motion phase (a timeline marker of the results)"""
 
-    bl_idname = "sportreg.jump_phase"
-    bl_label = "Jump to Phase"
-
-    index: bpy.props.IntProperty(name="Phase", default=0, min=0,
-                                 description="Index of the phase in the results' phase list (0 is the first)")
+    bl_idname, bl_label = "sportreg.jump_phase", "Jump to Phase"
+    index: bpy.props.IntProperty(description="Index of the phase in the results' phase list (0 is the first)",
+                                 name="Phase", min=0)
 
     @classmethod
     def poll(cls, context):
-        if not phases_of(context.scene.sportreg.performer_armature):
-            cls.poll_message_set("The loaded results have no phase that reaches the video")
-            return False
-        return True
+        if _phases(context):
+            return True
+        cls.poll_message_set("The loaded results have no phase that reaches the video")
+        return False
 
     def execute(self, context):
-        phases = phases_of(context.scene.sportreg.performer_armature)
-        if self.index >= len(phases):
-            self.report({"ERROR"}, f"the results have {len(phases)} phases, no phase {self.index}")
-            return {"CANCELLED"}
-        name, frame = phases[self.index]
-        context.scene.frame_set(frame)
-        self.report({"INFO"}, f"Phase {name}: frame {frame}")
-        return {"FINISHED"}
+        targets = [(frame, f"Phase {name}: frame {frame}") for name, frame in _phases(context)]
+        return jump_to(self, context.scene, targets, self.index, "phases")
 
 
 class SPORTREG_OT_export_comparison_video(bpy.types.Operator):

@@ -131,6 +131,10 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
     save_blend: bpy.props.BoolProperty(
         name="Save result.blend", default=True,
         description="Also write result.blend (armatures, bodies, camera) into the output folder")
+    comparison_video: bpy.props.BoolProperty(
+        name="Comparison Video", default=True,
+        description="Also write comparison.mp4: the video with the recovered skeleton coloured by error beside the "
+                    "expert rendered from the same camera (about 0.1 seconds per video frame)")
     output_dir: bpy.props.StringProperty(
         name="Output", subtype="DIR_PATH", default="//sportreg_results",
         description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, report.json)")

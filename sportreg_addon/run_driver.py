@@ -98,6 +98,7 @@ def job_settings(context, last_stage):
             "max_video_frames": props.max_video_frames or None, "n_candidates": props.n_candidates,
             "smoothness_per_deg": props.smoothness_per_deg,
             "deviation_smoothing_frames": props.deviation_smoothing_frames, "save_blend": props.save_blend,
+            "comparison_video": props.comparison_video,
             "body_model": props.body_model}
 
 

@@ -49,15 +49,9 @@ def _camera(folder):
 def _decode(path):
     cap = cv2.VideoCapture(str(path))
     fourcc = int(cap.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").decode()
-    fps = cap.get(cv2.CAP_PROP_FPS)
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
-        frames.append(f)
     cap.release()
-    return np.stack(frames), fps, fourcc
+    frames, fps = read_video(path)
+    return frames, fps, fourcc
 
 
 def _check_mp4(path, folder):
@@ -142,6 +136,18 @@ def test_result_blend_has_phase_markers_angle_curves_and_the_band(run_dir, clean
     assert band_fc.evaluate(FIRST_FRAME + 2) == pytest.approx(2.0)
     unscored = [j for j in range(res.skeleton.n_joints) if not np.isfinite(res.per_bone_error_deg[:, j]).any()]
     assert unscored and "error_band_deg" not in ob.pose.bones[res.skeleton.joint_names[unscored[0]]]
+
+
+def test_angle_curves_take_the_difference_wrapped():
+    def fake_angles(skeleton, postures):  # stands in for core.body.joint_angles.joint_angles_deg
+        return {"trunk.rotation_deg": postures.root_translation_m[:, 0]}
+    from sportreg.core.body.skeleton import PostureSequence
+    rot = np.tile([1.0, 0, 0, 0], (3, 1, 1))
+    perf = PostureSequence(np.array([[170.0, 0, 0], [10.0, 0, 0], [-170.0, 0, 0]]), rot, 30.0)
+    expert = PostureSequence(np.array([[-170.0, 0, 0], [5.0, 0, 0], [170.0, 0, 0]]), rot, 30.0)
+    curves = coaching.angle_curves(None, perf, expert, fake_angles)
+    assert curves["performer"]["trunk.rotation_deg"].tolist() == [170.0, 10.0, -170.0]
+    assert curves["difference"]["trunk.rotation_deg"] == pytest.approx([-20.0, 5.0, 20.0])
 
 
 @pytest.fixture

@@ -101,6 +101,12 @@ def test_run_all_from_the_ui_gives_the_batch_figures(ui_run, batch_dir):
     lines = [json.loads(ln) for ln in (out / background_job.PROGRESS_FILE).read_text().splitlines()]
     assert lines[0]["stage"] == "import reference" and lines[-1]["stage"] == "done"
     assert any(ln["stage"].startswith("stage 3") and ln["i"] == ln["n"] == 3 for ln in lines)
+    # The add-on's run wrote comparison.mp4 as the batch did (the same pipeline, on by default).
+    for folder in (out, batch_dir):
+        cap = cv2.VideoCapture(str(folder / "comparison.mp4"))
+        assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == N_FRAMES and cap.read()[0]
+        cap.release()
+    assert ui["figures"]["comparison_video"]["codec"] == "h264"  # and its figures equal the batch's (above)
 
 
 def test_register_and_unregister_twice_leave_nothing_behind(clean_scene):
