@@ -80,6 +80,14 @@ def write_comparison_video(path, inputs, params=ComparisonVideoParams(), progres
     report = progress or (lambda stage, i, n: None)
     path = Path(path)
     cam, n = inputs.camera, inputs.performer.n_frames
+    if n == 0:
+        raise ParameterError("`performer` has no frames: a video needs at least one.")
+    if path.suffix.lower() != ".mp4":
+        raise ParameterError(f"`path` {path}: the comparison video is an .mp4 file.")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"`path` {path}: cannot create the folder {path.parent} ({exc.strerror}).") from None
     if inputs.video_bgr.shape[:3] != (n, cam.height_px, cam.width_px):
         raise ParameterError(f"`video_bgr` is {inputs.video_bgr.shape[:3]}, expected ({n}, {cam.height_px}, "
                              f"{cam.width_px}) for {n} performer frames and the camera's size.")
@@ -92,9 +100,9 @@ def write_comparison_video(path, inputs, params=ComparisonVideoParams(), progres
     strip = ErrorStrip(inputs.frame_error_deg, 2 * cam.width_px, strip_h + strip_h % 2, inputs.phase_events)
     names = inputs.skeleton.joint_names
     tmp_dir = Path(tempfile.mkdtemp(prefix=".comparison_", dir=path.parent))
+    experts = rendered_frames_bgr(inputs.skeleton, inputs.body, inputs.matched_reference, cam, EXPERT_VIDEO)
     try:
-        for k, expert in rendered_frames_bgr(inputs.skeleton, inputs.body, inputs.matched_reference, cam,
-                                             EXPERT_VIDEO):
+        for k, expert in experts:
             report("comparison video", k, n)
             left = draw_error_bones(inputs.video_bgr[k], heads[k], tails[k], inputs.per_bone_error_deg[k],
                                     params.max_error_deg)
@@ -110,6 +118,7 @@ def write_comparison_video(path, inputs, params=ComparisonVideoParams(), progres
         report("comparison video: encoding", n, n)
         codec = _encode(tmp_dir, n, path, inputs.fps, size, params.quality)
     finally:
+        experts.close()  # on an error too: the render scene goes, the window's scene comes back
         shutil.rmtree(tmp_dir, ignore_errors=True)
     problem = check_video(path, n, size[0], size[1], inputs.fps)
     if problem:

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import bpy
 
-from ..core.errors import InputFileError, SportregError
+from ..core.errors import SportregError
 from .coaching import jump_to, phases_of
 from .comparison_video import inputs_from_results, write_comparison_video
 from .run_driver import results_dir
@@ -61,8 +61,6 @@ class SPORTREG_OT_export_comparison_video(bpy.types.Operator):
         path = Path(bpy.path.abspath(self.filepath))
         wm = context.window_manager
         try:
-            if path.suffix.lower() != ".mp4":
-                raise InputFileError(path, "choose an .mp4 file name.")
             inputs = inputs_from_results(context.scene.sportreg.performer_armature["sportreg_results_dir"])
             wm.progress_begin(0, inputs.performer.n_frames)
             fig = write_comparison_video(path, inputs, progress=lambda stage, i, n: wm.progress_update(i))

@@ -95,6 +95,19 @@ def test_the_pipeline_writes_the_comparison_video(run_dir, tmp_path):
     assert not list(out.glob(".comparison_*"))  # the temporary frames are gone
 
 
+def test_bad_inputs_name_the_parameter(run_dir, tmp_path):
+    from sportreg.core.errors import ParameterError
+    from sportreg.sportreg_addon.comparison_video import inputs_from_results, write_comparison_video
+    out, _ = run_dir
+    inputs = inputs_from_results(out)
+    with pytest.raises(ParameterError, match="`path`.*mp4"):
+        write_comparison_video(tmp_path / "video.avi", inputs)
+    inputs.video_bgr = inputs.video_bgr[:, :100]
+    with pytest.raises(ParameterError, match="`video_bgr`"):
+        write_comparison_video(tmp_path / "video.mp4", inputs)
+    assert not list(tmp_path.iterdir())
+
+
 def test_no_video_flag_turns_it_off(tmp_path):
     from sportreg_batch import build_job, parse_args
     args = ["--reference", "r.bvh", "--out", str(tmp_path)]
