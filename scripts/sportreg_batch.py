@@ -77,7 +77,7 @@ def parse_args(argv):
     p.add_argument("--no-blend", action="store_true", help="do not write result.blend")
     p.add_argument("--no-export", action="store_true", help="do not write comparison.fbx / comparison.glb")
     p.add_argument("--no-video", action="store_true",
-                   help="do not write comparison.mp4 (the video beside the expert; about 0.1 s per video frame)")
+                   help="do not write comparison.mp4 (the video beside the expert; about 0.15 s per video frame at 320x240)")
     args = p.parse_args(argv)
     if args.jobs is None and args.reference is None:
         p.error("the following arguments are required: --reference (or --jobs)")

@@ -134,7 +134,7 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
     comparison_video: bpy.props.BoolProperty(
         name="Comparison Video", default=True,
         description="Also write comparison.mp4: the video with the recovered skeleton coloured by error beside the "
-                    "expert rendered from the same camera (about 0.1 seconds per video frame)")
+                    "expert rendered from the same camera (about 0.15 seconds per video frame at 320x240)")
     output_dir: bpy.props.StringProperty(
         name="Output", subtype="DIR_PATH", default="//sportreg_results",
         description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, report.json)")
