@@ -22,6 +22,7 @@ from sportreg.sportreg_addon.adapter import FIRST_FRAME  # noqa: E402
 from sportreg.sportreg_addon.comparison_video import EXPERT_VIDEO  # noqa: E402
 from sportreg.sportreg_addon.outputs import ResultScene, build_result_scene, save_blend  # noqa: E402
 from pipeline_jobs import CASE, N_FRAMES, small_job  # noqa: E402
+from test_ui import _draw_all  # noqa: E402  (the panels drawn into a recording layout)
 
 EVENTS = [{"name": "address", "reference_frame": 0.0, "video_frame": 0, "source": "detected"},
           {"name": "takeaway", "reference_frame": 20.0, "video_frame": 2, "source": "detected"},
@@ -198,6 +199,10 @@ def test_ui_phase_list_jump_band_and_export_video(run_dir, registered, tmp_path)
     name = next(pb.name for pb in perf.pose.bones if ui_results.BONE_ERROR_PROP in pb)
     fc = ui_results._fcurve(perf, f'pose.bones["{name}"]["sportreg_error_band_deg"]')
     assert fc is not None and fc.evaluate(FIRST_FRAME + 1) == pytest.approx(3.0)
+    drawn = [e for e in _draw_all(bpy.context) if e[0] == "operator"]
+    assert [e[2] for e in drawn if e[1] == "sportreg.jump_phase"] == [f"address: frame {FIRST_FRAME}",
+                                                                      f"takeaway: frame {FIRST_FRAME + 2}"]
+    assert any(e[1] == "sportreg.export_comparison_video" for e in drawn)
     assert bpy.ops.sportreg.load_results() == {"FINISHED"}  # loading again replaces the markers
     assert len(registered.timeline_markers) == 2
     path = tmp_path / "exported.mp4"

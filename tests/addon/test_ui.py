@@ -467,7 +467,7 @@ class _Layout:
         assert name in data.bl_rna.properties, name
         self.log.append(("prop", name))
 
-    def operator(self, idname, text="", icon="NONE"):
+    def operator(self, idname, text="", icon="NONE", depress=False):
         module, name = idname.split(".")
         rna = getattr(getattr(bpy.ops, module), name).get_rna_type()  # KeyError if not registered
         self.log.append(("operator", idname, text))
