@@ -157,11 +157,14 @@ def _encode(frames_dir, n, path, fps, size, quality):
         set_scene_fps(scene, fps)
         r.use_sequencer, r.dither_intensity = True, 0.0
         scene.view_settings.view_transform, scene.view_settings.look = "Standard", "None"  # bytes pass unchanged
-        strip = scene.sequence_editor_create().strips.new_image("frames", str(frames_dir / "f_00000.png"), 1, 1)
+        editor = scene.sequence_editor_create()
+        strips = editor.strips if hasattr(editor, "strips") else editor.sequences  # "sequences" before Blender 4.4
+        strip = strips.new_image("frames", str(frames_dir / "f_00000.png"), 1, 1)
         for k in range(1, n):
             strip.elements.append(f"f_{k:05d}.png")
         scene.frame_start, scene.frame_end = 1, n
-        r.image_settings.media_type = "VIDEO"
+        if hasattr(r.image_settings, "media_type"):  # Blender 5.0: a video is a media type of its own
+            r.image_settings.media_type = "VIDEO"
         r.image_settings.file_format = "FFMPEG"
         r.ffmpeg.format, r.ffmpeg.codec, r.ffmpeg.constant_rate_factor = "MPEG4", "H264", quality
         r.ffmpeg.audio_codec = "NONE"
