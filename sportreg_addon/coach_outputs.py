@@ -9,7 +9,7 @@ video frames (``valid``: the registered ones).
 
 import numpy as np
 
-from ..core.body.joint_angles import angle_difference_deg, joint_angles_deg
+from ..core.body.joint_angles import compare_joint_angles
 from ..core.errors import ParameterError
 from ..core.imaging.phase_table import phase_table
 from ..core.io.atomic import atomic_write_image, atomic_write_text
@@ -50,18 +50,15 @@ def coach_outputs(run, ref, reg, matched, valid):
 
 
 def _joint_angles(run, ref, reg, matched, valid):
-    perf = joint_angles_deg(ref.skeleton, reg["performer"])
-    expert = joint_angles_deg(ref.skeleton, matched)
-    for values in perf.values():
-        values[~valid] = np.nan  # a skipped frame's posture is held, not measured
-    diff = {k: angle_difference_deg(perf[k], expert[k]) for k in perf}
+    angles = compare_joint_angles(ref.skeleton, reg["performer"], matched, valid)
+    perf, expert, diff = angles["performer"], angles["expert"], angles["difference"]
     columns = {"registered": [int(v) for v in valid], "reference_frame": list(reg["correspondence"])}
     for prefix, table in (("performer", perf), ("expert", expert), ("difference", diff)):
         columns.update({f"{prefix}.{k}": table[k].tolist() for k in table})
     path = run.out / "joint_angles.csv"
     atomic_write_text(path, per_frame_csv(columns))
     run.wrote("joint_angles_csv", path)
-    return {"performer": perf, "expert": expert, "difference": diff}
+    return angles
 
 
 def _phase_outputs(run, ref, reg, events, angles):

@@ -180,3 +180,15 @@ def angle_difference_deg(a, b):
     """a - b wrapped to (-180, 180] (angles near +-180 stay close)."""
     d = (np.asarray(a, float) - np.asarray(b, float) + 180.0) % 360.0 - 180.0
     return np.where(d == -180.0, 180.0, d)
+
+
+def compare_joint_angles(skeleton, performer, expert, measured=None):
+    """{"performer", "expert", "difference"}: ``joint_angles_deg`` of both (F frames each) and performer minus
+    expert (``angle_difference_deg``). ``measured`` (F,) bool: frames whose performer posture was measured; the
+    others (held from a neighbour) are NaN."""
+    perf = joint_angles_deg(skeleton, performer)
+    exp = joint_angles_deg(skeleton, expert)
+    if measured is not None:
+        for values in perf.values():
+            values[~np.asarray(measured, bool)] = np.nan
+    return {"performer": perf, "expert": exp, "difference": {k: angle_difference_deg(perf[k], exp[k]) for k in perf}}
