@@ -43,6 +43,11 @@ class SegmentationParams:
     camera_max_moved_fraction: float = 0.15  # more checked frames with a moved camera: status moving_camera
     camera_min_feature_cells: float = 0.35  # share of an 8x8 grid over the reference image that must hold
     # features; fewer: a plain backdrop whose only features are on the performer, the check is skipped
+    compensate_camera: bool = True  # a moving camera (the check above): frames warped to the first frame
+    # (``stabilize``) and segmented there; False: status moving_camera, no masks
+    camera_motion_model: str = "homography"  # "homography" (pan, tilt, zoom, roll) or "similarity"
+    camera_min_inlier_fraction: float = 0.5  # fewer of the tracked features fit the motion: the frame is lost
+    camera_min_overlap: float = 0.6  # share of the reference image a frame must still see
     seed: int = 0  # OpenCV's RNG seed (GrabCut's GMM initialisation)
 
     def __post_init__(self):
@@ -68,8 +73,12 @@ class SegmentationParams:
                 raise ParameterError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
         for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
                      "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
-                     "camera_max_moved_fraction", "camera_min_feature_cells"):
+                     "camera_max_moved_fraction", "camera_min_feature_cells", "camera_min_inlier_fraction",
+                     "camera_min_overlap"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
+        if self.camera_motion_model not in ("homography", "similarity"):
+            raise ParameterError(f"`camera_motion_model` must be 'homography' or 'similarity', got "
+                                 f"{self.camera_motion_model!r}.")
         if not self.camera_max_shift_px > 0:
             raise ParameterError(f"`camera_max_shift_px` must be positive, got {self.camera_max_shift_px}.")

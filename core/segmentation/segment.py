@@ -6,7 +6,10 @@ Steps, per video (``segment_video``):
    are tracked (pyramidal Lucas-Kanade) into sampled frames and a similarity transform is fitted
    (RANSAC). A frame whose transform moves the image corners by more than
    ``camera_max_shift_px``, or whose alignment fails (too few inliers), has a moved camera; too
-   many such frames give status ``moving_camera`` and no masks (a background model cannot hold).
+   many such frames mean a moving camera: it is compensated (``stabilize``: each frame's homography
+   to the first frame, the frames and the clean plate warped to it, steps 2-5 run there and the masks
+   are in the first frame's pixels) unless the motion cannot be (a cut, a tracking shot, the background
+   leaving the view: status ``moving_camera`` naming the frames, no masks) or ``compensate_camera`` is off.
    A reference image whose features cluster in a small part of it (a plain backdrop: they sit
    on the performer) cannot show camera motion; the check is skipped then.
 2. Background: the user's clean plate, else the per-pixel temporal median of sampled frames
@@ -49,6 +52,7 @@ import numpy as np
 from ..errors import InputFileError, ParameterError, SportregError
 from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
+from .stabilize import CameraMotion, compensate, median_seen
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
 from .tracks import blob_mask, frame_blobs, is_person, link_tracks, track_motion
@@ -74,6 +78,8 @@ class SegmentationResult:
     n_person_tracks: int = 0
     timings_s: dict = field(default_factory=dict)
     history: list = field(default_factory=list)  # per person track: frames, median area, motion
+    camera_motion: CameraMotion | None = None  # a moving camera's motion (working size); the masks are in its
+    # reference frame's pixels when it is ok
 
     def __post_init__(self):
         self.status = SegmentationStatus(self.status)  # also checks it
@@ -163,7 +169,19 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     checked = ~np.isnan(shifts)
     moved = checked & (shifts > params.camera_max_shift_px)  # inf (alignment failed) counts as moved
     flags = [("camera_moved",) if m else () for m in moved]
-    if checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum():
+    motion = seen = None
+    if checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum() and params.compensate_camera:
+        t0 = time.perf_counter()
+        motion, small, seen, plate_small = compensate(small, params, plate_small)
+        timings["camera_motion_s"] = time.perf_counter() - t0
+        if not motion.ok:
+            return SegmentationResult(status=SegmentationStatus.MOVING_CAMERA, message=motion.message, masks=None,
+                                      frame_camera_shift_px=shifts, frame_flags=[(f,) if f in ("lost", "out_of_view")
+                                                                                 else () for f in motion.flags],
+                                      timings_s=timings, camera_motion=motion)
+        seen = np.array([cv2.erode(s.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0 for s in seen])
+        flags = [("camera_compensated",) if f == "ok" else () for f in motion.flags]
+    elif checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum():
         finite = shifts[np.isfinite(shifts)]
         worst = f"largest shift {finite.max():.1f} px" if len(finite) else "no shift measured"
         failed = int(np.isinf(shifts).sum())
@@ -175,13 +193,19 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
 
     t0 = time.perf_counter()
-    background = plate_small if plate_small is not None else background_model(small, params)
+    if plate_small is not None:
+        background = plate_small
+    else:
+        background = background_model(small, params) if seen is None else median_seen(small, seen,
+                                                                                        params.background_max_frames)
     timings["background_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     blobs, fg_max = [], 0.0
-    for f in small:  # frame by frame: only the blobs are kept
+    for i, f in enumerate(small):  # frame by frame: only the blobs are kept
         m = coarse_mask(f, background, params)
+        if seen is not None:
+            m &= seen[i]  # outside what the frame saw is no foreground
         fg_max = max(fg_max, float(m.mean()))
         blobs.append(frame_blobs(m, params))
     timings["coarse_s"] = time.perf_counter() - t0
@@ -205,7 +229,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                                   f"background in {n} frames (largest foreground share "
                                   f"{fg_max:.4f} of the image).", masks=masks,
                                   background_bgr=background, frame_person_count=count,
-                                  frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
+                                  frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings,
+                                  camera_motion=motion)
     performer = max(persons, key=lambda tr: sum(blobs[f][b]["area"] for f, b in tr))
     t0 = time.perf_counter()
     in_track = dict(performer)
@@ -229,9 +254,12 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     else:
         status = SegmentationStatus.OK
         msg = f"performer found in {len(performer)} of {n} frames."
+    if motion is not None:
+        msg += " " + motion.message
     return SegmentationResult(status=status, message=msg, masks=masks, background_bgr=background,
                               frame_person_count=count, frame_camera_shift_px=shifts, frame_flags=flags,
-                              n_person_tracks=len(persons), timings_s=timings, history=history)
+                              n_person_tracks=len(persons), timings_s=timings, history=history,
+                              camera_motion=motion)
 
 
 def masks_from_files(path, n_frames=None, size_px=None):

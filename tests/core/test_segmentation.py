@@ -115,12 +115,16 @@ def test_moving_camera_is_detected():
     rng = np.random.default_rng(3)
     big = np.clip(_texture(rng, H + 40, W + 80), 0, 255).astype(np.uint8)
     frames = np.stack([big[10:10 + H, 3 * t:3 * t + W] for t in range(20)])  # a pan of 3 px per frame
-    res = segment_video(frames)
+    res = segment_video(frames, SegmentationParams(compensate_camera=False))
     assert res.status == "moving_camera", res.message
     assert res.masks is None
     assert np.nanmax(res.frame_camera_shift_px) > 10
     with pytest.raises(SegmentationError, match="camera moves"):
         res.raise_for_status()
+    # Compensated (the default): the pan is measured, and nothing moves against the scene.
+    res = segment_video(frames[:16])  # later the view keeps under 0.6 of the first frame's
+    assert res.status == "no_person" and res.camera_motion.ok, res.message
+    assert np.abs(res.camera_motion.translation_px[:, 0] + 3 * np.arange(16)).max() < 0.5
 
 
 def test_unalignable_frames_are_a_moving_camera():
@@ -129,7 +133,8 @@ def test_unalignable_frames_are_a_moving_camera():
     res = segment_video(frames)
     assert res.status == "moving_camera", res.message
     shifts = res.frame_camera_shift_px[1:]  # frame 0 is the reference
-    assert np.all(shifts > SegmentationParams().camera_max_shift_px) and "alignment failed in" in res.message
+    assert np.all(shifts > SegmentationParams().camera_max_shift_px)
+    assert "cannot be compensated: frames 1-11" in res.message, res.message
 
 
 def test_a_still_camera_is_not_moving():
