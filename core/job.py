@@ -63,6 +63,9 @@ class RegistrationJob:
     min_mask_area_px: int = 20  # frames whose mask has fewer body pixels are skipped (empty segmentation)
     plot_frames: int = 5  # video frames shown in registration_frames.png
     body_model: str = "mpfb2_solver"  # body H of stages 2-4: "mpfb2_solver" (MPFB2, 3,500 triangles) or "mannequin"
+    working_person_height_px: int = 80  # stages 2-3 run on the person's box scaled to this height (never
+    # upscaled; a person up to 1.25x this keeps the video as it is; 0: off). 80 px: the benchmarks' clips
+    # (160x120, the performer 43-73 px tall) run unchanged, and a phone clip runs at the size they measured
     dask_scheduler: str | None = None  # stage-3 frames as Dask tasks: "local" or an address (core.executors)
 
     def __post_init__(self):
@@ -74,6 +77,9 @@ class RegistrationJob:
             raise ParameterError(f"`max_video_frames` must be >= 1, got {self.max_video_frames}.")
         if self.min_mask_area_px < 0:
             raise ParameterError(f"`min_mask_area_px` must be >= 0, got {self.min_mask_area_px}.")
+        if self.working_person_height_px < 0 or (0 < self.working_person_height_px < 16):
+            raise ParameterError(f"`working_person_height_px` must be 0 (off) or at least 16, got "
+                                 f"{self.working_person_height_px}.")
         if self.camera_crop_tolerance_px < 0:
             raise ParameterError(f"`camera_crop_tolerance_px` must be >= 0, got {self.camera_crop_tolerance_px}.")
         object.__setattr__(self, "dask_scheduler", check_scheduler(self.dask_scheduler))

@@ -60,6 +60,9 @@ def parse_args(argv):
     p.add_argument("--camera-distance-m", type=float, default=5.0, help="default camera distance, metres")
     p.add_argument("--image-size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"),
                    help="default camera image size, pixels")
+    p.add_argument("--working-person-height-px", type=int, default=None,
+                   help="stages 2-3 run on the person's box scaled to this height in px (never upscaled; 0: the "
+                        "video's own size); default 80, the size the benchmarks measured")
     p.add_argument("--stages", type=int, choices=(2, 4), default=4,
                    help="with masks or a video: stop after stage 2 (temporal correspondence) or run stages 3-4 too")
     p.add_argument("--max-video-frames", type=int, default=None, help="use only the first N video frames")
@@ -115,6 +118,8 @@ def build_job(args):
         job = dataclasses.replace(job, alignment=dataclasses.replace(job.alignment, **overrides))
     if args.body is not None:
         job = dataclasses.replace(job, body_model=args.body)
+    if args.working_person_height_px is not None:
+        job = dataclasses.replace(job, working_person_height_px=args.working_person_height_px)
     return job
 
 

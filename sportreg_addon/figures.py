@@ -106,3 +106,37 @@ def segmentation_overlay(run, frames, res):
     atomic_write_image(png, contact_sheet(tiles, 4, [f"video {f}" + (f" {' '.join(res.frame_flags[f])}"
                                                                      if res.frame_flags[f] else "") for f in picks]))
     run.wrote("segmentation_overlay", png)
+
+
+def camera_motion_overlay(run, frames, motion):
+    """camera_motion.png: 8 video frames (flagged ones among them) warped to the reference frame, each with the
+    outline of what it saw (green: compensated, red: flagged) and its motion written under it."""
+    import cv2
+    from ..core.segmentation.stabilize import warp_to_reference
+    n = len(frames)
+    picks = set(np.linspace(0, n - 1, min(8, n)).round().astype(int).tolist())
+    bad = [i for i, f in enumerate(motion.flags) if f not in ("reference", "ok")]
+    if bad:
+        picks = set(sorted(picks)[:max(0, 8 - min(4, len(bad)))]) | set(bad[:4])
+    h, w = frames.shape[1:3]
+    s = min(1.0, 320.0 / h)
+    size = (max(1, int(round(w * s))), max(1, int(round(h * s))))
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+    tiles, labels = [], []
+    for i in sorted(picks):
+        hom = motion.homographies[i]
+        p = np.c_[corners, np.ones(4)] @ np.linalg.inv(hom).T
+        outline = (p[:, :2] / p[:, 2:3] + 0.5) * s - 0.5
+        tile = cv2.resize(warp_to_reference(frames[i], hom)[0], size, interpolation=cv2.INTER_AREA)
+        colour = (60, 220, 60) if motion.flags[i] in ("reference", "ok") else (40, 40, 240)
+        cv2.polylines(tile, [np.round(outline).astype(np.int32)], True, colour, 2, cv2.LINE_AA)
+        tx, ty = motion.translation_px[i]
+        cv2.putText(tile, f"{tx:+.1f},{ty:+.1f}px {motion.rotation_deg[i]:+.2f}deg x{motion.scale[i]:.3f}",
+                    (4, size[1] - 22), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(tile, f"{motion.inliers[i]} inliers, overlap {motion.overlap[i]:.2f}", (4, size[1] - 8),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(tile)
+        labels.append(f"video {i} {motion.flags[i]}")
+    png = run.out / "camera_motion.png"
+    atomic_write_image(png, contact_sheet(tiles, 4, labels))
+    run.wrote("camera_motion", png)

@@ -11,10 +11,10 @@ from ..core.camera.sources import CameraInfo, camera_info, undistort_frames
 from ..core.errors import InputFileError, ParameterError
 from ..core.io.cache import stage_key
 from ..core.io.video import read_clean_plate, read_masks
-from ..core.segmentation import SegmentationError, SegmentationResult, segment_video
+from ..core.segmentation import CameraMotion, SegmentationError, SegmentationResult, segment_video, warp_video
 from ..core.status import SegmentationStatus
 from .adapter import camera_from_blend
-from .figures import segmentation_overlay
+from .figures import camera_motion_overlay, segmentation_overlay
 from .result_files import input_entry, write_masks
 
 log = logging.getLogger(__name__)
@@ -66,7 +66,7 @@ def segment(run, video, camera, info):
     key = stage_key("segmentation", run.report["inputs"]["video"]["sha256"],
                     run.report["inputs"].get("clean_plate", {}).get("sha256"),
                     info.camera.to_dict() if info.camera.has_distortion else None, job.segmentation)
-    res = run.cache.load("segmentation", key, [SegmentationResult])
+    res = run.cache.load("segmentation", key, [SegmentationResult, CameraMotion])
     if res is not None:
         run.report["cache"]["segmentation"] = "reused"
         run.result.history.append({"stage": "segmentation", "seconds": 0.0, "cached": True})
@@ -85,16 +85,26 @@ def segment(run, video, camera, info):
         "source": res.source, "status": res.status, "message": res.message, "n_person_tracks": res.n_person_tracks,
         "frames_flagged": flagged, "camera_checked_frames": max(n_checked, 0),
         "clean_plate": job.clean_plate_path, "timings_s": res.timings_s, "person_tracks": res.history}
+    frames = video[0]
+    if res.camera_motion is not None:  # a moving camera: the masks are in the reference frame's pixels
+        motion = res.camera_motion.scaled((frames.shape[2], frames.shape[1]))
+        run.report["camera_motion"] = motion.to_report()
+        camera_motion_overlay(run, frames, motion)
+        if motion.ok:
+            frames, _ = run.timed("warp video", warp_video, frames, motion)
+            run.warn(f"{job.video_path}: the camera moves; {motion.message} Stages 2-4 and the overlays use the "
+                     f"frames warped to video frame {motion.reference_frame} (the camera is that frame's).")
     if res.status in (SegmentationStatus.NO_PERSON, SegmentationStatus.MOVING_CAMERA):
         raise SegmentationError(f"{job.video_path}: segmentation failed ({res.status}): {res.message}")
     if res.status == SegmentationStatus.MULTIPLE_PEOPLE:
         run.warn(f"{job.video_path}: {res.message}")
     write_masks(run, res.masks)
-    segmentation_overlay(run, video[0], res)
-    return res.masks
+    segmentation_overlay(run, frames, res)
+    return res.masks, (frames, video[1])
 
 
 def read_job_masks(run, camera, video, ref, info):
+    """(masks, valid frames, video): the video's frames warped to the reference frame when the camera moved."""
     job = run.job
     if job.masks_path:
         run.begin("read masks")
@@ -106,7 +116,7 @@ def read_job_masks(run, camera, video, ref, info):
         run.report["segmentation"] = {"source": "user_masks", "status": "ok",
                                       "message": f"{len(masks)} masks read from {job.masks_path}."}
     else:
-        masks = segment(run, video, camera, info)
+        masks, video = segment(run, video, camera, info)
     mask_file = job.masks_path or job.video_path
     n_all = len(masks)
     if video is not None and len(video[0]) != n_all:
@@ -144,4 +154,4 @@ def read_job_masks(run, camera, video, ref, info):
                            "reference_fps": ref_fps, "fps_note": note,
                            "empty_mask_frames": np.nonzero(~valid)[0].tolist(),
                            "mask_area_px": area.tolist()}
-    return masks, valid
+    return masks, valid, video

@@ -52,6 +52,7 @@ from ..core.io.report import per_bone_summary
 from ..core.body.skeleton import PostureSequence, forward_kinematics
 from ..core.io.cache import StageCache, stage_key
 from ..core.io.video import read_video
+from ..core.imaging.working import working_view
 from ..core.job import JobResult
 from ..core.status import JobStatus, PathStatus
 from .adapter import load_reference
@@ -195,11 +196,15 @@ def _run_stages(run):
         raise ParameterError(f"{job.reference_path}: stage 2 needs a CMU-named skeleton (LeftUpLeg/RightUpLeg) "
                              "for its body model.")
     run.body = _solver_body(run, ref)
-    masks, valid = read_job_masks(run, camera, video, ref, info)
-    stage2 = _stage2(run, ref, camera, masks, valid, video)
+    masks, valid, video = read_job_masks(run, camera, video, ref, info)
+    # Stages 2-3 at the working resolution (the person's box, scaled); the outputs at the video's.
+    view = working_view(masks, valid, job.working_person_height_px)
+    run.report["working_view"] = view.to_report()
+    solve = (view.camera(camera), view.masks(masks))
+    stage2 = _stage2(run, ref, camera, masks, valid, video, solve)
     reg = None
     if job.last_stage >= 4:
-        reg = _stages34(run, ref, camera, masks, valid, stage2)
+        reg = _stages34(run, ref, *solve, valid, stage2)
     _outputs(run, ref, camera, video, (masks, valid, stage2, reg))
     n_skip = int((~valid).sum())
     result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
@@ -208,15 +213,17 @@ def _run_stages(run):
     run.begin("done", 1, 1)
 
 
-def _stage2(run, ref, camera, masks, valid, video):
+def _stage2(run, ref, camera, masks, valid, video, solve):
+    """Stage 2 on ``solve`` (camera, masks) at the working resolution; its overlay on the video's."""
     job = run.job
+    solve_camera, solve_masks = solve
     body = run.body
     params = job.alignment
-    masks_digest = stage_key("masks", masks.shape, _array_digest(np.packbits(masks)))
+    masks_digest = stage_key("masks", solve_masks.shape, _array_digest(np.packbits(solve_masks)))
     run.masks_key = masks_digest
     run.ref_key = stage_key("reference", run.report["inputs"]["reference"]["sha256"], job.bvh_scale_m_per_unit,
                             job.reference_armature)
-    run.camera_key = stage_key("camera", camera.to_dict())
+    run.camera_key = stage_key("camera", solve_camera.to_dict())
     key = stage_key("stage2", run.ref_key, run.camera_key, masks_digest, valid, params, run.body_key)
     run.stage2_key = key
     res = run.cache.load("stage2", key, [AlignmentResult])
@@ -225,8 +232,8 @@ def _stage2(run, ref, camera, masks, valid, video):
         run.report["cache"]["stage2"] = "reused"
         run.result.history.append({"stage": "stage 2", "seconds": 0.0, "cached": True})
     else:
-        res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, masks[valid], camera, params,
-                        lambda stage, i, n: run.progress("stage 2: temporal correspondence", i, n))
+        res = run.timed("stage 2", align_time, ref.skeleton, body, ref.postures, solve_masks[valid], solve_camera,
+                        params, lambda stage, i, n: run.progress("stage 2: temporal correspondence", i, n))
         run.cache.save("stage2", key, res)
         run.report["cache"]["stage2"] = "computed"
     run.begin("stage 2 outputs")

@@ -113,8 +113,9 @@ def test_video_without_a_person_or_with_a_moving_camera_exits_2(tmp_path, kind):
     big = _texture(rng, 160, 240)
     if kind == "no_person":
         frames = np.stack([big[:120, :160]] * 12)
-    else:
-        frames = np.stack([big[10:130, 4 * t:4 * t + 160] for t in range(12)])  # a pan of 4 px per frame
+    else:  # a pan of 4 px per frame (compensated), then a cut to another scene: that cannot be
+        other = _texture(np.random.default_rng(6), 160, 240)
+        frames = np.stack([(big if t < 7 else other)[10:130, 4 * t:4 * t + 160] for t in range(12)])
     video = _write_video(tmp_path / f"{kind}.mp4", frames)
     out = tmp_path / "out"
     res = run([BATCH, "--reference", str(SAMPLE), "--out", str(out), "--video", str(video), "--stages", "2",
@@ -124,3 +125,7 @@ def test_video_without_a_person_or_with_a_moving_camera_exits_2(tmp_path, kind):
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "failed" and report["segmentation"]["status"] == kind
     assert report["failed_stage"] == "segmentation" and (out / "reference.npz").is_file()
+    if kind == "moving_camera":
+        assert "frames 7-11" in res.stderr and "a cut" in res.stderr
+        assert [f["flag"] for f in report["camera_motion"]["frames"]][6:8] == ["ok", "lost"]
+        assert (out / "camera_motion.png").is_file()

@@ -142,6 +142,16 @@ class PinholeCamera:
         d_world /= np.linalg.norm(d_world, axis=-1, keepdims=True)
         return self.center_world_m, d_world
 
+    def cropped_scaled(self, x0_px, y0_px, scale_x, scale_y, width_px, height_px):
+        """The camera of this camera's image cropped at corner (x0_px, y0_px) and resized by (scale_x, scale_y) to
+        width_px x height_px: a pixel position u becomes (u - x0) * scale (corner-origin pixels, as cv2.resize maps
+        them). The lens distortion acts on normalised coordinates and is kept."""
+        if not (scale_x > 0 and scale_y > 0):
+            raise ParameterError(f"`scale_x` and `scale_y` must be positive, got {scale_x}, {scale_y}.")
+        return PinholeCamera(self.fx_px * scale_x, self.fy_px * scale_y, (self.cx_px - x0_px) * scale_x,
+                             (self.cy_px - y0_px) * scale_y, self.rotation, self.translation_m, width_px, height_px,
+                             self.distortion)
+
     def in_image(self, uv_px):
         uv = np.asarray(uv_px, dtype=float)
         return (uv[..., 0] >= 0) & (uv[..., 0] < self.width_px) & (uv[..., 1] >= 0) & (uv[..., 1] < self.height_px)

@@ -63,6 +63,15 @@ class CameraMotion:
                 parts.append(f"frame{'s' if len(frames) > 1 else ''} {frame_ranges(frames)}: {why}")
         return "camera motion cannot be compensated: " + "; ".join(parts) + "."
 
+    def scaled(self, size_px):
+        """The same motion for frames resized to (W, H) ``size_px`` (the video's own size)."""
+        homs = np.array([scaled_homography(h, self.size_px, size_px) for h in self.homographies])
+        parts = [decompose(h, size_px) for h in homs]
+        return CameraMotion(reference_frame=self.reference_frame, homographies=homs, size_px=tuple(size_px),
+                            translation_px=np.array([p[0] for p in parts]),
+                            rotation_deg=np.array([p[1] for p in parts]), scale=np.array([p[2] for p in parts]),
+                            inliers=self.inliers, overlap=self.overlap, flags=list(self.flags))
+
     def to_report(self):
         """JSON-ready per-frame table for report.json."""
         return {"reference_frame": self.reference_frame, "compensated": self.ok, "message": self.message,

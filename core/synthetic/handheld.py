@@ -80,3 +80,14 @@ def corner_error_px(h_est, h_true, size_px):
         pa, pb = corners @ np.asarray(a).T, corners @ np.asarray(b).T
         out.append(np.linalg.norm(pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:], axis=1).max())
     return np.array(out)
+
+
+def view_camera(camera, view):
+    """The pinhole camera of a frame filmed through ``view`` (a zoom and shift, no roll) of the scene ``camera``."""
+    a = np.asarray(view, dtype=float)
+    if abs(a[0, 1]) > 1e-9 or abs(a[1, 0]) > 1e-9 or abs(a[0, 0] - a[1, 1]) > 1e-12:
+        raise ParameterError("`view` must be a zoom and a shift (no roll) to be a pinhole camera's view.")
+    zoom = 1.0 / a[0, 0]
+    # OpenCV centres: scene = frame / zoom + t; corner-origin pixels: u_frame = (u_scene - x0) * zoom.
+    x0, y0 = a[:2, 2] + 0.5 - 0.5 / zoom
+    return camera.cropped_scaled(x0, y0, zoom, zoom, camera.width_px, camera.height_px)
