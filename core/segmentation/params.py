@@ -47,7 +47,7 @@ class SegmentationParams:
     # (``stabilize``) and segmented there; False: status moving_camera, no masks
     camera_motion_model: str = "homography"  # "homography" (pan, tilt, zoom, roll) or "similarity"
     camera_min_inlier_fraction: float = 0.5  # fewer of the tracked features fit the motion: the frame is lost
-    camera_min_overlap: float = 0.6  # share of the reference image a frame must still see
+    camera_min_overlap: float = 0.6  # share of a frame's view that must lie inside the reference frame's
     seed: int = 0  # OpenCV's RNG seed (GrabCut's GMM initialisation)
 
     def __post_init__(self):

@@ -1,4 +1,4 @@
-"""The performer's body region S' in every frame of a video from a stationary camera.
+"""The performer's body region S' in every frame of a video from a still camera, or a moving one compensated.
 
 Steps, per video (``segment_video``):
 

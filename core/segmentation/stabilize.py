@@ -8,8 +8,8 @@ LK), checked forward-backward, and a homography is fitted to them by RANSAC; the
 prediction composed with that residual. Tracking always starts from the reference, so errors do not
 accumulate. A frame whose features do not follow (fewer than ``camera_min_inliers`` inliers, or under
 ``camera_min_inlier_fraction`` of the tracked ones: a cut, or the camera following the athlete) or whose
-view keeps under ``camera_min_overlap`` of the reference image (the background leaves the frame) cannot
-be compensated; ``CameraMotion.message`` names those frames.
+view holds under ``camera_min_overlap`` of the reference image (the view leaves the background the reference
+frame shows) cannot be compensated; ``CameraMotion.message`` names those frames.
 
 Homographies ``H`` map reference pixels to the frame's, in OpenCV's convention (integer pixel centres,
 (col, row)); ``scaled_homography`` moves one to another image size (``cv2.resize``'s mapping). The
@@ -39,7 +39,7 @@ class CameraMotion:
     rotation_deg: np.ndarray  # (N,) in-plane rotation, counter-clockwise on the screen positive
     scale: np.ndarray  # (N,) zoom factor (> 1: the frame shows the scene larger than the reference)
     inliers: np.ndarray  # (N,) RANSAC inlier features
-    overlap: np.ndarray  # (N,) share of the reference image inside the frame's view
+    overlap: np.ndarray  # (N,) share of the frame's view inside the reference image
     flags: list  # (N,) one of FLAGS
 
     @property
@@ -79,7 +79,8 @@ class CameraMotion:
                 "frames": [{"frame": i, "translation_px": [round(float(v), 3) for v in self.translation_px[i]],
                             "rotation_deg": round(float(self.rotation_deg[i]), 4),
                             "scale": round(float(self.scale[i]), 5), "inliers": int(self.inliers[i]),
-                            "overlap": round(float(self.overlap[i]), 4), "flag": self.flags[i]}
+                            "overlap": round(float(self.overlap[i]), 4), "flag": self.flags[i],
+                            "homography": [[float(v) for v in row] for row in self.homographies[i]]}
                            for i in range(len(self.flags))]}
 
 
@@ -128,10 +129,11 @@ def _jacobian(h, xy):
 
 
 def _overlap(h, size_px, n=24):
-    """Share of the reference image whose pixels the frame (homography ``h``) still sees."""
+    """Share of the frame's view (homography ``h``) that lies inside the reference image: a zoom in keeps 1,
+    a pan away from the reference's background lowers it."""
     w, hh = size_px
     gx, gy = np.meshgrid(np.linspace(0, w - 1, n), np.linspace(0, hh - 1, n))
-    p = _apply(h, np.c_[gx.ravel(), gy.ravel()])
+    p = _apply(np.linalg.inv(h), np.c_[gx.ravel(), gy.ravel()])
     return float(np.mean((p[:, 0] >= 0) & (p[:, 0] <= w - 1) & (p[:, 1] >= 0) & (p[:, 1] <= hh - 1)))
 
 

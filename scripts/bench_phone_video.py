@@ -1,0 +1,212 @@
+"""Benchmark the product on phone-like video: a handheld camera (compensated) at phone resolutions (a working size).
+
+Case: a real performance (CMU 64_04, another golfer's swing; the expert is 63_01) on the full MPFB2 body, rendered in
+Blender (Workbench, ``sportreg_addon.video``) over a real background (the median of a Pose2Sim lab video, people
+mostly gone), then filmed through a simulated handheld phone (``core.synthetic.handheld``: a pan, a smoothed shake,
+a roll of up to 1.5 deg, a zoom from 1.05x to 1.365x of the scene, i.e. 1.3x over the clip; the athlete in frame
+from the first frame). The camera given to the product is the first frame's (the reference frame of the motion
+compensation). Clips: 1080x1920 (portrait), 1920x1080 and 320x240 (the same performance, camera position and
+vertical framing), plus the 320x240 clip filmed by a still camera (the first frame's view throughout): the control.
+The product is the batch's own job (``pipeline.run_job``, every default, the clean plate given: a view of the plate
+from another handheld position).
+
+Figures per clip and in ``overall``:
+* ``motion_error_px_mean`` / ``_max``: the estimated homography against the true one, the largest image-corner
+  distance per frame, in the video's pixels;
+* ``mask_iou_median``: the product's masks (in the first frame's view) against the true silhouettes brought there,
+  the plate given; ``mask_iou_no_plate_median``: ``segment_video_file`` on the same clip without a plate (what the
+  segmentation gives today without one: the golfer who stays in place leaves his ghost in the median background);
+* ``per_frame_s``: stages 2-4 seconds per video frame (the report's "stage 2" + "stages 3-4"); ``overall`` has
+  ``per_frame_s_1080p`` (1920x1080), ``per_frame_s_320x240`` and their ratio (target <= 1.3);
+* ``posture_error_deg``: the recovered posture against the performer's capture (d_B, mean over frames), and
+  ``posture_minus_still_deg`` against the still 320x240 control;
+* ``working_view``: the crop and scale stages 2-3 ran at.
+"""
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
+
+GOLF, GOLF2 = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh", SHARED_DATA / "cmu_golf" / "64_04_30fps.bvh"
+CLIPS = (("handheld_1080x1920", (1080, 1920), True), ("handheld_1920x1080", (1920, 1080), True),
+         ("handheld_320x240", (320, 240), True), ("still_320x240", (320, 240), False))
+PERSON_FILL = 0.55  # the performer's standing height as a share of the frame's height (a phone framing)
+FRAMES, QUICK_FRAMES = (18, 84), (36, 53)  # 64_04 frames: the backswing to the finish; --quick: around impact
+
+
+def handheld_params():
+    from sportreg.core.synthetic.handheld import HandheldParams
+    return HandheldParams(zoom_start=1.05, zoom_end=1.365, pan_px=(40.0, -25.0), shake_px=4.0, roll_deg=1.5)
+
+
+def phone_camera(sk, truth, size):
+    """A camera 4.5 m in front of the performer (30 deg to their left), its field of view framing them at
+    PERSON_FILL of the height."""
+    from sportreg.core.body.skeleton import facing_azimuth_rad, forward_kinematics
+    from sportreg.core.camera.pinhole import look_at_camera
+    x = forward_kinematics(sk, truth).joint_xyz_m
+    centre = x[:, 0].mean(axis=0)
+    target = np.array([centre[0], centre[1], 0.5 * (x[..., 2].min() + x[..., 2].max())])
+    az, el, dist = facing_azimuth_rad(sk, truth) + np.radians(30.0), np.radians(5.0), 4.5
+    eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    f_px = PERSON_FILL * size[1] * dist / 1.8
+    return look_at_camera(eye, target, fov_x_deg=float(np.degrees(2 * np.arctan(size[0] / 2 / f_px))),
+                          width_px=size[0], height_px=size[1])
+
+
+def make_clip(name, size, handheld, sk, body, truth, work, fps):
+    """Files of one clip (video.mp4, plate.png, camera.json) and its truth: the true motion, the true masks in the
+    first frame's view."""
+    import cv2
+    from bench_real_pairs import plate_image
+    from sportreg.core.synthetic.handheld import film, handheld_views, true_motion, view_camera
+    from sportreg.sportreg_addon.video import VideoParams, render_performer_video
+    work.mkdir(parents=True, exist_ok=True)
+    camera = phone_camera(sk, truth, size)
+    plate = plate_image(*size)
+    t0 = time.perf_counter()
+    video = render_performer_video(sk, body, truth, camera, None, VideoParams(fps=fps), background=plate,
+                                   keep_frames=True, rng=0)
+    views = handheld_views(truth.n_frames, size, handheld_params(), rng=1)
+    if not handheld:
+        views = np.repeat(views[:1], len(views), axis=0)
+    writer = cv2.VideoWriter(str(work / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    for frame, view in zip(video.frames_bgr, views):
+        writer.write(film(frame, view))
+    writer.release()
+    ref_masks = np.array([film(s.astype(np.uint8), views[0], nearest=True) > 0 for s in video.silhouettes])
+    plate_view = views[0] if not handheld else handheld_views(2, size, handheld_params(), rng=9)[1]
+    cv2.imwrite(str(work / "plate.png"), film(plate, plate_view))
+    (work / "camera.json").write_text(json.dumps(view_camera(camera, views[0]).to_dict()))
+    return {"true_motion": true_motion(views), "ref_masks": ref_masks, "render_s": time.perf_counter() - t0}
+
+
+def iou_median(masks, truth):
+    inter = (masks & truth).reshape(len(masks), -1).sum(1)
+    union = (masks | truth).reshape(len(masks), -1).sum(1)
+    return float(np.median(inter / np.maximum(union, 1)))
+
+
+def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, workers):
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.body.skeleton import PostureSequence
+    from sportreg.core.job import RegistrationJob
+    from sportreg.core.refinement.registration import RegistrationParams
+    from sportreg.core.segmentation import segment_video_file
+    from sportreg.core.synthetic.handheld import corner_error_px
+    from sportreg.sportreg_addon.pipeline import run_job
+    made = make_clip(name, size, handheld, sk, body, truth, work, expert.fps)
+    job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
+                          video_path=str(work / "video.mp4"), clean_plate_path=str(work / "plate.png"),
+                          registration=RegistrationParams(n_workers=workers), save_blend=False,
+                          export_comparison=False)
+    t0 = time.perf_counter()
+    res = run_job(job)
+    seconds = time.perf_counter() - t0
+    report = json.loads((work / "out" / "report.json").read_text())
+    fig = {"size_px": list(size), "handheld": handheld, "n_video_frames": truth.n_frames, "status": res.status,
+           "message": res.message, "case_seconds": seconds, "render_s": made["render_s"],
+           "warnings": report.get("warnings", []), "working_view": report.get("working_view")}
+    no_plate = segment_video_file(work / "video.mp4")
+    fig["mask_iou_no_plate_median"] = (iou_median(no_plate.masks, made["ref_masks"]) if no_plate.masks is not None
+                                       else None)
+    fig["no_plate_status"] = str(no_plate.status)
+    if res.status != "ok":
+        return fig
+    motion = report.get("camera_motion")
+    if motion is not None:
+        est = np.array([f["homography"] for f in motion["frames"]])
+        err = corner_error_px(est, made["true_motion"], size)
+        fig.update(motion_error_px_mean=float(err.mean()), motion_error_px_max=float(err.max()),
+                   max_scale=float(max(f["scale"] for f in motion["frames"])),
+                   max_rotation_deg=float(max(abs(f["rotation_deg"]) for f in motion["frames"])))
+    masks = np.load(work / "out" / "masks.npz")["silhouettes"]
+    fig["mask_iou_median"] = iou_median(masks, made["ref_masks"])
+    timings = report["timings_s"]
+    fig["per_frame_s"] = (timings.get("stage 2", 0.0) + timings.get("stages 3-4", 0.0)) / truth.n_frames
+    fig["timings_s"] = timings
+    reg = np.load(work / "out" / "registration.npz")
+    product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
+    fig["posture_error_deg"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
+    return fig
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--json", default=None, help="write the figures there")
+    p.add_argument("--quick", action="store_true", help=f"{QUICK_FRAMES[1] - QUICK_FRAMES[0] + 1} frames instead "
+                                                        f"of {FRAMES[1] - FRAMES[0] + 1} (a check, not the figures)")
+    p.add_argument("--clips", default=None, help=f"comma-separated clip names (default: all of "
+                                                 f"{', '.join(c[0] for c in CLIPS)})")
+    p.add_argument("--work", default=None, help="folder for the clips' files (default: a temporary one)")
+    p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    return p.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    clips = CLIPS if not args.clips else [c for c in CLIPS if c[0] in args.clips.split(",")]
+    work = Path(args.work or tempfile.mkdtemp(prefix="sportreg-phone-"))
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
+    load_sportreg()
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    from bench_real_pairs import body_for
+    from sportreg.sportreg_addon.adapter import load_reference
+    expert = load_reference(GOLF)
+    sk = expert.skeleton
+    first, last = QUICK_FRAMES if args.quick else FRAMES
+    truth = load_reference(GOLF2).postures.select(np.arange(first, last + 1))
+    body = body_for(sk)
+    figures = {}
+    for name, size, handheld in clips:
+        f = figures[name] = run_clip(name, size, handheld, GOLF, sk, expert.postures, truth, body, work / name,
+                                     args.workers)
+        line = f"{name}: {f['status']}"
+        if f["status"] == "ok":
+            line += (f"; posture {f['posture_error_deg']:.1f} deg; masks IoU {f['mask_iou_median']:.3f} (no plate "
+                     f"{f['mask_iou_no_plate_median']}); stages 2-4 {f['per_frame_s']:.2f} s per frame at "
+                     f"{f['working_view']['size_px']}")
+            if "motion_error_px_mean" in f:
+                line += f"; motion error {f['motion_error_px_mean']:.2f} px mean, {f['motion_error_px_max']:.2f} max"
+        else:
+            line += f": {f['message']}"
+        print(line + f"; {f['case_seconds']:.0f} s", flush=True)
+    ok = {n: f for n, f in figures.items() if f["status"] == "ok"}
+    o = figures["overall"] = {"n_frames": truth.n_frames, "quick": args.quick}
+    moving = [f for f in ok.values() if f["handheld"]]
+    if moving:
+        o["motion_error_px_mean"] = float(np.mean([f["motion_error_px_mean"] for f in moving]))
+        o["motion_error_px_max"] = float(np.max([f["motion_error_px_max"] for f in moving]))
+        o["mask_iou_moving_camera_plate"] = float(np.mean([f["mask_iou_median"] for f in moving]))
+        o["mask_iou_moving_camera_no_plate"] = float(np.mean([f["mask_iou_no_plate_median"] or 0.0 for f in moving]))
+        o["posture_error_deg"] = float(np.mean([f["posture_error_deg"] for f in moving]))
+    if "still_320x240" in ok:
+        still = ok["still_320x240"]["posture_error_deg"]
+        o["still_posture_error_deg"] = still
+        for f in moving:
+            f["posture_minus_still_deg"] = f["posture_error_deg"] - still
+        if moving:
+            o["posture_minus_still_deg"] = o["posture_error_deg"] - still
+    if "handheld_1920x1080" in ok and "handheld_320x240" in ok:
+        o["per_frame_s_1080p"] = ok["handheld_1920x1080"]["per_frame_s"]
+        o["per_frame_s_320x240"] = ok["handheld_320x240"]["per_frame_s"]
+        o["per_frame_ratio_1080p_320x240"] = o["per_frame_s_1080p"] / o["per_frame_s_320x240"]
+    print("overall: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in o.items()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=2))
+    print(f"clip files in {work}" + (f"; figures in {args.json}" if args.json else ""))
+    return figures
+
+
+if __name__ == "__main__":
+    main()
