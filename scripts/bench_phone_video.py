@@ -40,7 +40,7 @@ GOLF, GOLF2 = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh", SHARED_DATA / "cmu_g
 CLIPS = (("handheld_1080x1920", (1080, 1920), True), ("handheld_1920x1080", (1920, 1080), True),
          ("handheld_320x240", (320, 240), True), ("still_320x240", (320, 240), False))
 PERSON_FILL = 0.55  # the performer's standing height as a share of the frame's height (a phone framing)
-FRAMES, QUICK_FRAMES = (18, 84), (36, 53)  # 64_04 frames: the backswing to the finish; --quick: around impact
+FRAMES, QUICK_FRAMES = (36, 75), (36, 53)  # 64_04 frames: the backswing to the finish; --quick: to the top
 
 
 def handheld_params():
