@@ -97,3 +97,11 @@ def test_a_handheld_view_is_a_pinhole_camera(clip):
     filmed = film(large[5].astype(np.uint8) * 255, view) > 127
     render = rasterize_mask(verts[5], body.triangles, view_camera(big, view))
     assert mask_iou(filmed, render) > 0.97
+
+
+def test_the_job_setting_is_checked():
+    from sportreg.core.job import RegistrationJob
+    assert RegistrationJob("ref.bvh", "out").working_person_height_px == 80
+    assert RegistrationJob("ref.bvh", "out", working_person_height_px=0).working_person_height_px == 0
+    with pytest.raises(ParameterError, match="working_person_height_px"):
+        RegistrationJob("ref.bvh", "out", working_person_height_px=8)
