@@ -170,7 +170,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
     moved = checked & (shifts > params.camera_max_shift_px)  # inf (alignment failed) counts as moved
     flags = [("camera_moved",) if m else () for m in moved]
     motion = seen = None
-    if checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum() and params.compensate_camera:
+    camera_moves = checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum()
+    if camera_moves and params.compensate_camera:
         t0 = time.perf_counter()
         motion, small, seen, plate_small = compensate(small, params, plate_small)
         timings["camera_motion_s"] = time.perf_counter() - t0
@@ -181,7 +182,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                                       timings_s=timings, camera_motion=motion)
         seen = np.array([cv2.erode(s.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0 for s in seen])
         flags = [("camera_compensated",) if f == "ok" else () for f in motion.flags]
-    elif checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum():
+    elif camera_moves:
         finite = shifts[np.isfinite(shifts)]
         worst = f"largest shift {finite.max():.1f} px" if len(finite) else "no shift measured"
         failed = int(np.isinf(shifts).sum())
