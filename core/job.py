@@ -38,6 +38,20 @@ class DefaultCameraParams:
             raise ParameterError(f"image size must be at least 8x8 px, got {self.width_px}x{self.height_px}.")
 
 
+def parse_event_frames(items, source):
+    """``["top=64", "impact=80.5"]`` -> {event name: reference frame}; ``source`` names the option in the error."""
+    out = {}
+    for item in items:
+        name, sep, frame = str(item).partition("=")
+        try:
+            out[name.strip()] = float(frame)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ParameterError(f"{source} {item!r}: expected NAME=FRAME with FRAME a reference frame number.")
+    return out
+
+
 @dataclass(frozen=True)
 class PhaseSettings:
     """Which key events to find on the reference (``core.phases.detect_phases``) and map to the video.

@@ -103,7 +103,7 @@ def parse_args(argv):
 def build_job(args):
     from sportreg.core.errors import ParameterError
     from sportreg.core.io.settings import apply_settings, read_settings
-    from sportreg.core.job import DefaultCameraParams, RegistrationJob
+    from sportreg.core.job import DefaultCameraParams, RegistrationJob, parse_event_frames
     from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.core.temporal.alignment import AlignmentParams
 
@@ -134,27 +134,12 @@ def build_job(args):
     if args.handedness is not None:
         phases["handedness"] = args.handedness
     if args.phase:
-        phases["event_frames"] = {**job.phases.event_frames, **_phase_frames(args.phase)}
+        phases["event_frames"] = {**job.phases.event_frames, **parse_event_frames(args.phase, "--phase")}
     if phases:
         job = dataclasses.replace(job, phases=dataclasses.replace(job.phases, **phases))
     if args.working_person_height_px is not None:
         job = dataclasses.replace(job, working_person_height_px=args.working_person_height_px)
     return job
-
-
-def _phase_frames(items):
-    """--phase NAME=FRAME options as {name: frame}."""
-    from sportreg.core.errors import ParameterError
-    out = {}
-    for item in items:
-        name, sep, frame = item.partition("=")
-        try:
-            out[name.strip()] = float(frame)
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip():
-            raise ParameterError(f"`--phase {item}`: expected NAME=FRAME with FRAME a reference frame number.")
-    return out
 
 
 def _duration(seconds):

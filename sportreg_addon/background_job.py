@@ -32,7 +32,7 @@ def job_from_settings(settings):
 
     from ..core.temporal.alignment import AlignmentParams
     from ..core.refinement.registration import RegistrationParams
-    from ..core.job import RegistrationJob
+    from ..core.job import PhaseSettings, RegistrationJob
 
     unknown = set(settings) - set(settings_keys())
     if unknown:
@@ -57,14 +57,18 @@ def job_from_settings(settings):
         registration=registration, last_stage=last_stage,
         max_video_frames=s["max_video_frames"], save_blend=bool(s["save_blend"]),
         comparison_video=True if s["comparison_video"] is None else bool(s["comparison_video"]),
-        body_model=s["body_model"] or RegistrationJob.body_model)
+        body_model=s["body_model"] or RegistrationJob.body_model,
+        phases=PhaseSettings(motion=s["phase_motion"] or "auto", handedness=s["handedness"],
+                             event_frames=dict(s["phase_frames"] or {})),
+        working_person_height_px=(RegistrationJob.working_person_height_px if s["working_person_height_px"] is None
+                                  else int(s["working_person_height_px"])))
 
 
 def settings_keys():
     return ("reference_path", "output_dir", "masks_path", "camera_path", "camera_id", "video_path", "clean_plate_path",
             "truth_dir", "bvh_scale_m_per_unit", "k", "initial_yaw_deg", "last_stage", "max_video_frames",
             "n_candidates", "smoothness_per_deg", "deviation_smoothing_frames", "save_blend", "body_model",
-            "comparison_video")
+            "comparison_video", "phase_motion", "handedness", "phase_frames", "working_person_height_px")
 
 
 class BackgroundJob:

@@ -6,9 +6,11 @@ Defaults of solver settings are read from the core parameter dataclasses, so tha
 import bpy
 
 from ..core.temporal.alignment import AlignmentParams
+from ..core.job import RegistrationJob
 from ..core.refinement.registration import RegistrationParams
 
 _REG = RegistrationParams()
+_JOB = RegistrationJob.__dataclass_fields__  # field defaults (a job needs paths to be built)
 
 
 def _is_armature(_self, ob):
@@ -135,6 +137,26 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         name="Comparison Video", default=True,
         description="Also write comparison.mp4: the video with the recovered skeleton coloured by error beside the "
                     "expert rendered from the same camera (about 0.15 seconds per video frame at 320x240)")
+    phase_motion: bpy.props.EnumProperty(
+        name="Motion",
+        items=(("auto", "Auto", "Find out from the reference: golf, then pitch, else still poses"),
+               ("golf", "Golf Swing", "Address, takeaway, top, downswing start, impact, finish"),
+               ("pitch", "Pitch", "Set, leg lift, foot plant, release, follow-through"),
+               ("generic", "Still Poses", "The poses where the body's speed is minimal")),
+        default="auto", description="Which key events (phases) to find on the reference motion and mark in the video")
+    handedness: bpy.props.EnumProperty(
+        name="Handedness",
+        items=(("auto", "Auto", "From the motion (a right-handed golfer's hands go to their right on the backswing)"),
+               ("right", "Right", "Right-handed"), ("left", "Left", "Left-handed")),
+        default="auto", description="The performer's handedness, which says which side leads")
+    phase_frames: bpy.props.StringProperty(
+        name="Phase Frames", default="",
+        description="Event times you mark yourself, replacing the detected ones: NAME=FRAME pairs separated by "
+                    "commas, frames of the reference motion (e.g. top=64, impact=80)")
+    working_person_height_px: bpy.props.IntProperty(
+        name="Working Height", default=_JOB["working_person_height_px"].default, min=0, soft_max=400, subtype="PIXEL",
+        description="Stages 2-3 work on the person's box scaled so the person is this many pixels tall (never "
+                    "enlarged); 0 works on the video as it is")
     output_dir: bpy.props.StringProperty(
         name="Output", subtype="DIR_PATH", default="//sportreg_results",
         description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, report.json)")

@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import InputFileError, SportregError
+from ..core.job import parse_event_frames
 from . import ui_results
 from .adapter import camera_from_blender
 from .background_job import BackgroundJob
@@ -99,7 +100,10 @@ def job_settings(context, last_stage):
             "smoothness_per_deg": props.smoothness_per_deg,
             "deviation_smoothing_frames": props.deviation_smoothing_frames, "save_blend": props.save_blend,
             "comparison_video": props.comparison_video,
-            "body_model": props.body_model}
+            "body_model": props.body_model, "phase_motion": props.phase_motion, "handedness": props.handedness,
+            "phase_frames": parse_event_frames([p for p in props.phase_frames.split(",") if p.strip()],
+                                               "Phase Frames"),
+            "working_person_height_px": props.working_person_height_px}
 
 
 class RunDriver:

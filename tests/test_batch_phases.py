@@ -38,7 +38,7 @@ def test_bad_settings_name_the_setting(bad, message):
 
 
 def test_a_bad_phase_flag_is_named(tmp_path):
-    with pytest.raises(ParameterError, match="--phase top"):
+    with pytest.raises(ParameterError, match="--phase 'top': expected NAME=FRAME"):
         _job("--phase", "top")
     config = tmp_path / "job.toml"
     config.write_text('[phases]\nmotoin = "golf"\n')

@@ -300,6 +300,19 @@ def test_bad_solver_settings_are_refused_before_the_child_starts(registered, tmp
     assert background_job.job_from_settings(run_driver.job_settings(bpy.context, 2)).body_model == "mannequin"
     with pytest.raises(sportreg.core.errors.ParameterError, match="`body_model` must be one of mpfb2_solver, "):
         background_job.BackgroundJob(settings | {"body_model": "capsules"}, run_driver.PACKAGE)
+    # The phase settings and the working height reach the job; a mistyped event frame is refused, naming the field.
+    props = registered.sportreg
+    props.phase_motion, props.handedness, props.phase_frames = "golf", "left", "top=64, impact = 80.5"
+    props.working_person_height_px = 120
+    job = background_job.job_from_settings(run_driver.job_settings(bpy.context, 2))
+    assert job.phases.motion == "golf" and job.phases.handedness == "left"
+    assert job.phases.event_frames == {"top": 64.0, "impact": 80.5} and job.working_person_height_px == 120
+    props.handedness, props.phase_frames = "auto", ""
+    job = background_job.job_from_settings(run_driver.job_settings(bpy.context, 2))
+    assert job.phases.handedness is None and job.phases.event_frames == {}
+    props.phase_frames = "top 64"
+    with pytest.raises(sportreg.core.errors.ParameterError, match="Phase Frames 'top 64': expected NAME=FRAME"):
+        run_driver.job_settings(bpy.context, 2)
 
 
 def _load(scene, ui_run):
