@@ -8,13 +8,19 @@ from sportreg.core.refinement.registration import RegistrationParams, register
 from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
 
 
-def test_register_runs_stages_3_and_4_consistently():
+def _small_case(n_video_frames, seed):
+    """A procedural swing's performer case at 160x120 and its stage 2 (one yaw)."""
     sk = cmu_like_skeleton()
     body = mannequin(sk)
     ref = procedural_swing(sk, 30)
-    case = make_performer_case(sk, ref, PerformerCaseParams(n_video_frames=6, width_px=160, height_px=120,
-                                                            max_deviation_deg=10.0, seed=2), body=body)
+    case = make_performer_case(sk, ref, PerformerCaseParams(n_video_frames=n_video_frames, width_px=160, height_px=120,
+                                                            max_deviation_deg=10.0, seed=seed), body=body)
     stage2 = align_time(sk, body, ref, case.silhouettes, case.camera, AlignmentParams(yaw_offsets_deg=(0.0,)))
+    return sk, body, ref, case, stage2
+
+
+def test_register_runs_stages_3_and_4_consistently():
+    sk, body, ref, case, stage2 = _small_case(6, seed=2)
     params = RegistrationParams(bp=BPParams(n_particles=8, n_iterations=2), n_candidates=4)
     res = register(sk, body, ref, case.silhouettes, case.camera, stage2, params)
     assert res.status == "ok"
@@ -81,12 +87,7 @@ def test_a_second_pass_starts_from_the_first_passes_performer():
     """n_passes = 2: pass 2's BP starts (and its prior is centred) on pass 1's smoothed performer, each pass has
     its own frame store, and the progress covers both passes."""
     from sportreg.core.refinement import registration as reg
-    sk = cmu_like_skeleton()
-    body = mannequin(sk)
-    ref = procedural_swing(sk, 30)
-    case = make_performer_case(sk, ref, PerformerCaseParams(n_video_frames=4, width_px=160, height_px=120,
-                                                            max_deviation_deg=10.0, seed=3), body=body)
-    stage2 = align_time(sk, body, ref, case.silhouettes, case.camera, AlignmentParams(yaw_offsets_deg=(0.0,)))
+    sk, body, ref, case, stage2 = _small_case(4, seed=3)
     one = RegistrationParams(bp=BPParams(n_particles=6, n_iterations=2), n_candidates=3)
     first = register(sk, body, ref, case.silhouettes, case.camera, stage2, one)
     seen, steps = [], []
