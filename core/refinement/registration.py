@@ -111,7 +111,8 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
         timings["stage3"] += t3 - t0
         timings["stage4"] += t4 - t3
         t0 = t4
-        starts = smooth_deviation(reference.select(res.correspondence), chosen_raw, params.pass_smoothing_frames)
+        if p + 1 < params.n_passes:
+            starts = smooth_deviation(reference.select(res.correspondence), chosen_raw, params.pass_smoothing_frames)
     res.timings_s = timings
     return res
 
