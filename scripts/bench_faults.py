@@ -95,9 +95,9 @@ def csv_column(path, name):
         return np.array([float(r[name]) if r[name] != "" else np.nan for r in csv.DictReader(f)])
 
 
-def run_product(expert_path, work, camera, masks, fps, workers, overrides=None, quick=False):
-    """The batch's job on one clip (RegistrationParams ``overrides`` on the defaults, or ``quick``'s tiny BP);
-    (report, registration arrays, seconds)."""
+def run_product(expert_path, work, camera, masks, fps, workers, overrides=None, quick=False, job_overrides=None):
+    """The batch's job on one clip (RegistrationParams ``overrides`` on the defaults, or ``quick``'s tiny BP;
+    RegistrationJob fields ``job_overrides``); (report, registration arrays, seconds)."""
     from sportreg.core.job import RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.sportreg_addon.pipeline import run_job
@@ -109,7 +109,7 @@ def run_product(expert_path, work, camera, masks, fps, workers, overrides=None, 
               RegistrationParams(n_workers=workers, **(overrides or {})))
     job = RegistrationJob(str(expert_path), str(work / "out"), camera_path=str(work / "camera.json"),
                           masks_path=str(work / "masks.npz"), registration=params,
-                          save_blend=False, export_comparison=False)
+                          save_blend=False, export_comparison=False, **(job_overrides or {}))
     t0 = time.perf_counter()
     res = run_job(job)
     if res.status != "ok":
@@ -144,11 +144,14 @@ def main(argv=None):
     p.add_argument("--work", default=None, help="folder for the clips (default: a temporary one)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="a RegistrationParams field for the product (e.g. n_passes=2, bp.prior_deg=20); repeatable")
+    p.add_argument("--job", action="append", metavar="NAME=VALUE",
+                   help="a RegistrationJob field for the product (e.g. working_person_height_px=0); repeatable")
     p.add_argument("--json", default=None)
     p.add_argument("--quick", action="store_true", help="a tiny BP, to check the code paths (figures meaningless)")
     args = p.parse_args(argv)
     load_sportreg()
     overrides = registration_overrides(args.set)
+    job_overrides = {k: json.loads(v) for k, _, v in (pair.partition("=") for pair in args.job or ())}
     import bpy
     from sportreg.core.body.joint_angles import angle_difference_deg, joint_angles_deg
     from sportreg.core.phase_mapping import phase_timing_errors
@@ -177,7 +180,8 @@ def main(argv=None):
     oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
     true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
     expert_angles = joint_angles_deg(sk, expert.postures.select(oracle))
-    figures, rows = {"phases": phases.frames(), "registration_overrides": {k: str(v) for k, v in overrides.items()}}, []
+    figures, rows = {"phases": phases.frames(), "registration_overrides": {k: str(v) for k, v in overrides.items()},
+                     "job_overrides": job_overrides}, []
 
     def product_postures(reg):
         return PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], fps)
@@ -185,7 +189,7 @@ def main(argv=None):
     for view, camera in views.items():
         clean_dir = work / view / "clean"
         report, reg, seconds = run_product(EXPERT, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
-                                           fps, args.workers, overrides, args.quick)
+                                           fps, args.workers, overrides, args.quick, job_overrides)
         prod_clean = product_postures(reg)
         reported = reg["per_bone_error_deg"]
         low = true_dev < DEVIATING_DEG
@@ -208,7 +212,7 @@ def main(argv=None):
             if row["visible"]:
                 fdir = work / view / fault.name
                 _, freg, fsec = run_product(EXPERT, fdir, camera, filmed(sk, body, faulty, camera, fdir, fps), fps,
-                                            args.workers, overrides, args.quick)
+                                            args.workers, overrides, args.quick, job_overrides)
                 row["shown_share"] = shown_share(sk, truth, faulty, prod_clean, product_postures(freg),
                                                  info.segments, info.window)
                 mean_err = np.nanmean(freg["per_bone_error_deg"][window], axis=0)

@@ -6,11 +6,13 @@ body parts become part of that node's mesh. Node poses are world rotations (K, 3
 positions (K, 3) in metres.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import ParameterError
 from ..imaging.raster import covered_pixels, mask_from_pixels
-from ..body.rotations import quat_to_matrix
+from ..body.rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec
 from ..body.skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
 
 CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot",
@@ -138,22 +140,64 @@ def prior_log_density(turn_rad, prior_rad, shape):
     return -np.log1p(0.5 * u2) if shape == "cauchy" else -0.5 * u2
 
 
-def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape):
+MIN_SWING_RAY_ANGLE_DEG = 15.0
+
+
+@dataclass(frozen=True)
+class ImageSwing:
+    """How the prior weighs a segment's swing in the image (its turn about the viewing ray through its joint,
+    which the silhouette sees) against its turns in depth and about itself (which one view hardly sees): the
+    swing's part of the turn counts ``1 / factor`` as much. ``est_x`` (K, 3) the nodes' joints, m."""
+
+    est_x: np.ndarray
+    camera_centre_m: np.ndarray
+    factor: float
+
+
+def image_swing(bp_params, est_x, camera):
+    """The prior's ``ImageSwing`` for BPParams ``bp_params`` at joints ``est_x``, or None when it has none."""
+    if bp_params.prior_image_factor == 1.0:
+        return None
+    return ImageSwing(est_x=est_x, camera_centre_m=camera.center_world_m, factor=bp_params.prior_image_factor)
+
+
+def image_swing_axes(tree, k, est_r, image):
+    """(3, 3) rows mapping a world turn of node k to its weighted components (swing in the image / factor, in
+    depth, about the segment), or None where the weighting changes nothing (no ``image``, a factor of 1, a node
+    without one segment)."""
+    axes = None if image is None or image.factor == 1.0 else segment_axes(tree, k, est_r, image.est_x,
+                                                                         image.camera_centre_m)
+    # A segment within ~15 deg of the ray has no well-defined swing in the image: the plain prior.
+    if axes is None or abs(float(axes[0] @ axes[2])) > np.cos(np.radians(MIN_SWING_RAY_ANGLE_DEG)):
+        return None
+    # The axes are not orthogonal (the segment is not across the ray): a turn's components along them are
+    # its coordinates in that basis.
+    return np.diag([1.0 / image.factor, 1.0, 1.0]) @ np.linalg.inv(axes).T
+
+
+def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape, image=None):
     """(P,) log of the prior (``prior_log_density``) on node k's rotations ``new_r`` (P, 3, 3): their turn
-    relative to the parent's estimate, away from the initial posture's."""
+    relative to the parent's estimate, away from the initial posture's; with ``image`` (an ``ImageSwing``)
+    the turn's swing in the image weighs less."""
     p = tree.parents[k]
     parent_r = est_r[p] if p >= 0 else np.eye(3)
     parent_r0 = tree.r0[p] if p >= 0 else np.eye(3)
     rel = np.einsum("ji,pjk->pik", parent_r, new_r)
     rel0 = parent_r0.T @ tree.r0[k]
-    turn_rad = np.arccos(np.clip((np.einsum("ij,pij->p", rel0, rel) - 1) / 2, -1, 1))
+    axes = image_swing_axes(tree, k, est_r, image)
+    if axes is None:
+        turn_rad = np.arccos(np.clip((np.einsum("ij,pij->p", rel0, rel) - 1) / 2, -1, 1))
+    else:
+        # rel = rel0 exp(tau) in the joint's frame, so the world turn is parent rel0 tau.
+        tau = quat_to_rotvec(matrix_to_quat(np.einsum("ji,pjk->pik", rel0, rel)))
+        turn_rad = np.linalg.norm(tau @ (axes @ parent_r @ rel0).T, axis=1)
     return prior_log_density(turn_rad, prior_rad, shape)
 
 
-def prior_energy(tree, est_r, prior_rad, shape):
+def prior_energy(tree, est_r, prior_rad, shape, image=None):
     """-log prior (``turn_log_prior``) of the whole posture given by node world rotations ``est_r``, summed
     over the nodes."""
-    return -sum(float(turn_log_prior(tree, k, est_r, est_r[k][None], prior_rad, shape)[0])
+    return -sum(float(turn_log_prior(tree, k, est_r, est_r[k][None], prior_rad, shape, image)[0])
                 for k in range(len(tree.nodes)))
 
 

@@ -49,8 +49,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..status import BPStatus
 from ..body.joint_limits import cmu_default_limits
-from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, prior_energy, segment_axes,
-                        turn_log_prior)
+from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, image_swing, prior_energy,
+                        segment_axes, turn_log_prior)
 from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
 from ..body.rotations import quat_to_matrix, rotvec_to_quat
@@ -80,6 +80,9 @@ class BPParams:
     # body_tree.PRIOR_SHAPES; Cauchy lets a part the silhouette clearly shows elsewhere go there
     # (measurements: docs/experiments.md).
     prior_shape: str = "cauchy"
+    # The prior on a segment's swing in the image is this many times wider than on its turns in depth and
+    # about itself, which one view hardly sees (1: the same prior on every turn).
+    prior_image_factor: float = 1.0
     position_noise_fraction: float = 0.0  # child joint proposal noise (fraction of sigma); > 0 let parts fit apart
     # Segment nodes' turn noise, as factors of rotation_noise_deg about (the viewing ray through the joint, the
     # axis across the segment and the ray, the segment itself): in-image swing is what the silhouette
@@ -99,6 +102,8 @@ class BPParams:
     def __post_init__(self):
         if self.n_particles < 2 or self.n_iterations < 1:
             raise ParameterError("`n_particles` must be >= 2 and `n_iterations` >= 1.")
+        if not self.prior_image_factor >= 1.0:
+            raise ParameterError(f"`prior_image_factor` must be >= 1, got {self.prior_image_factor}.")
         if self.n_starts < 1:
             raise ParameterError(f"`n_starts` must be >= 1, got {self.n_starts}.")
         if not self.similarity_scale > 0:
@@ -160,7 +165,8 @@ def posture_energy(tree, posture, observed, camera, params=BPParams()):
     est_x = fk.joint_xyz_m[0, list(tree.nodes)]
     d = silhouette_distance(NodeCoverage(tree, camera).mask(range(len(tree.nodes)), est_r, est_x),
                             np.asarray(observed, dtype=bool), params.distance)
-    prior = prior_energy(tree, est_r, np.radians(params.prior_deg), params.prior_shape)
+    prior = prior_energy(tree, est_r, np.radians(params.prior_deg), params.prior_shape,
+                         image_swing(params, est_x, camera))
     return d / params.similarity_scale + prior, d, prior
 
 
@@ -256,7 +262,8 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                     psis[j] = _connection(tree, k, new_r, new_x, j, pos[j], sigma) * f[:, None]
             # A weak prior towards the initial (reference) joint angles: parts the silhouette does not
             # constrain (small feet, twists, depth) otherwise drift with the proposal noise.
-            log_prior = turn_log_prior(tree, k, est_r, new_r, np.radians(params.prior_deg), params.prior_shape)
+            log_prior = turn_log_prior(tree, k, est_r, new_r, np.radians(params.prior_deg), params.prior_shape,
+                                       image_swing(params, est_x, camera))
             w[k] = sum_product_update(k, log_phi + log_prior, psis, w, msg)
             # The other nodes see this node at its best particle: a weighted mean of a cloud spread in
             # depth (the silhouette does not tell depth) would render foreshortened.

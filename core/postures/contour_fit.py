@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .body_tree import NodeCoverage, prior_energy, prior_log_density, segment_axes
+from .body_tree import NodeCoverage, image_swing, image_swing_axes, prior_energy, prior_log_density, segment_axes
 from ..errors import ParameterError
 from ..status import FitStatus
 from ..imaging.raster import project_points
@@ -210,7 +210,7 @@ class _Fitter:
                 jac[sel, :, 3 + 3 * k:6 + 3 * k] = -_skew(points[sel] - est_x[k])
         return jac
 
-    def residuals(self, est_r, est_x, prior_rad, prior_shape, with_jacobian):
+    def residuals(self, est_r, est_x, prior_rad, prior_shape, with_jacobian, image=None):
         p = self.params
         pts, nodes, uv = self.contour_points(est_r, est_x)
         n_nodes = len(self.tree.nodes)
@@ -242,6 +242,11 @@ class _Fitter:
         parent_r = np.array([est_r[p] if p >= 0 else np.eye(3) for p in tree.parents])
         lin = np.einsum("kji,kjl->kil", self.rel0, np.transpose(parent_r, (0, 2, 1)))  # rel0^T parent^T
         pr = quat_to_rotvec(matrix_to_quat(lin @ est_r)) / prior_rad  # (K, 3)
+        # With ``image``, the turn in world axes weighted (``body_tree.image_swing_axes``): as the joint-frame turn
+        # tau is rel0^T rel, the world turn is parent rel0 tau = lin^T tau, and its Jacobian the weighting rows.
+        swing = [image_swing_axes(tree, k, est_r, image) for k in range(n_nodes)]
+        dpr = [lin[k] if a is None else a for k, a in enumerate(swing)]
+        pr = np.array([v if a is None else a @ lin[k].T @ v for k, (v, a) in enumerate(zip(pr, swing))])
         # Each node's residual is scaled to the squared norm -2 log prior (1 for the Gaussian prior); its Jacobian
         # takes the same factor, held fixed over the step (as in IRLS).
         u = np.linalg.norm(pr, axis=1)
@@ -249,7 +254,7 @@ class _Fitter:
         pr = (pr * factor[:, None]).ravel()
         pj = np.zeros((3 * n_nodes, n_par))
         for k in range(n_nodes):
-            pj[3 * k:3 * k + 3, 3 + 3 * k:6 + 3 * k] = factor[k] * lin[k] / prior_rad
+            pj[3 * k:3 * k + 3, 3 + 3 * k:6 + 3 * k] = factor[k] * dpr[k] / prior_rad
         rows.append(pr)
         jac.append(pj)
         if self.stay_axes is not None:
@@ -324,7 +329,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         mask = (last[2] if last is not None and last[0] is r and last[1] is x else
                 NodeCoverage(tree, camera).mask(range(len(tree.nodes)), r, x))
         d = silhouette_distance(mask, observed, bp_params.distance)
-        prior = prior_energy(tree, r, prior_rad, bp_params.prior_shape)
+        prior = prior_energy(tree, r, prior_rad, bp_params.prior_shape, image_swing(bp_params, x, camera))
         return d / bp_params.similarity_scale + prior, d
 
     v_in = limits.violation_deg(posture.local_rotations_wxyz)[0]
@@ -346,7 +351,8 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
     e_in, d_in = bp_energy(est_r, est_x)
     best = (posture, e_in if params.accept_on == "energy" else d_in, e_in, d_in)
     r_cur, x_cur = est_r, est_x
-    res, jac = fitter.residuals(r_cur, x_cur, prior_rad, bp_params.prior_shape, True)
+    res, jac = fitter.residuals(r_cur, x_cur, prior_rad, bp_params.prior_shape, True,
+                                image_swing(bp_params, x_cur, camera))
     cost = 0.5 * res @ res
     # Ours, not least_squares: its 'lm' 0.2 deg worse, 1.35-1.65x slower; 'trf' 10-20x slower (docs/experiments.md).
     lam = params.damping
@@ -361,7 +367,8 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         except np.linalg.LinAlgError:
             break
         r_new, x_new = fitter.apply(r_cur, x_cur, delta)
-        res_new, jac_new = fitter.residuals(r_new, x_new, prior_rad, bp_params.prior_shape, True)
+        res_new, jac_new = fitter.residuals(r_new, x_new, prior_rad, bp_params.prior_shape, True,
+                                           image_swing(bp_params, x_new, camera))
         cost_new = 0.5 * res_new @ res_new
         if cost_new < cost:
             r_cur, x_cur, res, jac, cost = r_new, x_new, res_new, jac_new, cost_new

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body_tree import NodeCoverage, segment_axes, turn_log_prior
+from .body_tree import NodeCoverage, image_swing, segment_axes, turn_log_prior
 from ..errors import ParameterError
 from ..body.rotations import quat_to_matrix, rotvec_to_quat
 from ..imaging.silhouette import PartSampleScorer, silhouette_distance
@@ -77,7 +77,8 @@ def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
                     new_x = np.concatenate([new_x, est_x[k] + moves])
                 base = coverage.mask([j for j in range(n_nodes) if j not in subtree], est_r, est_x)
                 d, pixels = scorer.rebased(base).distances(sub_v, sub_t, new_r, new_x, return_pixels=True)
-                energy = d / scale - turn_log_prior(tree, k, est_r, new_r, prior_rad, bp_params.prior_shape)
+                energy = d / scale - turn_log_prior(tree, k, est_r, new_r, prior_rad, bp_params.prior_shape,
+                                                    image_swing(bp_params, est_x, camera))
                 best = int(np.argmin(energy))
                 if best == 0 or not energy[best] < energy[0] - 1e-9:
                     continue

@@ -117,10 +117,12 @@ def test_run_bp_fits_contours_before_the_descent(scene):
     assert "contour fit ok" in fitted.message
 
 
-@pytest.mark.parametrize("shape", ["gaussian", "cauchy"])
-def test_prior_residuals_carry_the_prior(scene, shape):
-    """The fit's prior residuals have half their squared norm equal to BP's -log prior, for either shape."""
-    from sportreg.core.postures.body_tree import turn_log_prior
+@pytest.mark.parametrize("shape,image_factor", [("gaussian", 1.0), ("cauchy", 1.0), ("gaussian", 3.0),
+                                                ("cauchy", 3.0)])
+def test_prior_residuals_carry_the_prior(scene, shape, image_factor):
+    """The fit's prior residuals have half their squared norm equal to BP's -log prior, for either shape, with
+    and without the image-swing weighting."""
+    from sportreg.core.postures.body_tree import image_swing, turn_log_prior
     sk, body, truth, cam, obs, _ = scene
     tree = BodyTree(sk, body, truth)
     fk = forward_kinematics(sk, moved(sk, moved(sk, truth, "LeftArm", 50.0), "RightLeg", 8.0))
@@ -128,10 +130,53 @@ def test_prior_residuals_carry_the_prior(scene, shape):
     x = np.array(fk.joint_xyz_m[0, list(tree.nodes)])
     fitter = _Fitter(tree, np.zeros_like(obs), cam, ContourFitParams())  # no outline: the prior rows alone
     prior_rad = np.radians(10.0)
-    res, _ = fitter.residuals(r, x, prior_rad, shape, False)
-    expected = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, shape)[0]) for k in range(len(tree.nodes)))
+    image = image_swing(BPParams(prior_image_factor=image_factor), x, cam)
+    res, _ = fitter.residuals(r, x, prior_rad, shape, False, image)
+    expected = -sum(float(turn_log_prior(tree, k, r, r[k][None], prior_rad, shape, image)[0])
+                    for k in range(len(tree.nodes)))
     assert expected > 1.0
     assert 0.5 * float(res @ res) == pytest.approx(expected, rel=1e-9)
+
+
+def test_image_swing_weighs_the_turn_about_the_viewing_ray(scene):
+    """With factor f, turning a forearm by a about the viewing ray through its elbow costs what a/f costs without
+    the weighting; the same turn about the segment itself (a twist) costs as much as without it."""
+    from sportreg.core.postures.body_tree import ImageSwing, segment_axes, turn_log_prior
+    from sportreg.core.body.rotations import quat_to_matrix, rotvec_to_quat
+    sk, body, truth, cam, _, _ = scene
+    tree = BodyTree(sk, body, truth)
+    r, x = np.array(tree.r0), np.array(tree.x0)
+    k = tree.nodes.index(sk.index("LeftForeArm"))
+    ray, _, seg = segment_axes(tree, k, r, x, cam.center_world_m)
+    image = ImageSwing(est_x=x, camera_centre_m=cam.center_world_m, factor=3.0)
+    prior_rad, a = np.radians(10.0), np.radians(24.0)
+
+    def cost(axis, angle, img):
+        new_r = quat_to_matrix(rotvec_to_quat(angle * axis))[None] @ r[k]
+        return float(turn_log_prior(tree, k, r, new_r, prior_rad, "gaussian", img)[0])
+    assert cost(ray, a, image) == pytest.approx(cost(ray, a / 3.0, None), rel=1e-6)
+    assert cost(seg, a, image) == pytest.approx(cost(seg, a, None), rel=1e-6)
+    assert cost(ray, a, None) < -2.0  # the turn is far enough for the weighting to matter
+
+
+def test_weighted_prior_rows_jacobian_matches_finite_differences(scene):
+    from sportreg.core.postures.body_tree import image_swing
+    sk, body, truth, cam, obs, _ = scene
+    tree = BodyTree(sk, body, truth)
+    fk = forward_kinematics(sk, moved(sk, moved(sk, truth, "LeftForeArm", 20.0), "RightLeg", 8.0))
+    r = np.array(fk.rotation_matrices[0, list(tree.nodes)])
+    x = np.array(fk.joint_xyz_m[0, list(tree.nodes)])
+    fitter = _Fitter(tree, np.zeros_like(obs), cam, ContourFitParams())
+    prior_rad = np.radians(10.0)
+    image = image_swing(BPParams(prior_image_factor=3.0), x, cam)
+    res, jac = fitter.residuals(r, x, prior_rad, "gaussian", True, image)
+    delta = np.random.default_rng(1).normal(scale=1e-5, size=jac.shape[1])
+    new_r, new_x = fitter.apply(r, x, delta)
+    res_new, _ = fitter.residuals(new_r, new_x, prior_rad, "gaussian", False, image)
+    change = np.abs(res_new - res).max()
+    assert change > 1e-6
+    # First order: the weighting axes are held over the step, and the turns are not small (20 deg).
+    assert np.abs(res_new - (res + jac @ delta)).max() < 0.1 * change
 
 
 def test_posture_energy_is_the_silhouette_term_plus_the_prior(scene):
