@@ -13,6 +13,9 @@ Figures (``overall`` holds the medians and shares over the visible pairs):
   the truth (faulty minus clean, unit vectors in the heading frame, as d_B) and in the product's result (faulty
   video minus clean video, same camera and settings); the second projected on the first, divided by the first's
   squared length, summed over the fault's bones; the mean over the window's frames. 1: the fault shown whole.
+  Split along the viewing ray (``shown_share_split``): ``image_plane_fraction`` (how much of the true change lies
+  across the ray, where a silhouette can see it), ``shown_share_in_image`` and ``shown_share_in_depth`` (how much
+  of each part the result shows).
 * ``faulty_bone_rank``: the rank of the faulty bone among the product's reported per-bone errors (against the
   expert at its C) averaged over the window; ``top3_fraction`` in ``overall``.
 * ``false_alarm_deg`` (clean videos): over frames and bones whose true deviation from the expert (the truth
@@ -71,6 +74,37 @@ def shown_share(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, w
     den = np.einsum("fjc,fjc->f", true_change, true_change)
     ok = den > 1e-8
     return float(np.mean(num[ok] / den[ok])) if ok.any() else float("nan")
+
+
+def shown_share_split(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bones, window, camera):
+    """The fault's change split along the viewing ray (depth) and across it (the image plane), frame and bone
+    as in ``shown_share``: (share of the true change's squared length in the image plane, share of that in-image
+    part the result shows, share of the depth part it shows). The ray goes through each faulty bone's midpoint
+    in the faulty truth, turned into that posture's heading frame like the directions."""
+    from sportreg.core.body.posture_error import _unyaw, heading_yaw_rad
+    from sportreg.core.body.skeleton import forward_kinematics
+    frames = np.arange(window[0], window[1] + 1)
+    d = [heading_directions(sk, m.select(frames)) for m in (truth_clean, truth_faulty, prod_clean, prod_faulty)]
+    j = [sk.index(b) for b in bones]
+    fk = forward_kinematics(sk, truth_faulty.select(frames))
+    mid = fk.joint_xyz_m[:, j] + 0.5 * fk.bone_directions[:, j] * sk.bone_lengths_m()[j, None]
+    ray = _unyaw(mid - camera.center_world_m, heading_yaw_rad(fk, sk.index("LeftUpLeg"), sk.index("RightUpLeg")))
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    true_change, shown = (d[1] - d[0])[:, j], (d[3] - d[2])[:, j]
+
+    def parts(v):
+        along = np.einsum("fjc,fjc->fj", v, ray)[..., None] * ray
+        return v - along, along
+    (t_img, t_dep), (s_img, s_dep) = parts(true_change), parts(shown)
+    den = np.einsum("fjc,fjc->f", true_change, true_change)
+    ok = den > 1e-8
+    if not ok.any():
+        return float("nan"), float("nan"), float("nan")
+    img2, dep2 = (np.einsum("fjc,fjc->f", a, a)[ok] for a in (t_img, t_dep))
+    shown_img = np.einsum("fjc,fjc->f", s_img, t_img)[ok]
+    shown_dep = np.einsum("fjc,fjc->f", s_dep, t_dep)[ok]
+    return (float(np.mean(img2 / den[ok])), float(shown_img.sum() / max(img2.sum(), 1e-12)),
+            float(shown_dep.sum() / max(dep2.sum(), 1e-12)))
 
 
 def registration_overrides(pairs):
@@ -215,6 +249,10 @@ def main(argv=None):
                                             args.workers, overrides, args.quick, job_overrides)
                 row["shown_share"] = shown_share(sk, truth, faulty, prod_clean, product_postures(freg),
                                                  info.segments, info.window)
+                split = shown_share_split(sk, truth, faulty, prod_clean, product_postures(freg), info.segments,
+                                          info.window, camera)
+                row.update(image_plane_fraction=split[0], shown_share_in_image=split[1],
+                           shown_share_in_depth=split[2])
                 mean_err = np.nanmean(freg["per_bone_error_deg"][window], axis=0)
                 order = [sk.joint_names[j] for j in np.argsort(-np.nan_to_num(mean_err, nan=-1.0))]
                 row["faulty_bone_rank"] = min(order.index(b) + 1 for b in info.segments)
@@ -237,7 +275,8 @@ def main(argv=None):
             angle_note = (f", {row['fault_angle']} reported {row['fault_angle_reported_deg']:+.1f} vs truth "
                           f"{row['fault_angle_truth_deg']:+.1f} deg" if "fault_angle_error_deg" in row else "")
             print(f"  {fault.name:20s} {view:14s} {px:5.1f} px" + (
-                f"  shown {row['shown_share']:.2f}, rank {row['faulty_bone_rank']} (truth "
+                f"  shown {row['shown_share']:.2f} (in the image {row['shown_share_in_image']:.2f} of its "
+                f"{row['image_plane_fraction']:.2f}, in depth {row['shown_share_in_depth']:.2f}), rank {row['faulty_bone_rank']} (truth "
                 f"{row['true_faulty_bone_rank']}){angle_note}" if row["visible"] else
                 "  (not visible)"), flush=True)
     visible = [r for r in rows if r["visible"]]
@@ -251,6 +290,12 @@ def main(argv=None):
         "n_visible_pairs": len(visible), "n_pairs": len(rows),
         "shown_share_median": float(np.median(shares)) if shares else float("nan"),
         "shown_share_min": float(np.min(shares)) if shares else float("nan"),
+        "shown_share_in_image_median": float(np.nanmedian([r["shown_share_in_image"] for r in visible]))
+        if visible else float("nan"),
+        "shown_share_in_depth_median": float(np.nanmedian([r["shown_share_in_depth"] for r in visible]))
+        if visible else float("nan"),
+        "image_plane_fraction_median": float(np.nanmedian([r["image_plane_fraction"] for r in visible]))
+        if visible else float("nan"),
         "top3_fraction": float(np.mean([r["faulty_bone_rank"] <= 3 for r in visible])) if visible else float("nan"),
         "true_top3_fraction": float(np.mean([r["true_faulty_bone_rank"] <= 3 for r in visible])) if visible
         else float("nan"),
@@ -265,7 +310,9 @@ def main(argv=None):
         "fault_angle_within_8deg_fraction": float(np.mean(np.array(angled) <= 8.0)) if angled else float("nan")}
     o = figures["overall"]
     print(f"overall ({o['n_visible_pairs']} visible of {o['n_pairs']}): shown share median "
-          f"{o['shown_share_median']:.2f} (target >= 0.7), min {o['shown_share_min']:.2f} (>= 0.4); "
+          f"{o['shown_share_median']:.2f} (target >= 0.7), min {o['shown_share_min']:.2f} (>= 0.4), of the change in "
+          f"the image {o['shown_share_in_image_median']:.2f}, in depth {o['shown_share_in_depth_median']:.2f} (the "
+          f"image plane holds {o['image_plane_fraction_median']:.2f} of it); "
           f"top-3 {o['top3_fraction']:.2f} (>= 0.8); "
           f"false alarm {o['false_alarm_deg']:.2f} deg (<= 3); clean posture {o['posture_error_deg']:.1f} deg vs "
           f"oracle replay {o['oracle_replay_deg']:.1f}; stage 3 {o['stage3_per_frame_s']:.2f} s per frame; phase "
