@@ -14,7 +14,7 @@ from .executors import check_scheduler
 from .phases import MOTIONS
 from .refinement.noise_band import NoiseBandParams
 from .refinement.registration import RegistrationParams
-from .segmentation.params import SegmentationParams
+from .segmentation.params import MaskQualityParams, SegmentationParams
 from .status import JobStatus
 from .temporal.alignment import AlignmentParams
 
@@ -92,6 +92,7 @@ class RegistrationJob:
     camera_crop_tolerance_px: int = 0  # a video this much smaller than the calibration is taken as cropped
     segmentation: SegmentationParams = field(default_factory=SegmentationParams)
     clean_plate_path: str | None = None  # an image (or a video) of the scene without people, for segmentation
+    mask_quality: MaskQualityParams = field(default_factory=MaskQualityParams)  # when a frame's mask is doubtful
     alignment: AlignmentParams = field(default_factory=AlignmentParams)
     registration: RegistrationParams = field(default_factory=RegistrationParams)
     last_stage: int = 4  # 1: reference and camera only; 2: stop after the temporal correspondence; 4: all

@@ -75,10 +75,7 @@ def segment(run, video, camera, info):
                         lambda i, n: run.progress("segmentation", i, n))
         run.cache.save("segmentation", key, res)
         run.report["cache"]["segmentation"] = "computed"
-    flagged = {}
-    for f, flags in enumerate(res.frame_flags):
-        for fl in flags:
-            flagged.setdefault(fl, []).append(f)
+    flagged = res.frames_flagged
     shifts = res.frame_camera_shift_px if res.frame_camera_shift_px is not None else np.zeros(0)
     n_checked = int(np.isfinite(shifts).sum()) - (0 if plate is not None or not len(shifts) else 1)  # not frame 0
     run.report["segmentation"] = {
@@ -86,6 +83,7 @@ def segment(run, video, camera, info):
         "frames_flagged": flagged, "camera_checked_frames": max(n_checked, 0),
         "clean_plate": job.clean_plate_path, "timings_s": res.timings_s, "person_tracks": res.history}
     frames = video[0]
+    run.first_segmentation = (res, frames)  # a second pass seeded by the registered body (mask_loop.prior_pass)
     if res.camera_motion is not None:  # a moving camera: the masks are in the reference frame's pixels
         motion = res.camera_motion.scaled((frames.shape[2], frames.shape[1]))
         run.report["camera_motion"] = motion.to_report()

@@ -15,7 +15,9 @@ DP (``core.refinement.registration``). Then what the user gets back: ``report.js
   are undistorted first; every stage then uses the camera without distortion.
 * Segmentation: ``multiple_people`` is a warning (the largest person is used), ``no_person`` and
   ``moving_camera`` fail naming the video. The masks go to ``masks.npz``, a look at them to
-  ``segmentation_overlay.png``.
+  ``segmentation_overlay.png``. Without a clean plate the video is segmented again after stage 2 with the
+  registered body's render as the person prior, and stage 2 rerun (``mask_loop.prior_pass``); each frame's mask is
+  then judged against the registered body (``mask_loop.judge_masks``: "mask_quality", a warning naming frames).
 * Cache: the segmentation, stage 2's result and stage 3's candidates (one entry per video frame) are kept in
   ``<output>/cache`` under keys of their inputs and parameters (``core.io.cache``): a rerun reuses them,
   a changed stage-3 parameter keeps stage 2, an interrupted run resumes at the next unfinished frame.
@@ -63,6 +65,7 @@ from .comparison_video import ComparisonInputs, write_comparison_video
 from .figures import alignment_overlay, background_frames, plots, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
 from .job_inputs import load_camera, read_job_masks
+from .mask_loop import judge_masks, prior_pass
 from .progress import StageProgress
 from .result_files import (input_entry, write_alignment, write_error_tables, write_registration,
                            write_report)
@@ -207,9 +210,13 @@ def _run_stages(run):
     run.report["working_view"] = view.to_report()
     solve = (view.camera(camera), view.masks(masks))
     stage2 = _stage2(run, ref, camera, masks, valid, video, solve)
+    looped = prior_pass(run, ref, camera, masks, valid, video, _stage2_matched(ref, stage2, valid), _stage2)
+    if looped is not None:  # segmented again with the registered body as the person prior
+        masks, valid, view, solve, stage2 = looped
     reg = None
     if job.last_stage >= 4:
         reg = _stages34(run, ref, *solve, valid, stage2)
+    judge_masks(run, ref.skeleton, reg["performer"] if reg else _stage2_matched(ref, stage2, valid), solve, valid)
     _outputs(run, ref, camera, video, (masks, valid, stage2, reg))
     n_skip = int((~valid).sum())
     result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
@@ -375,6 +382,10 @@ def _matched_reference(ref, stage2, valid, correspondence):
     vi = np.nonzero(valid)[0]
     moved = replace(stage2, correspondence=np.asarray(correspondence)[vi])
     return _hold_frames(moved.transformed_postures(ref.skeleton, ref.postures), valid)
+
+
+def _stage2_matched(ref, stage2, valid):
+    return _matched_reference(ref, stage2, valid, _interp_frames(stage2.correspondence, valid))
 
 
 def _outputs(run, ref, camera, video, staged):

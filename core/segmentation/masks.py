@@ -11,12 +11,13 @@ from .tracks import disk
 def background_model(frames_bgr, params=SegmentationParams()):
     """(H, W, 3) uint8 background of evenly sampled frames.
 
-    "median": the temporal median. "mog2": OpenCV MOG2's background image.
+    "mog2": OpenCV MOG2's background image; otherwise the temporal median ("uncovered" starts from it,
+    ``background.uncovered_background``).
     """
     frames = np.asarray(frames_bgr)
     idx = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), params.background_max_frames)).round()
                     .astype(int))
-    if params.background_method == "median":
+    if params.background_method != "mog2":
         return np.median(frames[idx], axis=0).astype(np.uint8)
     mog = cv2.createBackgroundSubtractorMOG2(history=len(idx), varThreshold=16, detectShadows=False)
     for _ in range(2):  # a second pass lets the mixture settle on the static modes

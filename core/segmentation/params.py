@@ -10,8 +10,20 @@ class SegmentationParams:
     """Parameters of ``segment.segment_video``; pixel sizes at the working size, colours in 8-bit levels."""
 
     working_height_px: int = 480  # frames taller than this are processed downscaled to it
-    background_method: str = "median"  # "median" (temporal median) or "mog2" (OpenCV MOG2 background image)
+    background_method: str = "uncovered"  # without a clean plate: "uncovered" (each pixel's background from the
+    # frames the person leaves it uncovered, ``background``), "median" (temporal median) or "mog2" (OpenCV MOG2)
     background_max_frames: int = 60  # frames (evenly spaced) used to build the background model
+    background_iterations: int = 2  # "uncovered": exclude the person, re-estimate; this many times
+    background_exclude_px: int = 6  # margin around each frame's person region excluded from the background
+    background_min_support: float = 0.15  # a stable value (a background candidate) holds this share of the samples
+    background_switch_margin_u8: float = 20.0  # a held pose's ghost: another stable value fits the surrounding
+    # background better than the median by this much
+    background_context_px: int = 4  # the varying region is grown by this before the surrounding is inpainted
+    prior_dilate_px: int = 6  # the person prior (the registered body's render) grown by this (the render is the
+    # expert's body, not the performer's)
+    person_prior_pass: bool = True  # without a clean plate: a second pass seeded by stage 2's render (the
+    # pipeline's loop of segmentation and registration, one extra round)
+    prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
     compensate_gain: bool = True  # divide each frame by its median gain against the background
     blur_sigma_px: float = 0.0  # Gaussian blur before differencing (sensor noise, compression)
     strong_diff_u8: float = 30.0  # colour difference (max over B, G, R) that marks foreground
@@ -53,8 +65,9 @@ class SegmentationParams:
     def __post_init__(self):
         if self.working_height_px < 32:
             raise ParameterError(f"`working_height_px` must be at least 32, got {self.working_height_px}.")
-        if self.background_method not in ("median", "mog2"):
-            raise ParameterError(f"`background_method` must be 'median' or 'mog2', got {self.background_method!r}.")
+        if self.background_method not in ("uncovered", "median", "mog2"):
+            raise ParameterError(f"`background_method` must be 'uncovered', 'median' or 'mog2', got "
+                                 f"{self.background_method!r}.")
         if self.background_max_frames < 1:
             raise ParameterError(f"`background_max_frames` must be >= 1, got {self.background_max_frames}.")
         if not 0 < self.weak_diff_u8 <= self.strong_diff_u8:
@@ -68,17 +81,39 @@ class SegmentationParams:
             if len(r) != 2 or not 0 <= r[0] < r[1] <= 255:
                 raise ParameterError(f"`{name}` must be (low, high) in 0..255, got {r!r}.")
         for name in ("open_radius_px", "close_radius_px", "grabcut_iterations", "edge_band_px",
-                     "grabcut_band_px", "camera_check_frames", "camera_min_inliers"):
+                     "grabcut_band_px", "camera_check_frames", "camera_min_inliers", "background_iterations",
+                     "background_exclude_px", "background_context_px", "prior_dilate_px", "prior_max_gap_px"):
             if getattr(self, name) < 0:
                 raise ParameterError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
         for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
                      "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
                      "camera_max_moved_fraction", "camera_min_feature_cells", "camera_min_inlier_fraction",
-                     "camera_min_overlap"):
+                     "camera_min_overlap", "background_min_support"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
         if self.camera_motion_model not in ("homography", "similarity"):
             raise ParameterError(f"`camera_motion_model` must be 'homography' or 'similarity', got "
                                  f"{self.camera_motion_model!r}.")
+        if not self.background_switch_margin_u8 >= 0:
+            raise ParameterError(f"`background_switch_margin_u8` must be >= 0, got {self.background_switch_margin_u8}.")
         if not self.camera_max_shift_px > 0:
             raise ParameterError(f"`camera_max_shift_px` must be positive, got {self.camera_max_shift_px}.")
+
+
+@dataclass(frozen=True)
+class MaskQualityParams:
+    """Parameters of ``quality.mask_quality``: when a frame's mask is doubtful, judged against the registered body's
+    render (distances as shares of the person's height in the masks)."""
+
+    min_render_iou: float = 0.6  # a frame whose mask overlaps the render less than this is flagged
+    max_iou_drop: float = 0.1  # ... or less than the clip's median overlap minus this
+    far_height_fraction: float = 0.06  # mask pixels farther than this from the render are "far" (a ghost, a
+    # second person)
+    max_far_fraction: float = 0.06  # a frame whose far pixels exceed this share of its mask is flagged
+    max_missing_fraction: float = 0.2  # ... or whose render lies outside the mask (a hole) by more than this share
+
+    def __post_init__(self):
+        for name in ("min_render_iou", "max_iou_drop", "far_height_fraction", "max_far_fraction",
+                     "max_missing_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")

@@ -52,10 +52,11 @@ import numpy as np
 from ..errors import InputFileError, ParameterError, SportregError
 from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
-from .stabilize import CameraMotion, compensate, median_seen
+from .background import uncovered_background
+from .stabilize import CameraMotion, compensate, median_seen, warp_video
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
-from .tracks import blob_mask, frame_blobs, is_person, link_tracks, track_motion
+from .tracks import blob_mask, disk, frame_blobs, is_person, link_tracks, track_motion
 from ..io.video import read_masks
 
 log = logging.getLogger(__name__)
@@ -88,6 +89,15 @@ class SegmentationResult:
     def ok(self):
         return self.status == SegmentationStatus.OK
 
+    @property
+    def frames_flagged(self):
+        """{flag: [frames]} of ``frame_flags``."""
+        out = {}
+        for f, flags in enumerate(self.frame_flags):
+            for fl in flags:
+                out.setdefault(fl, []).append(f)
+        return out
+
     def raise_for_status(self):
         """Raise SegmentationError unless the status is ok."""
         if not self.ok:
@@ -99,11 +109,14 @@ class SegmentationResult:
 # Public entry points
 
 
-def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None, progress=None):
+def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None, progress=None, person_prior=None,
+                  camera_motion=None):
     """Segment the performer in every frame (see the module docstring) -> SegmentationResult.
 
     ``frames_bgr``: (N, H, W, 3) uint8. ``clean_plate_bgr``: optional (H, W, 3) uint8 image of the
     scene without people, from the same camera. ``progress(done, total)`` is called per frame.
+    A second pass (``segment_with_prior``) gives ``person_prior`` (N, H, W) bool, where the registered body is, in
+    the masks' pixels, and the first pass's ``camera_motion`` (its frames are warped, not tracked again).
     """
     frames = _check_frames(frames_bgr)
     h, w = frames.shape[1:3]
@@ -114,10 +127,20 @@ def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None,
         if plate.shape != (h, w, 3) or plate.dtype != np.uint8:
             raise ParameterError(f"`clean_plate_bgr` must be uint8 ({h}, {w}, 3) like the frames, got "
                                  f"{plate.dtype} {plate.shape}.")
+    prior = None
+    if person_prior is not None:
+        prior = np.asarray(person_prior, bool)
+        if prior.shape != frames.shape[:3]:
+            raise ParameterError(f"`person_prior` must be (N, H, W) = {frames.shape[:3]} like the frames, got "
+                                 f"{prior.shape}.")
+        prior = np.stack([_resize(m.astype(np.uint8), size) > 0 for m in prior])
+    if camera_motion is not None and plate is not None:
+        raise ParameterError("`camera_motion` (a second pass) is for runs without a `clean_plate_bgr`.")
     t0 = time.perf_counter()
     small = np.stack([_resize(f, size) for f in frames])
     plate_small = None if plate is None else _resize(plate, size)
-    return _segment_working(small, (w, h), params, plate_small, progress, {"resize_s": time.perf_counter() - t0})
+    return _segment_working(small, (w, h), params, plate_small, progress, {"resize_s": time.perf_counter() - t0},
+                            prior, camera_motion)
 
 
 def segment_video_file(path, params=SegmentationParams(), clean_plate_bgr=None, max_frames=None, progress=None):
@@ -157,21 +180,26 @@ def segment_video_file(path, params=SegmentationParams(), clean_plate_bgr=None, 
                             {"read_resize_s": time.perf_counter() - t0})
 
 
-def _segment_working(small, full_size, params, plate_small, progress, timings):
+def _segment_working(small, full_size, params, plate_small, progress, timings, prior=None, known_motion=None):
     """Steps 1-5 on frames already at the working size; masks scaled to ``full_size`` (W, H)."""
     n = len(small)
     size = (small.shape[2], small.shape[1])
     w, h = full_size
     cv2.setRNGSeed(int(params.seed))
     t0 = time.perf_counter()
-    shifts = camera_motion_px(small, params, plate_small)
+    shifts = camera_motion_px(small, params, plate_small) if known_motion is None else np.full(n, np.nan)
     timings["camera_check_s"] = time.perf_counter() - t0
     checked = ~np.isnan(shifts)
     moved = checked & (shifts > params.camera_max_shift_px)  # inf (alignment failed) counts as moved
     flags = [("camera_moved",) if m else () for m in moved]
     motion = seen = None
     camera_moves = checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum()
-    if camera_moves and params.compensate_camera:
+    if known_motion is not None and known_motion.ok:  # a second pass: the first pass's motion
+        motion = known_motion
+        small, seen = warp_video(small, motion)
+        seen = np.array([cv2.erode(s.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0 for s in seen])
+        flags = [("camera_compensated",) if f == "ok" else () for f in motion.flags]
+    elif camera_moves and params.compensate_camera:
         t0 = time.perf_counter()
         motion, small, seen, plate_small = compensate(small, params, plate_small)
         timings["camera_motion_s"] = time.perf_counter() - t0
@@ -194,8 +222,14 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
 
     t0 = time.perf_counter()
+    unknown = None
     if plate_small is not None:
         background = plate_small
+    elif params.background_method == "uncovered":
+        estimate = uncovered_background(small, params, seen, prior)
+        background, unknown = estimate.background_bgr, estimate.unknown
+        timings["background_history"] = estimate.history
+        timings["background_ghost_fraction"] = float(estimate.switched.mean())
     else:
         background = background_model(small, params) if seen is None else median_seen(small, seen,
                                                                                         params.background_max_frames)
@@ -241,6 +275,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
         else:
             m = blob_mask(blobs[f][in_track[f]], size)
             m = refine_mask(small[f], m, params, background)
+            if prior is not None:
+                m = near_prior(m, prior[f], params.prior_max_gap_px)
             masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
         if count[f] > 1:
             flags[f] = flags[f] + ("multiple_people",)
@@ -261,6 +297,19 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                               frame_person_count=count, frame_camera_shift_px=shifts, frame_flags=flags,
                               n_person_tracks=len(persons), timings_s=timings, history=history,
                               camera_motion=motion)
+
+
+def near_prior(mask, prior, max_gap_px):
+    """``mask``'s components within ``max_gap_px`` of ``prior`` (a second person walking by is dropped); all of it
+    when the prior is empty."""
+    if not prior.any():
+        return mask
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    near = cv2.dilate(prior.astype(np.uint8), disk(max_gap_px)) > 0 if max_gap_px else prior
+    keep = np.zeros(n, bool)
+    keep[np.unique(labels[near & mask])] = True
+    keep[0] = False
+    return keep[labels]
 
 
 def masks_from_files(path, n_frames=None, size_px=None):

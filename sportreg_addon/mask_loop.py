@@ -1,0 +1,96 @@
+"""Segmentation and registration in a loop, and the masks' quality per frame.
+
+* ``prior_pass``: without a clean plate, the video is segmented a second time with the registered body's render
+  after stage 2 as the person prior (``core.segmentation.background``: the pixels it covers are excluded from the
+  background, those never uncovered are inpainted, mask parts far from it dropped), and stage 2 runs again on the
+  new masks. One extra round at most; the first pass's masks go to ``masks_first_pass.npz``.
+* ``judge_masks``: each frame's mask against the render of the registered body (``core.segmentation.quality``);
+  "mask_quality" in the report, a warning naming the flagged frames.
+"""
+
+import logging
+
+import numpy as np
+
+from ..core.body.skeleton import forward_kinematics
+from ..core.imaging.raster import rasterize_mask
+from ..core.imaging.working import working_view
+from ..core.io.atomic import atomic_savez
+from ..core.segmentation import segment_video
+from ..core.segmentation.quality import mask_quality
+from ..core.segmentation.tracks import mask_iou
+from .figures import segmentation_overlay
+from .result_files import write_masks
+
+log = logging.getLogger(__name__)
+
+
+def body_renders(body, skeleton, postures, camera):
+    """(N, H, W) bool: ``body`` posed by ``postures`` rendered through ``camera`` (the numpy rasteriser)."""
+    verts = body.posed_vertices(forward_kinematics(skeleton, postures))
+    return np.stack([rasterize_mask(v, body.triangles, camera) for v in verts])
+
+
+def prior_pass(run, ref, camera, masks, valid, video, matched, stage2_fn):
+    """(masks, valid, view, solve, stage 2 result) of the second pass, or None when it does not run (user masks, a
+    clean plate, ``person_prior_pass`` off) or fails (a warning; the first pass stands)."""
+    job = run.job
+    first = getattr(run, "first_segmentation", None)
+    if first is None or job.clean_plate_path or not job.segmentation.person_prior_pass:
+        return None
+    res, frames = first
+    run.begin("segmentation: prior pass", 0, len(frames))
+    prior = run.timed("person prior", body_renders, run.body, ref.skeleton, matched, camera)
+    second = run.timed("segmentation prior pass", segment_video, frames, job.segmentation, None,
+                       lambda i, n: run.progress("segmentation: prior pass", i, n), person_prior=prior,
+                       camera_motion=res.camera_motion)
+    if second.masks is None or second.status not in ("ok", "multiple_people"):
+        run.warn(f"{job.video_path}: the segmentation's second pass (seeded by the registered body) failed "
+                 f"({second.status}: {second.message}); the first pass's masks are kept.")
+        return None
+    new = second.masks[:len(masks)]
+    new_valid = new.reshape(len(new), -1).sum(axis=1) >= max(job.min_mask_area_px, 1)
+    if new_valid.sum() < 2:
+        run.warn(f"{job.video_path}: the segmentation's second pass left {int(new_valid.sum())} frames with a body "
+                 "region; the first pass's masks are kept.")
+        return None
+    atomic_savez(run.out / "masks_first_pass.npz", silhouettes=masks)
+    run.wrote("masks_first_pass", run.out / "masks_first_pass.npz")
+    write_masks(run, new)
+    segmentation_overlay(run, video[0], second)
+    change = [1.0 - mask_iou(a, b) for a, b in zip(masks, new)]
+    run.report["segmentation"]["prior_pass"] = {
+        "status": second.status, "message": second.message, "timings_s": second.timings_s,
+        "median_change": float(np.median(change)), "frames_flagged": second.frames_flagged}
+    run.report["segmentation"]["frames_flagged"] = second.frames_flagged
+    view = working_view(new, new_valid, job.working_person_height_px)
+    run.report["working_view"] = view.to_report()
+    solve = (view.camera(camera), view.masks(new))
+    return new, new_valid, view, solve, stage2_fn(run, ref, camera, new, new_valid, video, solve)
+
+
+def judge_masks(run, skeleton, postures, solve, valid):
+    """"mask_quality" in the report: each registered frame's mask (at the working view) against the render of
+    ``postures`` (the registered body, one posture per video frame); a warning names the flagged frames."""
+    job = run.job
+    solve_camera, solve_masks = solve
+    renders = run.timed("mask quality", body_renders, run.body, skeleton, postures, solve_camera)
+    quality = mask_quality(solve_masks, renders, valid, job.mask_quality)
+    run.report["mask_quality"] = quality.to_report()
+    if quality.flagged.any():
+        frames = quality.flagged_frames
+        shown = ", ".join(map(str, frames[:20])) + (", ..." if len(frames) > 20 else "")
+        run.warn(f"{job.masks_path or job.video_path}: the masks of {len(frames)} of {int(valid.sum())} frames are "
+                 f"doubtful (the registered body does not explain them: {_why(quality, frames)}): frames {shown}. "
+                 "Their posture errors may be the segmentation's; check segmentation_overlay.png, or give a clean "
+                 "plate or masks.")
+    return quality
+
+
+def _why(quality, frames):
+    counts = {}
+    for f in frames:
+        for r in quality.reasons[f]:
+            counts[r] = counts.get(r, 0) + 1
+    return ", ".join(f"{k.replace('_', ' ')} in {v}" for k, v in counts.items())
+
