@@ -14,8 +14,11 @@ Figures per clip and in ``overall``:
 * ``motion_error_px_mean`` / ``_max``: the estimated homography against the true one, the largest image-corner
   distance per frame, in the video's pixels;
 * ``mask_iou_median``: the product's masks (in the first frame's view) against the true silhouettes brought there,
-  the plate given; ``mask_iou_no_plate_median``: ``segment_video_file`` on the same clip without a plate (what the
-  segmentation gives today without one: the golfer who stays in place leaves his ghost in the median background);
+  the plate given; ``mask_iou_no_plate_median``: the product's own run on the same clip without the plate
+  (``no_plate_figures``; ``_first_pass``: before the registered body seeded the second segmentation pass), and
+  ``overall`` ``mask_iou_moving_camera_no_plate`` (the median of the moving clips'); ``flag_recall`` (of the frames
+  whose true IoU is below 0.8, the share the report's ``mask_quality`` flags) and ``false_flag_rate`` (of the others);
+  ``posture_error_deg_no_plate`` against ``posture_error_deg`` (the plate's run);
 * ``per_frame_s``: stages 2-4 seconds per video frame (the report's "stage 2" + "stages 3-4"); ``overall`` has
   ``per_frame_s_1080p`` (1920x1080), ``per_frame_s_320x240`` and their ratio (target <= 1.3);
 * ``posture_error_deg``: the recovered posture against the performer's capture (d_B, mean over frames), and
@@ -90,10 +93,77 @@ def make_clip(name, size, handheld, sk, body, truth, work, fps):
     return {"true_motion": true_motion(views), "ref_masks": ref_masks, "render_s": time.perf_counter() - t0}
 
 
-def iou_median(masks, truth):
+def frame_iou(masks, truth):
     inter = (masks & truth).reshape(len(masks), -1).sum(1)
-    union = (masks | truth).reshape(len(masks), -1).sum(1)
-    return float(np.median(inter / np.maximum(union, 1)))
+    return inter / np.maximum((masks | truth).reshape(len(masks), -1).sum(1), 1)
+
+
+def iou_median(masks, truth):
+    return float(np.median(frame_iou(masks, truth)))
+
+
+def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
+    """The product's own run on the clip without its plate: the masks (the final ones, and the first pass before the
+    registered body seeded the second), the quality flags against the true per-frame IoU (below 0.8: should be
+    flagged), and the posture error; keys end in ``_no_plate`` where the plate run has the same figure."""
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.body.skeleton import PostureSequence
+    from sportreg.core.job import RegistrationJob
+    from sportreg.core.refinement.registration import RegistrationParams
+    from sportreg.sportreg_addon.pipeline import run_job
+    out = work / "out_no_plate"
+    job = RegistrationJob(str(expert_path), str(out), camera_path=str(work / "camera.json"),
+                          video_path=str(work / "video.mp4"), registration=RegistrationParams(n_workers=workers),
+                          save_blend=False, export_comparison=False, comparison_video=False)
+    t0 = time.perf_counter()
+    res = run_job(job)
+    fig = {"no_plate_status": str(res.status), "no_plate_seconds": time.perf_counter() - t0}
+    if res.status != "ok":
+        fig["no_plate_message"] = res.message
+        return fig
+    report = json.loads((out / "report.json").read_text())
+    iou = frame_iou(np.load(out / "masks.npz")["silhouettes"], ref_masks)
+    fig["mask_iou_no_plate_median"] = float(np.median(iou))
+    fig["mask_iou_no_plate_frames"] = np.round(iou, 4).tolist()
+    if (out / "masks_first_pass.npz").is_file():
+        fig["mask_iou_no_plate_first_pass_median"] = iou_median(np.load(out / "masks_first_pass.npz")["silhouettes"],
+                                                                ref_masks)
+    quality = report.get("mask_quality") or {}
+    flagged = np.zeros(len(iou), bool)
+    flagged[quality.get("flagged_frames", [])] = True
+    bad = iou < 0.8
+    fig.update(n_bad_frames=int(bad.sum()), n_flagged=int(flagged.sum()), n_bad_flagged=int((bad & flagged).sum()),
+               n_good_flagged=int((~bad & flagged).sum()), mask_quality_render_iou=quality.get("render_iou"),
+               no_plate_timings_s=report["timings_s"])
+    reg = np.load(out / "registration.npz")
+    product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
+    fig["posture_error_deg_no_plate"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
+    return fig
+
+
+def no_plate_overall(figures):
+    """``overall`` figures of the runs without a plate: the masks' IoU (median over the moving clips of their
+    medians), flag recall and false flags over every frame of every clip, the posture error against the plate's."""
+    ran = [f for f in figures.values() if "mask_iou_no_plate_median" in f]
+    moving = [f for f in ran if f["handheld"]]
+    o = {}
+    if moving:
+        o["mask_iou_moving_camera_no_plate"] = float(np.median([f["mask_iou_no_plate_median"] for f in moving]))
+        first = [f["mask_iou_no_plate_first_pass_median"] for f in moving if "mask_iou_no_plate_first_pass_median" in f]
+        if first:
+            o["mask_iou_moving_camera_no_plate_first_pass"] = float(np.median(first))
+    if ran:
+        bad, good = sum(f["n_bad_frames"] for f in ran), sum(len(f["mask_iou_no_plate_frames"]) for f in ran)
+        good -= bad
+        o["flag_recall"] = sum(f["n_bad_flagged"] for f in ran) / bad if bad else None
+        o["false_flag_rate"] = sum(f["n_good_flagged"] for f in ran) / good if good else None
+        o["n_frames_below_0_8"], o["n_frames_at_or_above_0_8"] = bad, good
+        both = [f for f in ran if "posture_error_deg" in f]
+        if both:
+            o["posture_error_deg_no_plate"] = float(np.mean([f["posture_error_deg_no_plate"] for f in both]))
+            o["posture_error_deg_plate"] = float(np.mean([f["posture_error_deg"] for f in both]))
+            o["posture_no_plate_minus_plate_deg"] = o["posture_error_deg_no_plate"] - o["posture_error_deg_plate"]
+    return o
 
 
 def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, workers):
@@ -101,7 +171,6 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     from sportreg.core.body.skeleton import PostureSequence
     from sportreg.core.job import RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
-    from sportreg.core.segmentation import segment_video_file
     from sportreg.core.synthetic.handheld import corner_error_px
     from sportreg.sportreg_addon.pipeline import run_job
     made = make_clip(name, size, handheld, sk, body, truth, work, expert.fps)
@@ -116,10 +185,7 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     fig = {"size_px": list(size), "handheld": handheld, "n_video_frames": truth.n_frames, "status": res.status,
            "message": res.message, "case_seconds": seconds, "render_s": made["render_s"],
            "warnings": report.get("warnings", []), "working_view": report.get("working_view")}
-    no_plate = segment_video_file(work / "video.mp4")
-    fig["mask_iou_no_plate_median"] = (iou_median(no_plate.masks, made["ref_masks"]) if no_plate.masks is not None
-                                       else None)
-    fig["no_plate_status"] = str(no_plate.status)
+    fig.update(no_plate_figures(expert_path, work, made["ref_masks"], workers, sk, truth))
     if res.status != "ok":
         return fig
     motion = report.get("camera_motion")
@@ -174,7 +240,7 @@ def main(argv=None):
         line = f"{name}: {f['status']}"
         if f["status"] == "ok":
             line += (f"; posture {f['posture_error_deg']:.1f} deg; masks IoU {f['mask_iou_median']:.3f} (no plate "
-                     f"{f['mask_iou_no_plate_median']}); stages 2-4 {f['per_frame_s']:.2f} s per frame at "
+                     f"{f.get('mask_iou_no_plate_median')}, posture {f.get('posture_error_deg_no_plate')}); stages 2-4 {f['per_frame_s']:.2f} s per frame at "
                      f"{f['working_view']['size_px']}")
             if "motion_error_px_mean" in f:
                 line += f"; motion error {f['motion_error_px_mean']:.2f} px mean, {f['motion_error_px_max']:.2f} max"
@@ -188,7 +254,6 @@ def main(argv=None):
         o["motion_error_px_mean"] = float(np.mean([f["motion_error_px_mean"] for f in moving]))
         o["motion_error_px_max"] = float(np.max([f["motion_error_px_max"] for f in moving]))
         o["mask_iou_moving_camera_plate"] = float(np.mean([f["mask_iou_median"] for f in moving]))
-        o["mask_iou_moving_camera_no_plate"] = float(np.mean([f["mask_iou_no_plate_median"] or 0.0 for f in moving]))
         o["posture_error_deg"] = float(np.mean([f["posture_error_deg"] for f in moving]))
     if "still_320x240" in ok:
         still = ok["still_320x240"]["posture_error_deg"]
@@ -201,6 +266,7 @@ def main(argv=None):
         o["per_frame_s_1080p"] = ok["handheld_1920x1080"]["per_frame_s"]
         o["per_frame_s_320x240"] = ok["handheld_320x240"]["per_frame_s"]
         o["per_frame_ratio_1080p_320x240"] = o["per_frame_s_1080p"] / o["per_frame_s_320x240"]
+    o.update(no_plate_overall(figures))
     print("overall: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in o.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))

@@ -8,7 +8,9 @@ evenly sampled frames:
 2. Held poses: where a pixel's samples vary, each sample held by at least ``background_min_support`` of the samples
    (a stable value: the background, or the performer holding still) is a candidate. The background is continuous
    with the pixels nothing ever covers, so the median is replaced by the candidate closest to the median inpainted
-   over the varying region (OpenCV Telea), when it is closer by ``background_switch_margin_u8``.
+   over the varying region (OpenCV Telea), when the median differs from that by more than ``strong_diff_u8`` and
+   the candidate is closer by ``background_switch_margin_u8``; replaced pixels are kept only in regions (an opening
+   of 1 px), not specks.
 3. Iterations (``background_iterations``): each sample's person region (difference to the current background,
    closed and dilated by ``background_exclude_px``, and the person prior when given) is excluded and the median
    taken over the remaining samples.
@@ -113,6 +115,7 @@ def _held_poses(samples, vis, background, params):
         return switched
     region = cv2.dilate(varying.astype(np.uint8), disk(params.background_context_px))
     context = cv2.inpaint(background, region, 5, cv2.INPAINT_TELEA).astype(np.int16)
+    candidate = background.copy()
     rows, cols = np.nonzero(varying)
     for s in range(0, len(rows), CHUNK_PX):
         r, c = rows[s:s + CHUNK_PX], cols[s:s + CHUNK_PX]
@@ -127,12 +130,16 @@ def _held_poses(samples, vis, background, params):
         cols_p = np.arange(len(r))
         best_score = score[best, cols_p]
         median_score = np.abs(background[r, c].astype(np.int16) - ctx).max(axis=1)
-        take = np.isfinite(best_score) & (median_score - best_score > params.background_switch_margin_u8)
+        take = np.isfinite(best_score) & (median_score > params.strong_diff_u8) & \
+            (median_score - best_score > params.background_switch_margin_u8)
         if not take.any():
             continue
         members = near[best, :, cols_p]  # (P, K): samples that agree with the chosen one
         v = np.where(members[..., None], np.moveaxis(vals, 0, 1), np.nan).astype(np.float32)
         chosen = np.nanmedian(v[take], axis=1).round().astype(np.uint8)
-        background[r[take], c[take]] = chosen
+        candidate[r[take], c[take]] = chosen
         switched[r[take], c[take]] = True
+    # A held pose is a region; specks are texture the inpainting missed, or a passer-by's stable colour.
+    switched = cv2.morphologyEx(switched.astype(np.uint8), cv2.MORPH_OPEN, disk(1)) > 0
+    background[switched] = candidate[switched]
     return switched

@@ -15,7 +15,8 @@ class SegmentationParams:
     background_max_frames: int = 60  # frames (evenly spaced) used to build the background model
     background_iterations: int = 2  # "uncovered": exclude the person, re-estimate; this many times
     background_exclude_px: int = 6  # margin around each frame's person region excluded from the background
-    background_min_support: float = 0.15  # a stable value (a background candidate) holds this share of the samples
+    background_min_support: float = 0.25  # a stable value (a background candidate) holds this share of the
+    # samples (a passer-by holds a pixel briefly, a held pose long)
     background_switch_margin_u8: float = 20.0  # a held pose's ghost: another stable value fits the surrounding
     # background better than the median by this much
     background_context_px: int = 4  # the varying region is grown by this before the surrounding is inpainted
@@ -41,7 +42,8 @@ class SegmentationParams:
     min_component_area_fraction: float = 0.0005  # components smaller than this share of the image are noise
     min_person_area_fraction: float = 0.004  # a person covers at least this share of the image (median)
     min_track_fraction: float = 0.3  # a person is seen in at least this share of the frames
-    min_motion: float = 0.02  # a person's mask changes by at least this (median 1 - IoU of consecutive frames)
+    min_motion: float = 0.02  # a person's mask changes by at least this (75th percentile of 1 - IoU of
+    # consecutive frames: a performer who holds a pose for most of the clip still moves)
     link_min_iou: float = 0.05  # bounding-box IoU that links blobs of consecutive frames
     edge_band_px: int = 2  # edge refinement: pixels this close to the coarse edge are re-decided by alpha
     edge_window_px: int = 7  # window over which the local foreground colour is averaged

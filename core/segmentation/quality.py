@@ -6,7 +6,7 @@ the matched reference after stage 2) through the camera, and M the mask:
 * ``render_iou``: |M & R| / |M | R|;
 * ``far_fraction``: share of M farther than ``far_height_fraction`` of the person's height from R (a ghost of an
   earlier pose, a second person, a shadow the body cannot cast);
-* ``missing_fraction``: share of R outside M, eroded by the same distance (a hole, a held part in the background).
+* ``missing_fraction``: share of R farther than that from M (a part lost: a hole, a held part in the background).
 
 A frame is flagged when its overlap is below ``min_render_iou`` or below the clip's median by more than
 ``max_iou_drop`` (the render is the expert's body: its overlap with a good mask is a clip's property, not a
@@ -20,7 +20,6 @@ import numpy as np
 
 from ..errors import ParameterError
 from .params import MaskQualityParams
-from .tracks import disk
 
 
 @dataclass(kw_only=True)
@@ -66,9 +65,8 @@ def mask_quality(masks, renders, valid=None, params=MaskQualityParams()):
             continue
         dist = cv2.distanceTransform((~r).astype(np.uint8), cv2.DIST_L2, 3)
         far[f] = np.count_nonzero(m & (dist > reach)) / max(np.count_nonzero(m), 1)
-        core = cv2.erode(r.astype(np.uint8), disk(reach)) > 0
-        core = core if core.any() else r
-        missing[f] = np.count_nonzero(core & ~m) / np.count_nonzero(core)
+        gap = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3)
+        missing[f] = np.count_nonzero(r & (gap > reach)) / np.count_nonzero(r)
     median = float(np.nanmedian(iou)) if np.isfinite(iou).any() else np.nan
     reasons = []
     for f in range(n):

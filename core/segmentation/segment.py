@@ -241,6 +241,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
         m = coarse_mask(f, background, params)
         if seen is not None:
             m &= seen[i]  # outside what the frame saw is no foreground
+        if unknown is not None and prior is not None:
+            m &= ~unknown | prior[i]  # a never uncovered pixel's background is a guess: the prior decides there
         fg_max = max(fg_max, float(m.mean()))
         blobs.append(frame_blobs(m, params))
     timings["coarse_s"] = time.perf_counter() - t0

@@ -136,10 +136,11 @@ def _merge_blobs(parts):
 
 
 def track_motion(track, blobs):
-    """Median 1 - IoU of the blob masks of consecutive frames in a track (0 for a static blob)."""
+    """75th percentile of 1 - IoU of the blob masks of consecutive frames in a track (0 for a static blob); not the
+    median: a performer who holds a pose for most of the clip (a golf address) moves in the rest of it."""
     changes = [1.0 - _blob_iou(blobs[f0][b0], blobs[f1][b1])
                for (f0, b0), (f1, b1) in zip(track[:-1], track[1:])]
-    return float(np.median(changes)) if changes else 0.0
+    return float(np.percentile(changes, 75)) if changes else 0.0
 
 
 def is_person(track, blobs, n_frames, size, params):
