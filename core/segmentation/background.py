@@ -8,15 +8,17 @@ evenly sampled frames:
 2. Held poses: where a pixel's samples vary, each sample held by at least ``background_min_support`` of the samples
    (a stable value: the background, or the performer holding still) is a candidate. The background is continuous
    with the pixels nothing ever covers, so the median is replaced by the candidate closest to the median inpainted
-   over the varying region (OpenCV Telea), when the median differs from that by more than ``strong_diff_u8`` and
-   the candidate is closer by ``background_switch_margin_u8``; replaced pixels are kept only in regions (an opening
+   over the varying region (OpenCV Telea), when the median differs from that by more than ``strong_diff_u8``, the
+   candidate is closer by ``background_switch_margin_u8`` and holds at least ``background_support_ratio`` of the
+   samples the median's value holds (a passer-by's colour is held briefly); replaced pixels are kept only in regions (an opening
    of 1 px), not specks.
 3. Iterations (``background_iterations``): each sample's person region (difference to the current background,
    closed and dilated by ``background_exclude_px``, and the person prior when given) is excluded and the median
    taken over the remaining samples.
 4. Pixels never uncovered (no sample left: the feet of a golfer who never moves them) are ``unknown``; with a
-   person prior (the registered body's render, ``person_prior``) they are inpainted from the known background
-   around them, so the held parts differ from it and are found; without it they keep the median (and are missed).
+   person prior (the registered body's render, ``person_prior``) those whose samples never changed are inpainted
+   from the known background around them, so the held parts differ from it and are found (``segment`` takes
+   foreground there only inside the prior); without a prior they keep the median (and are missed).
 
 Images are (row, col) BGR uint8 at the working size.
 """
@@ -38,7 +40,8 @@ CHUNK_PX = 4096  # pixels per block of the K x K candidate comparison (memory ~ 
 @dataclass(kw_only=True)
 class BackgroundEstimate:
     background_bgr: np.ndarray  # (H, W, 3) uint8
-    unknown: np.ndarray  # (H, W) bool: never uncovered in the sampled frames
+    unknown: np.ndarray  # (H, W) bool: never uncovered in the sampled frames (with a prior: and never changed,
+    # the pixels inpainted)
     switched: np.ndarray  # (H, W) bool: step 2 replaced the median (a held pose's ghost)
     history: list = field(default_factory=list)  # per iteration: share of pixels changed, share unknown
 
@@ -58,6 +61,8 @@ def uncovered_background(frames_bgr, params=SegmentationParams(), seen=None, per
     samples = frames[idx]
     vis = np.ones(samples.shape[:3], bool) if seen is None else np.asarray(seen, bool)[idx]
     background = median_seen(samples, vis, len(idx))
+    # Pixels whose samples all agree: the background, or a part the performer never moves.
+    still = ((np.abs(samples.astype(np.int16) - background).max(axis=3) <= params.strong_diff_u8) | ~vis).all(axis=0)
     switched = _held_poses(samples, vis, background, params)
     prior = None
     if person_prior is not None:
@@ -70,8 +75,10 @@ def uncovered_background(frames_bgr, params=SegmentationParams(), seen=None, per
             keep &= ~prior
         unknown = ~keep.any(axis=0)
         new = _masked_median(samples, keep, background)
-        if prior is not None and unknown.any():
-            new = cv2.inpaint(new, unknown.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+        if prior is not None:
+            unknown &= still  # never uncovered and never changed: a held part, its background a guess
+            if unknown.any():
+                new = cv2.inpaint(new, unknown.astype(np.uint8), 3, cv2.INPAINT_TELEA)
         changed = np.abs(new.astype(int) - background).max(axis=2) > params.weak_diff_u8
         history.append({"changed_fraction": float(changed.mean()), "unknown_fraction": float(unknown.mean())})
         background = new
@@ -129,9 +136,13 @@ def _held_poses(samples, vis, background, params):
         best = score.argmin(axis=0)
         cols_p = np.arange(len(r))
         best_score = score[best, cols_p]
-        median_score = np.abs(background[r, c].astype(np.int16) - ctx).max(axis=1)
+        med = background[r, c].astype(np.int16)
+        median_score = np.abs(med - ctx).max(axis=1)
+        # A held pose holds about as many samples as the background it hides; a passer-by few of the median's.
+        median_support = ((np.abs(vals - med).max(axis=2) <= params.weak_diff_u8) & ok).sum(axis=0)
         take = np.isfinite(best_score) & (median_score > params.strong_diff_u8) & \
-            (median_score - best_score > params.background_switch_margin_u8)
+            (median_score - best_score > params.background_switch_margin_u8) & \
+            (support[best, cols_p] >= params.background_support_ratio * median_support)
         if not take.any():
             continue
         members = near[best, :, cols_p]  # (P, K): samples that agree with the chosen one

@@ -15,8 +15,8 @@ class SegmentationParams:
     background_max_frames: int = 60  # frames (evenly spaced) used to build the background model
     background_iterations: int = 2  # "uncovered": exclude the person, re-estimate; this many times
     background_exclude_px: int = 6  # margin around each frame's person region excluded from the background
-    background_min_support: float = 0.25  # a stable value (a background candidate) holds this share of the
-    # samples (a passer-by holds a pixel briefly, a held pose long)
+    background_min_support: float = 0.15  # a stable value (a background candidate) holds this share of the samples
+    background_support_ratio: float = 0.25  # ... and this share of the samples the median's value holds
     background_switch_margin_u8: float = 20.0  # a held pose's ghost: another stable value fits the surrounding
     # background better than the median by this much
     background_context_px: int = 4  # the varying region is grown by this before the surrounding is inpainted
@@ -90,7 +90,7 @@ class SegmentationParams:
         for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
                      "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
                      "camera_max_moved_fraction", "camera_min_feature_cells", "camera_min_inlier_fraction",
-                     "camera_min_overlap", "background_min_support"):
+                     "camera_min_overlap", "background_min_support", "background_support_ratio"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
         if self.camera_motion_model not in ("homography", "similarity"):
@@ -107,11 +107,12 @@ class MaskQualityParams:
     """Parameters of ``quality.mask_quality``: when a frame's mask is doubtful, judged against the registered body's
     render (distances as shares of the person's height in the masks)."""
 
-    min_render_iou: float = 0.6  # a frame whose mask overlaps the render less than this is flagged
+    min_render_iou: float = 0.75  # a frame whose mask overlaps the render less than this is flagged (the
+    # benchmarks: 0.82-0.93 with the plate's masks, 0.58-0.70 with masks of true IoU 0.5-0.6)
     max_iou_drop: float = 0.1  # ... or less than the clip's median overlap minus this
     far_height_fraction: float = 0.06  # mask pixels farther than this from the render are "far" (a ghost, a
     # second person)
-    max_far_fraction: float = 0.06  # a frame whose far pixels exceed this share of its mask is flagged
+    max_far_fraction: float = 0.1  # a frame whose far pixels exceed this share of its mask is flagged
     max_missing_fraction: float = 0.2  # ... or whose render lies outside the mask (a hole) by more than this share
 
     def __post_init__(self):
