@@ -144,7 +144,7 @@ def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
 def no_plate_overall(figures):
     """``overall`` figures of the runs without a plate: the masks' IoU (median over the moving clips of their
     medians), flag recall and false flags over every frame of every clip, the posture error against the plate's."""
-    ran = [f for f in figures.values() if "mask_iou_no_plate_median" in f]
+    ran = [f for n, f in figures.items() if n != "pose2sim" and "mask_iou_no_plate_median" in f]
     moving = [f for f in ran if f["handheld"]]
     o = {}
     if moving:
@@ -206,6 +206,36 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     return fig
 
 
+def pose2sim_figures(n_cameras, work):
+    """The real Pose2Sim videos (no truth masks): segmentation without a plate (its time, status, people seen), and
+    pose2sim_camNN_overlay.png in ``work`` to look at (8 frames, the performer's mask in green)."""
+    import cv2
+    from sportreg.core.io.video import read_video
+    from sportreg.core.segmentation import segment_video_file
+    from sportreg.core.segmentation.masks import overlay
+    out = {}
+    work.mkdir(parents=True, exist_ok=True)
+    for cam in range(1, n_cameras + 1):
+        path = SHARED_DATA / "pose2sim_single" / f"cam{cam:02d}.mp4"
+        t0 = time.perf_counter()
+        res = segment_video_file(path)
+        seconds = time.perf_counter() - t0
+        fig = out[path.stem] = {"status": str(res.status), "message": res.message, "seconds": seconds,
+                                "n_person_tracks": res.n_person_tracks, "frames_flagged": res.frames_flagged,
+                                "n_frames": 0 if res.masks is None else len(res.masks)}
+        if res.masks is not None:
+            frames, _ = read_video(path)
+            picks = np.linspace(0, len(res.masks) - 1, 8).round().astype(int)
+            tiles = [cv2.resize(overlay(frames[i], res.masks[i]), None, fx=0.25, fy=0.25) for i in picks]
+            png = work / f"pose2sim_{path.stem}_overlay.png"
+            cv2.imwrite(str(png), cv2.hconcat(tiles))
+            fig["overlay_png"] = str(png)
+            fig["mask_area_fraction_median"] = float(np.median(res.masks.mean(axis=(1, 2))))
+        print(f"pose2sim {path.stem}: {fig['status']}, {seconds:.0f} s, {fig['n_person_tracks']} person tracks",
+              flush=True)
+    return out
+
+
 def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="write the figures there")
@@ -215,6 +245,8 @@ def parse_args(argv):
                                                  f"{', '.join(c[0] for c in CLIPS)})")
     p.add_argument("--work", default=None, help="folder for the clips' files (default: a temporary one)")
     p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    p.add_argument("--pose2sim", type=int, default=0, help="also segment the first N real Pose2Sim videos (no plate; "
+                                                          "time and overlays); --clips none: only those")
     return p.parse_args(argv)
 
 
@@ -247,7 +279,9 @@ def main(argv=None):
         else:
             line += f": {f['message']}"
         print(line + f"; {f['case_seconds']:.0f} s", flush=True)
-    ok = {n: f for n, f in figures.items() if f["status"] == "ok"}
+    if args.pose2sim:
+        figures["pose2sim"] = pose2sim_figures(args.pose2sim, work / "pose2sim")
+    ok = {n: f for n, f in figures.items() if f.get("status") == "ok"}
     o = figures["overall"] = {"n_frames": truth.n_frames, "quick": args.quick}
     moving = [f for f in ok.values() if f["handheld"]]
     if moving:

@@ -9,6 +9,7 @@
 """
 
 import logging
+from dataclasses import replace
 
 import numpy as np
 
@@ -69,14 +70,18 @@ def prior_pass(run, ref, camera, masks, valid, video, matched, stage2_fn):
     return new, new_valid, view, solve, stage2_fn(run, ref, camera, new, new_valid, video, solve)
 
 
-def judge_masks(run, skeleton, postures, solve, valid):
+def judge_masks(run, skeleton, postures, solve, valid, registered=True):
     """"mask_quality" in the report: each registered frame's mask (at the working view) against the render of
-    ``postures`` (the registered body, one posture per video frame); a warning names the flagged frames."""
+    ``postures`` (one per video frame: the performer's after stage 4, ``registered``; else stage 2's matched
+    reference, whose overlap is the expert's pose against the performer's: then only the overlap against the clip's
+    median, far and missing parts are judged); a warning names the flagged frames."""
     job = run.job
     solve_camera, solve_masks = solve
     renders = run.timed("mask quality", body_renders, run.body, skeleton, postures, solve_camera)
-    quality = mask_quality(solve_masks, renders, valid, job.mask_quality)
-    run.report["mask_quality"] = quality.to_report()
+    params = job.mask_quality if registered else replace(job.mask_quality, min_render_iou=0.0)
+    quality = mask_quality(solve_masks, renders, valid, params)
+    run.report["mask_quality"] = dict(quality.to_report(), judged_against="performer" if registered
+                                      else "stage 2 matched reference")
     if quality.flagged.any():
         frames = quality.flagged_frames
         shown = ", ".join(map(str, frames[:20])) + (", ..." if len(frames) > 20 else "")
