@@ -83,7 +83,7 @@ def segment(run, video, camera, info):
         "frames_flagged": flagged, "camera_checked_frames": max(n_checked, 0),
         "clean_plate": job.clean_plate_path, "timings_s": res.timings_s, "person_tracks": res.history}
     frames = video[0]
-    run.first_segmentation = (res, frames)  # a second pass seeded by the registered body (mask_loop.prior_pass)
+    run.first_segmentation = (res, frames, key)  # a second pass seeded by the registered body (mask_loop.prior_pass)
     if res.camera_motion is not None:  # a moving camera: the masks are in the reference frame's pixels
         motion = res.camera_motion.scaled((frames.shape[2], frames.shape[1]))
         run.report["camera_motion"] = motion.to_report()

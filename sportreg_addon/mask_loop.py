@@ -17,7 +17,8 @@ from ..core.body.skeleton import forward_kinematics
 from ..core.imaging.raster import rasterize_mask
 from ..core.imaging.working import working_view
 from ..core.io.atomic import atomic_savez
-from ..core.segmentation import segment_video
+from ..core.io.cache import stage_key
+from ..core.segmentation import CameraMotion, SegmentationResult, segment_video
 from ..core.segmentation.quality import mask_quality
 from ..core.segmentation.tracks import mask_iou
 from .figures import segmentation_overlay
@@ -39,12 +40,17 @@ def prior_pass(run, ref, camera, masks, valid, video, matched, stage2_fn):
     first = getattr(run, "first_segmentation", None)
     if first is None or job.clean_plate_path or not job.segmentation.person_prior_pass:
         return None
-    res, frames = first
+    res, frames, first_key = first
     run.begin("segmentation: prior pass", 0, len(frames))
-    prior = run.timed("person prior", body_renders, run.body, ref.skeleton, matched, camera)
-    second = run.timed("segmentation prior pass", segment_video, frames, job.segmentation, None,
-                       lambda i, n: run.progress("segmentation: prior pass", i, n), person_prior=prior,
-                       camera_motion=res.camera_motion)
+    key = stage_key("segmentation prior pass", first_key, run.stage2_key)
+    second = run.cache.load("segmentation prior pass", key, [SegmentationResult, CameraMotion])
+    run.report["cache"]["segmentation prior pass"] = "reused" if second is not None else "computed"
+    if second is None:
+        prior = run.timed("person prior", body_renders, run.body, ref.skeleton, matched, camera)
+        second = run.timed("segmentation prior pass", segment_video, frames, job.segmentation, None,
+                           lambda i, n: run.progress("segmentation: prior pass", i, n), person_prior=prior,
+                           camera_motion=res.camera_motion)
+        run.cache.save("segmentation prior pass", key, second)
     if second.masks is None or second.status not in ("ok", "multiple_people"):
         run.warn(f"{job.video_path}: the segmentation's second pass (seeded by the registered body) failed "
                  f"({second.status}: {second.message}); the first pass's masks are kept.")

@@ -55,3 +55,7 @@ def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(c
     assert iou(final) >= iou(first) + 0.05 and iou(final) > 0.6, (iou(first), iou(final))
     assert "stage 2 (pass 2)" not in report["timings_s"] and "segmentation prior pass" in report["timings_s"]
     assert len(report["mask_quality"]["render_iou"]) == len(truth)
+    again = _run(small_job(out, masks_path=None, max_video_frames=None, last_stage=2, save_blend=False))
+    assert again.status == "ok" and json.loads((out / "report.json").read_text())["cache"]["segmentation prior pass"] \
+        == "reused"
+    np.testing.assert_array_equal(np.load(out / "masks.npz")["silhouettes"], final)
