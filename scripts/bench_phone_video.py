@@ -51,15 +51,15 @@ def handheld_params():
     return HandheldParams(zoom_start=1.05, zoom_end=1.365, pan_px=(40.0, -25.0), shake_px=4.0, roll_deg=1.5)
 
 
-def phone_camera(sk, truth, size):
-    """A camera 4.5 m in front of the performer (30 deg to their left), its field of view framing them at
+def phone_camera(sk, truth, size, azimuth_deg=30.0):
+    """A camera 4.5 m in front of the performer (``azimuth_deg`` to their left), its field of view framing them at
     PERSON_FILL of the height."""
     from sportreg.core.body.skeleton import facing_azimuth_rad, forward_kinematics
     from sportreg.core.camera.pinhole import look_at_camera
     x = forward_kinematics(sk, truth).joint_xyz_m
     centre = x[:, 0].mean(axis=0)
     target = np.array([centre[0], centre[1], 0.5 * (x[..., 2].min() + x[..., 2].max())])
-    az, el, dist = facing_azimuth_rad(sk, truth) + np.radians(30.0), np.radians(5.0), 4.5
+    az, el, dist = facing_azimuth_rad(sk, truth) + np.radians(azimuth_deg), np.radians(5.0), 4.5
     eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     f_px = PERSON_FILL * size[1] * dist / 1.8
     return look_at_camera(eye, target, fov_x_deg=float(np.degrees(2 * np.arctan(size[0] / 2 / f_px))),
@@ -144,7 +144,7 @@ def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
 def no_plate_overall(figures):
     """``overall`` figures of the runs without a plate: the masks' IoU (median over the moving clips of their
     medians), flag recall and false flags over every frame of every clip, the posture error against the plate's."""
-    ran = [f for n, f in figures.items() if n != "pose2sim" and "mask_iou_no_plate_median" in f]
+    ran = [f for n, f in figures.items() if n not in ("pose2sim", "ghost_case") and "mask_iou_no_plate_median" in f]
     moving = [f for f in ran if f["handheld"]]
     o = {}
     if moving:
@@ -236,6 +236,27 @@ def pose2sim_figures(n_cameras, work):
     return out
 
 
+def ghost_case_figures(sk, body, performer, work):
+    """Issue 21's ghost case: a still camera, face-on, a plain backdrop, the performer's whole swing from the address
+    (64_04 frames 0-96, the address held to ~f27); segmentation only (no registration): the median background
+    against the "uncovered" one, no plate given, against the true silhouettes."""
+    from sportreg.core.segmentation import SegmentationParams, segment_video
+    from sportreg.sportreg_addon.video import VideoParams, render_performer_video
+    camera = phone_camera(sk, performer, (320, 240), azimuth_deg=0.0)
+    t0 = time.perf_counter()
+    video = render_performer_video(sk, body, performer, camera, None, VideoParams(), keep_frames=True, rng=0)
+    fig = {"n_frames": performer.n_frames, "size_px": [320, 240], "render_s": time.perf_counter() - t0}
+    for name, params in (("median", SegmentationParams(background_method="median")), ("uncovered", SegmentationParams())):
+        t0 = time.perf_counter()
+        res = segment_video(video.frames_bgr, params)
+        iou = frame_iou(res.masks, video.silhouettes)
+        fig[name] = {"status": str(res.status), "mask_iou_median": float(np.median(iou)),
+                     "frames_below_0_8": int((iou < 0.8).sum()), "seconds": time.perf_counter() - t0}
+    print(f"ghost case: IoU median {fig['median']['mask_iou_median']:.3f} (median background) -> "
+          f"{fig['uncovered']['mask_iou_median']:.3f} (uncovered)", flush=True)
+    return fig
+
+
 def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="write the figures there")
@@ -245,6 +266,8 @@ def parse_args(argv):
                                                  f"{', '.join(c[0] for c in CLIPS)})")
     p.add_argument("--work", default=None, help="folder for the clips' files (default: a temporary one)")
     p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    p.add_argument("--ghost", action="store_true", help="also issue 21's ghost case (a still face-on swing against a "
+                                                         "plain backdrop, segmentation only)")
     p.add_argument("--pose2sim", type=int, default=0, help="also segment the first N real Pose2Sim videos (no plate; "
                                                           "time and overlays); --clips none: only those")
     return p.parse_args(argv)
@@ -279,9 +302,12 @@ def main(argv=None):
         else:
             line += f": {f['message']}"
         print(line + f"; {f['case_seconds']:.0f} s", flush=True)
+    if args.ghost:
+        figures["ghost_case"] = ghost_case_figures(sk, body, load_reference(GOLF2).postures.select(np.arange(97)),
+                                                   work / "ghost")
     if args.pose2sim:
         figures["pose2sim"] = pose2sim_figures(args.pose2sim, work / "pose2sim")
-    ok = {n: f for n, f in figures.items() if f.get("status") == "ok"}
+    ok = {n: f for n, f in figures.items() if f.get("status") == "ok" and "handheld" in f}
     o = figures["overall"] = {"n_frames": truth.n_frames, "quick": args.quick}
     moving = [f for f in ok.values() if f["handheld"]]
     if moving:

@@ -12,9 +12,11 @@ Steps, per video (``segment_video``):
    leaving the view: status ``moving_camera`` naming the frames, no masks) or ``compensate_camera`` is off.
    A reference image whose features cluster in a small part of it (a plain backdrop: they sit
    on the performer) cannot show camera motion; the check is skipped then.
-2. Background: the user's clean plate, else the per-pixel temporal median of sampled frames
-   (or OpenCV's MOG2 background image). Each frame's overall gain against it is compensated (phones
-   change exposure).
+2. Background: the user's clean plate, else each pixel's background from the frames that leave it uncovered
+   (``background.uncovered_background``: held poses found by their fit to the surrounding background, the person
+   excluded over iterations; with a ``person_prior``, the second pass, its pixels excluded too and those never
+   uncovered inpainted), or the per-pixel temporal median of sampled frames, or OpenCV's MOG2 background image
+   (``background_method``). Each frame's overall gain against it is compensated (phones change exposure).
 3. Coarse mask per frame: colour difference to the background with hysteresis (strong pixels,
    plus weak ones connected to them), cast shadows removed (darker, same chromaticity), and
    skin-coloured pixels (a YCrCb rule after Chai and Ngan, the explicit-rule form of the skin
@@ -26,14 +28,15 @@ Steps, per video (``segment_video``):
    flicker are dropped. The performer is the person track of largest total area; more than one
    person track seen together gives status ``multiple_people`` (the masks hold the performer);
    none gives ``no_person`` (empty masks).
-5. Refinement of the performer's blob: pixels near its edge re-decided by their alpha between the
+5. Refinement of the performer's blob (with a ``person_prior``: only its components near the prior): pixels near its edge re-decided by their alpha between the
    local foreground colour and the background (edge pixels mix the two), optionally GrabCut seeded
    from the blob (sure foreground inside, probable near the edge, background outside a band; off
    by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled.
 
-Limits: a background estimated from the video holds only where the performer uncovers the scene
-for most of the sampled frames; where he stays (a golf address, a short clip) the median holds
-his colours, and the mask has holes there and a "ghost" where he was. Give a clean plate then.
+Limits: a background estimated from the video holds where the performer uncovers the scene in some of the sampled
+frames; parts he never moves (a golfer's feet) stay in it unless the second pass's prior covers them, and a held pose
+over a textured background may not be told from it (the mask keeps a "ghost" where he was). A clean plate is best;
+``quality.mask_quality`` flags the frames whose masks the registered body does not explain.
 Two people who touch in every frame form one blob (one person is reported).
 
 Frames are (row, col) BGR uint8 as OpenCV reads them; masks are (N, H, W) bool at the frames'
