@@ -102,6 +102,17 @@ def iou_median(masks, truth):
     return float(np.median(frame_iou(masks, truth)))
 
 
+def flag_counts(iou, report, prefix=""):
+    """The report's mask-quality flags against the true per-frame IoU (below 0.8: a frame that should be flagged)."""
+    quality = report.get("mask_quality") or {}
+    flagged = np.zeros(len(iou), bool)
+    flagged[quality.get("flagged_frames", [])] = True
+    bad = iou < 0.8
+    return {f"{prefix}n_frames": len(iou), f"{prefix}n_bad_frames": int(bad.sum()),
+            f"{prefix}n_bad_flagged": int((bad & flagged).sum()), f"{prefix}n_good_flagged": int((~bad & flagged).sum()),
+            f"{prefix}mask_quality_render_iou": quality.get("render_iou")}
+
+
 def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
     """The product's own run on the clip without its plate: the masks (the final ones, and the first pass before the
     registered body seeded the second), the quality flags against the true per-frame IoU (below 0.8: should be
@@ -128,13 +139,7 @@ def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
     if (out / "masks_first_pass.npz").is_file():
         fig["mask_iou_no_plate_first_pass_median"] = iou_median(np.load(out / "masks_first_pass.npz")["silhouettes"],
                                                                 ref_masks)
-    quality = report.get("mask_quality") or {}
-    flagged = np.zeros(len(iou), bool)
-    flagged[quality.get("flagged_frames", [])] = True
-    bad = iou < 0.8
-    fig.update(n_bad_frames=int(bad.sum()), n_flagged=int(flagged.sum()), n_bad_flagged=int((bad & flagged).sum()),
-               n_good_flagged=int((~bad & flagged).sum()), mask_quality_render_iou=quality.get("render_iou"),
-               no_plate_timings_s=report["timings_s"])
+    fig.update(flag_counts(iou, report), no_plate_timings_s=report["timings_s"])
     reg = np.load(out / "registration.npz")
     product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
     fig["posture_error_deg_no_plate"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
@@ -152,11 +157,12 @@ def no_plate_overall(figures):
         first = [f["mask_iou_no_plate_first_pass_median"] for f in moving if "mask_iou_no_plate_first_pass_median" in f]
         if first:
             o["mask_iou_moving_camera_no_plate_first_pass"] = float(np.median(first))
-    if ran:
-        bad, good = sum(f["n_bad_frames"] for f in ran), sum(len(f["mask_iou_no_plate_frames"]) for f in ran)
-        good -= bad
-        o["flag_recall"] = sum(f["n_bad_flagged"] for f in ran) / bad if bad else None
-        o["false_flag_rate"] = sum(f["n_good_flagged"] for f in ran) / good if good else None
+    if ran:  # every judged run: without the plate, and with it where it ran
+        runs = [(f, "") for f in ran] + [(f, "plate_") for f in ran if "plate_n_frames" in f]
+        bad = sum(f[p + "n_bad_frames"] for f, p in runs)
+        good = sum(f[p + "n_frames"] for f, p in runs) - bad
+        o["flag_recall"] = sum(f[p + "n_bad_flagged"] for f, p in runs) / bad if bad else None
+        o["false_flag_rate"] = sum(f[p + "n_good_flagged"] for f, p in runs) / good if good else None
         o["n_frames_below_0_8"], o["n_frames_at_or_above_0_8"] = bad, good
         both = [f for f in ran if "posture_error_deg" in f]
         if both:
@@ -197,6 +203,7 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
                    max_rotation_deg=float(max(abs(f["rotation_deg"]) for f in motion["frames"])))
     masks = np.load(work / "out" / "masks.npz")["silhouettes"]
     fig["mask_iou_median"] = iou_median(masks, made["ref_masks"])
+    fig.update(flag_counts(frame_iou(masks, made["ref_masks"]), report, "plate_"))
     timings = report["timings_s"]
     fig["per_frame_s"] = (timings.get("stage 2", 0.0) + timings.get("stages 3-4", 0.0)) / truth.n_frames
     fig["timings_s"] = timings
