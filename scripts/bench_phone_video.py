@@ -14,8 +14,11 @@ Figures per clip and in ``overall``:
 * ``motion_error_px_mean`` / ``_max``: the estimated homography against the true one, the largest image-corner
   distance per frame, in the video's pixels;
 * ``mask_iou_median``: the product's masks (in the first frame's view) against the true silhouettes brought there,
-  the plate given; ``mask_iou_no_plate_median``: ``segment_video_file`` on the same clip without a plate (what the
-  segmentation gives today without one: the golfer who stays in place leaves his ghost in the median background);
+  the plate given; ``mask_iou_no_plate_median``: the product's own run on the same clip without the plate
+  (``no_plate_figures``; ``_first_pass``: before the registered body seeded the second segmentation pass), and
+  ``overall`` ``mask_iou_moving_camera_no_plate`` (the median of the moving clips'); ``flag_recall`` (of the frames
+  whose true IoU is below 0.8, the share the report's ``mask_quality`` flags) and ``false_flag_rate`` (of the others);
+  ``posture_error_deg_no_plate`` against ``posture_error_deg`` (the plate's run);
 * ``per_frame_s``: stages 2-4 seconds per video frame (the report's "stage 2" + "stages 3-4"); ``overall`` has
   ``per_frame_s_1080p`` (1920x1080), ``per_frame_s_320x240`` and their ratio (target <= 1.3);
 * ``posture_error_deg``: the recovered posture against the performer's capture (d_B, mean over frames), and
@@ -48,15 +51,15 @@ def handheld_params():
     return HandheldParams(zoom_start=1.05, zoom_end=1.365, pan_px=(40.0, -25.0), shake_px=4.0, roll_deg=1.5)
 
 
-def phone_camera(sk, truth, size):
-    """A camera 4.5 m in front of the performer (30 deg to their left), its field of view framing them at
+def phone_camera(sk, truth, size, azimuth_deg=30.0):
+    """A camera 4.5 m in front of the performer (``azimuth_deg`` to their left), its field of view framing them at
     PERSON_FILL of the height."""
     from sportreg.core.body.skeleton import facing_azimuth_rad, forward_kinematics
     from sportreg.core.camera.pinhole import look_at_camera
     x = forward_kinematics(sk, truth).joint_xyz_m
     centre = x[:, 0].mean(axis=0)
     target = np.array([centre[0], centre[1], 0.5 * (x[..., 2].min() + x[..., 2].max())])
-    az, el, dist = facing_azimuth_rad(sk, truth) + np.radians(30.0), np.radians(5.0), 4.5
+    az, el, dist = facing_azimuth_rad(sk, truth) + np.radians(azimuth_deg), np.radians(5.0), 4.5
     eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     f_px = PERSON_FILL * size[1] * dist / 1.8
     return look_at_camera(eye, target, fov_x_deg=float(np.degrees(2 * np.arctan(size[0] / 2 / f_px))),
@@ -90,10 +93,83 @@ def make_clip(name, size, handheld, sk, body, truth, work, fps):
     return {"true_motion": true_motion(views), "ref_masks": ref_masks, "render_s": time.perf_counter() - t0}
 
 
-def iou_median(masks, truth):
+def frame_iou(masks, truth):
     inter = (masks & truth).reshape(len(masks), -1).sum(1)
-    union = (masks | truth).reshape(len(masks), -1).sum(1)
-    return float(np.median(inter / np.maximum(union, 1)))
+    return inter / np.maximum((masks | truth).reshape(len(masks), -1).sum(1), 1)
+
+
+def iou_median(masks, truth):
+    return float(np.median(frame_iou(masks, truth)))
+
+
+def flag_counts(iou, report, prefix=""):
+    """The report's mask-quality flags against the true per-frame IoU (below 0.8: a frame that should be flagged)."""
+    quality = report.get("mask_quality") or {}
+    flagged = np.zeros(len(iou), bool)
+    flagged[quality.get("flagged_frames", [])] = True
+    bad = iou < 0.8
+    return {f"{prefix}n_frames": len(iou), f"{prefix}n_bad_frames": int(bad.sum()),
+            f"{prefix}n_bad_flagged": int((bad & flagged).sum()), f"{prefix}n_good_flagged": int((~bad & flagged).sum()),
+            f"{prefix}mask_quality_render_iou": quality.get("render_iou")}
+
+
+def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
+    """The product's own run on the clip without its plate: the masks (the final ones, and the first pass before the
+    registered body seeded the second), the quality flags against the true per-frame IoU (below 0.8: should be
+    flagged), and the posture error; keys end in ``_no_plate`` where the plate run has the same figure."""
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.body.skeleton import PostureSequence
+    from sportreg.core.job import RegistrationJob
+    from sportreg.core.refinement.registration import RegistrationParams
+    from sportreg.sportreg_addon.pipeline import run_job
+    out = work / "out_no_plate"
+    job = RegistrationJob(str(expert_path), str(out), camera_path=str(work / "camera.json"),
+                          video_path=str(work / "video.mp4"), registration=RegistrationParams(n_workers=workers),
+                          save_blend=False, export_comparison=False, comparison_video=False)
+    t0 = time.perf_counter()
+    res = run_job(job)
+    fig = {"no_plate_status": str(res.status), "no_plate_seconds": time.perf_counter() - t0}
+    if res.status != "ok":
+        fig["no_plate_message"] = res.message
+        return fig
+    report = json.loads((out / "report.json").read_text())
+    iou = frame_iou(np.load(out / "masks.npz")["silhouettes"], ref_masks)
+    fig["mask_iou_no_plate_median"] = float(np.median(iou))
+    fig["mask_iou_no_plate_frames"] = np.round(iou, 4).tolist()
+    if (out / "masks_first_pass.npz").is_file():
+        fig["mask_iou_no_plate_first_pass_median"] = iou_median(np.load(out / "masks_first_pass.npz")["silhouettes"],
+                                                                ref_masks)
+    fig.update(flag_counts(iou, report), no_plate_timings_s=report["timings_s"])
+    reg = np.load(out / "registration.npz")
+    product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
+    fig["posture_error_deg_no_plate"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
+    return fig
+
+
+def no_plate_overall(figures):
+    """``overall`` figures of the runs without a plate: the masks' IoU (median over the moving clips of their
+    medians), flag recall and false flags over every frame of every clip, the posture error against the plate's."""
+    ran = [f for n, f in figures.items() if n not in ("pose2sim", "ghost_case") and "mask_iou_no_plate_median" in f]
+    moving = [f for f in ran if f["handheld"]]
+    o = {}
+    if moving:
+        o["mask_iou_moving_camera_no_plate"] = float(np.median([f["mask_iou_no_plate_median"] for f in moving]))
+        first = [f["mask_iou_no_plate_first_pass_median"] for f in moving if "mask_iou_no_plate_first_pass_median" in f]
+        if first:
+            o["mask_iou_moving_camera_no_plate_first_pass"] = float(np.median(first))
+    if ran:  # every judged run: without the plate, and with it where it ran
+        runs = [(f, "") for f in ran] + [(f, "plate_") for f in ran if "plate_n_frames" in f]
+        bad = sum(f[p + "n_bad_frames"] for f, p in runs)
+        good = sum(f[p + "n_frames"] for f, p in runs) - bad
+        o["flag_recall"] = sum(f[p + "n_bad_flagged"] for f, p in runs) / bad if bad else None
+        o["false_flag_rate"] = sum(f[p + "n_good_flagged"] for f, p in runs) / good if good else None
+        o["n_frames_below_0_8"], o["n_frames_at_or_above_0_8"] = bad, good
+        both = [f for f in ran if "posture_error_deg" in f]
+        if both:
+            o["posture_error_deg_no_plate"] = float(np.mean([f["posture_error_deg_no_plate"] for f in both]))
+            o["posture_error_deg_plate"] = float(np.mean([f["posture_error_deg"] for f in both]))
+            o["posture_no_plate_minus_plate_deg"] = o["posture_error_deg_no_plate"] - o["posture_error_deg_plate"]
+    return o
 
 
 def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, workers):
@@ -101,7 +177,6 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     from sportreg.core.body.skeleton import PostureSequence
     from sportreg.core.job import RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
-    from sportreg.core.segmentation import segment_video_file
     from sportreg.core.synthetic.handheld import corner_error_px
     from sportreg.sportreg_addon.pipeline import run_job
     made = make_clip(name, size, handheld, sk, body, truth, work, expert.fps)
@@ -116,10 +191,7 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     fig = {"size_px": list(size), "handheld": handheld, "n_video_frames": truth.n_frames, "status": res.status,
            "message": res.message, "case_seconds": seconds, "render_s": made["render_s"],
            "warnings": report.get("warnings", []), "working_view": report.get("working_view")}
-    no_plate = segment_video_file(work / "video.mp4")
-    fig["mask_iou_no_plate_median"] = (iou_median(no_plate.masks, made["ref_masks"]) if no_plate.masks is not None
-                                       else None)
-    fig["no_plate_status"] = str(no_plate.status)
+    fig.update(no_plate_figures(expert_path, work, made["ref_masks"], workers, sk, truth))
     if res.status != "ok":
         return fig
     motion = report.get("camera_motion")
@@ -131,12 +203,64 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
                    max_rotation_deg=float(max(abs(f["rotation_deg"]) for f in motion["frames"])))
     masks = np.load(work / "out" / "masks.npz")["silhouettes"]
     fig["mask_iou_median"] = iou_median(masks, made["ref_masks"])
+    fig.update(flag_counts(frame_iou(masks, made["ref_masks"]), report, "plate_"))
     timings = report["timings_s"]
     fig["per_frame_s"] = (timings.get("stage 2", 0.0) + timings.get("stages 3-4", 0.0)) / truth.n_frames
     fig["timings_s"] = timings
     reg = np.load(work / "out" / "registration.npz")
     product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
     fig["posture_error_deg"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
+    return fig
+
+
+def pose2sim_figures(n_cameras, work):
+    """The real Pose2Sim videos (no truth masks): segmentation without a plate (its time, status, people seen), and
+    pose2sim_camNN_overlay.png in ``work`` to look at (8 frames, the performer's mask in green)."""
+    import cv2
+    from sportreg.core.io.video import read_video
+    from sportreg.core.segmentation import segment_video_file
+    from sportreg.core.segmentation.masks import overlay
+    out = {}
+    work.mkdir(parents=True, exist_ok=True)
+    for cam in range(1, n_cameras + 1):
+        path = SHARED_DATA / "pose2sim_single" / f"cam{cam:02d}.mp4"
+        t0 = time.perf_counter()
+        res = segment_video_file(path)
+        seconds = time.perf_counter() - t0
+        fig = out[path.stem] = {"status": str(res.status), "message": res.message, "seconds": seconds,
+                                "n_person_tracks": res.n_person_tracks, "frames_flagged": res.frames_flagged,
+                                "n_frames": 0 if res.masks is None else len(res.masks)}
+        if res.masks is not None:
+            frames, _ = read_video(path)
+            picks = np.linspace(0, len(res.masks) - 1, 8).round().astype(int)
+            tiles = [cv2.resize(overlay(frames[i], res.masks[i]), None, fx=0.25, fy=0.25) for i in picks]
+            png = work / f"pose2sim_{path.stem}_overlay.png"
+            cv2.imwrite(str(png), cv2.hconcat(tiles))
+            fig["overlay_png"] = str(png)
+            fig["mask_area_fraction_median"] = float(np.median(res.masks.mean(axis=(1, 2))))
+        print(f"pose2sim {path.stem}: {fig['status']}, {seconds:.0f} s, {fig['n_person_tracks']} person tracks",
+              flush=True)
+    return out
+
+
+def ghost_case_figures(sk, body, performer, work):
+    """Issue 21's ghost case: a still camera, face-on, a plain backdrop, the performer's whole swing from the address
+    (64_04 frames 0-96, the address held to ~f27); segmentation only (no registration): the median background
+    against the "uncovered" one, no plate given, against the true silhouettes."""
+    from sportreg.core.segmentation import SegmentationParams, segment_video
+    from sportreg.sportreg_addon.video import VideoParams, render_performer_video
+    camera = phone_camera(sk, performer, (320, 240), azimuth_deg=0.0)
+    t0 = time.perf_counter()
+    video = render_performer_video(sk, body, performer, camera, None, VideoParams(), keep_frames=True, rng=0)
+    fig = {"n_frames": performer.n_frames, "size_px": [320, 240], "render_s": time.perf_counter() - t0}
+    for name, params in (("median", SegmentationParams(background_method="median")), ("uncovered", SegmentationParams())):
+        t0 = time.perf_counter()
+        res = segment_video(video.frames_bgr, params)
+        iou = frame_iou(res.masks, video.silhouettes)
+        fig[name] = {"status": str(res.status), "mask_iou_median": float(np.median(iou)),
+                     "frames_below_0_8": int((iou < 0.8).sum()), "seconds": time.perf_counter() - t0}
+    print(f"ghost case: IoU median {fig['median']['mask_iou_median']:.3f} (median background) -> "
+          f"{fig['uncovered']['mask_iou_median']:.3f} (uncovered)", flush=True)
     return fig
 
 
@@ -149,6 +273,10 @@ def parse_args(argv):
                                                  f"{', '.join(c[0] for c in CLIPS)})")
     p.add_argument("--work", default=None, help="folder for the clips' files (default: a temporary one)")
     p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    p.add_argument("--ghost", action="store_true", help="also issue 21's ghost case (a still face-on swing against a "
+                                                         "plain backdrop, segmentation only)")
+    p.add_argument("--pose2sim", type=int, default=0, help="also segment the first N real Pose2Sim videos (no plate; "
+                                                          "time and overlays); --clips none: only those")
     return p.parse_args(argv)
 
 
@@ -174,21 +302,25 @@ def main(argv=None):
         line = f"{name}: {f['status']}"
         if f["status"] == "ok":
             line += (f"; posture {f['posture_error_deg']:.1f} deg; masks IoU {f['mask_iou_median']:.3f} (no plate "
-                     f"{f['mask_iou_no_plate_median']}); stages 2-4 {f['per_frame_s']:.2f} s per frame at "
+                     f"{f.get('mask_iou_no_plate_median')}, posture {f.get('posture_error_deg_no_plate')}); stages 2-4 {f['per_frame_s']:.2f} s per frame at "
                      f"{f['working_view']['size_px']}")
             if "motion_error_px_mean" in f:
                 line += f"; motion error {f['motion_error_px_mean']:.2f} px mean, {f['motion_error_px_max']:.2f} max"
         else:
             line += f": {f['message']}"
         print(line + f"; {f['case_seconds']:.0f} s", flush=True)
-    ok = {n: f for n, f in figures.items() if f["status"] == "ok"}
+    if args.ghost:
+        figures["ghost_case"] = ghost_case_figures(sk, body, load_reference(GOLF2).postures.select(np.arange(97)),
+                                                   work / "ghost")
+    if args.pose2sim:
+        figures["pose2sim"] = pose2sim_figures(args.pose2sim, work / "pose2sim")
+    ok = {n: f for n, f in figures.items() if f.get("status") == "ok" and "handheld" in f}
     o = figures["overall"] = {"n_frames": truth.n_frames, "quick": args.quick}
     moving = [f for f in ok.values() if f["handheld"]]
     if moving:
         o["motion_error_px_mean"] = float(np.mean([f["motion_error_px_mean"] for f in moving]))
         o["motion_error_px_max"] = float(np.max([f["motion_error_px_max"] for f in moving]))
         o["mask_iou_moving_camera_plate"] = float(np.mean([f["mask_iou_median"] for f in moving]))
-        o["mask_iou_moving_camera_no_plate"] = float(np.mean([f["mask_iou_no_plate_median"] or 0.0 for f in moving]))
         o["posture_error_deg"] = float(np.mean([f["posture_error_deg"] for f in moving]))
     if "still_320x240" in ok:
         still = ok["still_320x240"]["posture_error_deg"]
@@ -201,6 +333,7 @@ def main(argv=None):
         o["per_frame_s_1080p"] = ok["handheld_1920x1080"]["per_frame_s"]
         o["per_frame_s_320x240"] = ok["handheld_320x240"]["per_frame_s"]
         o["per_frame_ratio_1080p_320x240"] = o["per_frame_s_1080p"] / o["per_frame_s_320x240"]
+    o.update(no_plate_overall(figures))
     print("overall: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in o.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))

@@ -12,9 +12,11 @@ Steps, per video (``segment_video``):
    leaving the view: status ``moving_camera`` naming the frames, no masks) or ``compensate_camera`` is off.
    A reference image whose features cluster in a small part of it (a plain backdrop: they sit
    on the performer) cannot show camera motion; the check is skipped then.
-2. Background: the user's clean plate, else the per-pixel temporal median of sampled frames
-   (or OpenCV's MOG2 background image). Each frame's overall gain against it is compensated (phones
-   change exposure).
+2. Background: the user's clean plate, else each pixel's background from the frames that leave it uncovered
+   (``background.uncovered_background``: held poses found by their fit to the surrounding background, the person
+   excluded over iterations; with a ``person_prior``, the second pass, its pixels excluded too and those never
+   uncovered inpainted), or the per-pixel temporal median of sampled frames, or OpenCV's MOG2 background image
+   (``background_method``). Each frame's overall gain against it is compensated (phones change exposure).
 3. Coarse mask per frame: colour difference to the background with hysteresis (strong pixels,
    plus weak ones connected to them), cast shadows removed (darker, same chromaticity), and
    skin-coloured pixels (a YCrCb rule after Chai and Ngan, the explicit-rule form of the skin
@@ -26,14 +28,15 @@ Steps, per video (``segment_video``):
    flicker are dropped. The performer is the person track of largest total area; more than one
    person track seen together gives status ``multiple_people`` (the masks hold the performer);
    none gives ``no_person`` (empty masks).
-5. Refinement of the performer's blob: pixels near its edge re-decided by their alpha between the
+5. Refinement of the performer's blob (with a ``person_prior``: only its components near the prior): pixels near its edge re-decided by their alpha between the
    local foreground colour and the background (edge pixels mix the two), optionally GrabCut seeded
    from the blob (sure foreground inside, probable near the edge, background outside a band; off
    by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled.
 
-Limits: a background estimated from the video holds only where the performer uncovers the scene
-for most of the sampled frames; where he stays (a golf address, a short clip) the median holds
-his colours, and the mask has holes there and a "ghost" where he was. Give a clean plate then.
+Limits: a background estimated from the video holds where the performer uncovers the scene in some of the sampled
+frames; parts he never moves (a golfer's feet) stay in it unless the second pass's prior covers them, and a held pose
+over a textured background may not be told from it (the mask keeps a "ghost" where he was). A clean plate is best;
+``quality.mask_quality`` flags the frames whose masks the registered body does not explain.
 Two people who touch in every frame form one blob (one person is reported).
 
 Frames are (row, col) BGR uint8 as OpenCV reads them; masks are (N, H, W) bool at the frames'
@@ -52,10 +55,11 @@ import numpy as np
 from ..errors import InputFileError, ParameterError, SportregError
 from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
-from .stabilize import CameraMotion, compensate, median_seen
+from .background import uncovered_background
+from .stabilize import CameraMotion, compensate, median_seen, warp_video
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
-from .tracks import blob_mask, frame_blobs, is_person, link_tracks, track_motion
+from .tracks import blob_mask, disk, frame_blobs, is_person, link_tracks, track_motion
 from ..io.video import read_masks
 
 log = logging.getLogger(__name__)
@@ -88,6 +92,15 @@ class SegmentationResult:
     def ok(self):
         return self.status == SegmentationStatus.OK
 
+    @property
+    def frames_flagged(self):
+        """{flag: [frames]} of ``frame_flags``."""
+        out = {}
+        for f, flags in enumerate(self.frame_flags):
+            for fl in flags:
+                out.setdefault(fl, []).append(f)
+        return out
+
     def raise_for_status(self):
         """Raise SegmentationError unless the status is ok."""
         if not self.ok:
@@ -99,11 +112,14 @@ class SegmentationResult:
 # Public entry points
 
 
-def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None, progress=None):
+def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None, progress=None, person_prior=None,
+                  camera_motion=None):
     """Segment the performer in every frame (see the module docstring) -> SegmentationResult.
 
     ``frames_bgr``: (N, H, W, 3) uint8. ``clean_plate_bgr``: optional (H, W, 3) uint8 image of the
     scene without people, from the same camera. ``progress(done, total)`` is called per frame.
+    A second pass (``segment_with_prior``) gives ``person_prior`` (N, H, W) bool, where the registered body is, in
+    the masks' pixels, and the first pass's ``camera_motion`` (its frames are warped, not tracked again).
     """
     frames = _check_frames(frames_bgr)
     h, w = frames.shape[1:3]
@@ -114,10 +130,20 @@ def segment_video(frames_bgr, params=SegmentationParams(), clean_plate_bgr=None,
         if plate.shape != (h, w, 3) or plate.dtype != np.uint8:
             raise ParameterError(f"`clean_plate_bgr` must be uint8 ({h}, {w}, 3) like the frames, got "
                                  f"{plate.dtype} {plate.shape}.")
+    prior = None
+    if person_prior is not None:
+        prior = np.asarray(person_prior, bool)
+        if prior.shape != frames.shape[:3]:
+            raise ParameterError(f"`person_prior` must be (N, H, W) = {frames.shape[:3]} like the frames, got "
+                                 f"{prior.shape}.")
+        prior = np.stack([_resize(m.astype(np.uint8), size) > 0 for m in prior])
+    if camera_motion is not None and plate is not None:
+        raise ParameterError("`camera_motion` (a second pass) is for runs without a `clean_plate_bgr`.")
     t0 = time.perf_counter()
     small = np.stack([_resize(f, size) for f in frames])
     plate_small = None if plate is None else _resize(plate, size)
-    return _segment_working(small, (w, h), params, plate_small, progress, {"resize_s": time.perf_counter() - t0})
+    return _segment_working(small, (w, h), params, plate_small, progress, {"resize_s": time.perf_counter() - t0},
+                            prior, camera_motion)
 
 
 def segment_video_file(path, params=SegmentationParams(), clean_plate_bgr=None, max_frames=None, progress=None):
@@ -157,21 +183,26 @@ def segment_video_file(path, params=SegmentationParams(), clean_plate_bgr=None, 
                             {"read_resize_s": time.perf_counter() - t0})
 
 
-def _segment_working(small, full_size, params, plate_small, progress, timings):
+def _segment_working(small, full_size, params, plate_small, progress, timings, prior=None, known_motion=None):
     """Steps 1-5 on frames already at the working size; masks scaled to ``full_size`` (W, H)."""
     n = len(small)
     size = (small.shape[2], small.shape[1])
     w, h = full_size
     cv2.setRNGSeed(int(params.seed))
     t0 = time.perf_counter()
-    shifts = camera_motion_px(small, params, plate_small)
+    shifts = camera_motion_px(small, params, plate_small) if known_motion is None else np.full(n, np.nan)
     timings["camera_check_s"] = time.perf_counter() - t0
     checked = ~np.isnan(shifts)
     moved = checked & (shifts > params.camera_max_shift_px)  # inf (alignment failed) counts as moved
     flags = [("camera_moved",) if m else () for m in moved]
     motion = seen = None
     camera_moves = checked.any() and moved.sum() > params.camera_max_moved_fraction * checked.sum()
-    if camera_moves and params.compensate_camera:
+    if known_motion is not None and known_motion.ok:  # a second pass: the first pass's motion
+        motion = known_motion
+        small, seen = warp_video(small, motion)
+        seen = np.array([cv2.erode(s.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0 for s in seen])
+        flags = [("camera_compensated",) if f == "ok" else () for f in motion.flags]
+    elif camera_moves and params.compensate_camera:
         t0 = time.perf_counter()
         motion, small, seen, plate_small = compensate(small, params, plate_small)
         timings["camera_motion_s"] = time.perf_counter() - t0
@@ -194,8 +225,14 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
 
     t0 = time.perf_counter()
+    unknown = None
     if plate_small is not None:
         background = plate_small
+    elif params.background_method == "uncovered":
+        estimate = uncovered_background(small, params, seen, prior)
+        background, unknown = estimate.background_bgr, estimate.unknown
+        timings["background_history"] = estimate.history
+        timings["background_ghost_fraction"] = float(estimate.switched.mean())
     else:
         background = background_model(small, params) if seen is None else median_seen(small, seen,
                                                                                         params.background_max_frames)
@@ -207,6 +244,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
         m = coarse_mask(f, background, params)
         if seen is not None:
             m &= seen[i]  # outside what the frame saw is no foreground
+        if unknown is not None and prior is not None:
+            m &= ~unknown | prior[i]  # a never uncovered pixel's background is a guess: the prior decides there
         fg_max = max(fg_max, float(m.mean()))
         blobs.append(frame_blobs(m, params))
     timings["coarse_s"] = time.perf_counter() - t0
@@ -241,6 +280,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
         else:
             m = blob_mask(blobs[f][in_track[f]], size)
             m = refine_mask(small[f], m, params, background)
+            if prior is not None:
+                m = near_prior(m, prior[f], params.prior_max_gap_px)
             masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
         if count[f] > 1:
             flags[f] = flags[f] + ("multiple_people",)
@@ -261,6 +302,19 @@ def _segment_working(small, full_size, params, plate_small, progress, timings):
                               frame_person_count=count, frame_camera_shift_px=shifts, frame_flags=flags,
                               n_person_tracks=len(persons), timings_s=timings, history=history,
                               camera_motion=motion)
+
+
+def near_prior(mask, prior, max_gap_px):
+    """``mask``'s components within ``max_gap_px`` of ``prior`` (a second person walking by is dropped); all of it
+    when the prior is empty."""
+    if not prior.any():
+        return mask
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    near = cv2.dilate(prior.astype(np.uint8), disk(max_gap_px)) > 0 if max_gap_px else prior
+    keep = np.zeros(n, bool)
+    keep[np.unique(labels[near & mask])] = True
+    keep[0] = False
+    return keep[labels]
 
 
 def masks_from_files(path, n_frames=None, size_px=None):
