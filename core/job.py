@@ -8,6 +8,7 @@ The add-on's operators, the batch and the background job build a ``RegistrationJ
 from dataclasses import dataclass, field
 
 from .body.asset import BODY_KINDS
+from .camera.solve import CameraSolveParams
 from .camera.sources import CameraEstimateParams
 from .errors import ParameterError
 from .executors import check_scheduler
@@ -89,6 +90,10 @@ class RegistrationJob:
     bvh_scale_m_per_unit: float | None = None
     camera: DefaultCameraParams = field(default_factory=DefaultCameraParams)  # no camera and no video
     camera_estimate: CameraEstimateParams = field(default_factory=CameraEstimateParams)  # no camera, a video
+    # No camera file: the camera solved from the masks and the reference (``core.camera.solve``); its prior is
+    # ``camera_fov_deg`` (a horizontal field of view the user knows), else the video file's 35 mm focal length.
+    camera_solve: CameraSolveParams = field(default_factory=CameraSolveParams)
+    camera_fov_deg: float | None = None
     camera_crop_tolerance_px: int = 0  # a video this much smaller than the calibration is taken as cropped
     segmentation: SegmentationParams = field(default_factory=SegmentationParams)
     clean_plate_path: str | None = None  # an image (or a video) of the scene without people, for segmentation
@@ -125,6 +130,10 @@ class RegistrationJob:
         if self.working_person_height_px < 0 or (0 < self.working_person_height_px < 16):
             raise ParameterError(f"`working_person_height_px` must be 0 (off) or at least 16, got "
                                  f"{self.working_person_height_px}.")
+        if self.camera_fov_deg is not None and not (isinstance(self.camera_fov_deg, (int, float))
+                                                    and 1.0 < self.camera_fov_deg < 170.0):
+            raise ParameterError(f"`camera_fov_deg` must be a horizontal field of view in (1, 170) degrees, got "
+                                 f"{self.camera_fov_deg!r}.")
         if self.camera_crop_tolerance_px < 0:
             raise ParameterError(f"`camera_crop_tolerance_px` must be >= 0, got {self.camera_crop_tolerance_px}.")
         object.__setattr__(self, "dask_scheduler", check_scheduler(self.dask_scheduler))

@@ -38,6 +38,15 @@ class CalibrationStatus(StrEnum):
     TOO_FEW_VIEWS = "too_few_views"
 
 
+class CameraSolveStatus(StrEnum):
+    """The camera solved from the video and the reference (``camera.solve``)."""
+
+    OK = "ok"
+    NO_STILL_PHASE = "no_still_phase"  # too few still video frames: the guess is kept
+    FLAT_COST = "flat_cost"  # every focal length tried explains the masks alike: the guess is kept
+    INFEASIBLE = "infeasible"  # no camera tried puts the feet below the horizon at the person's size
+
+
 class SegmentationStatus(StrEnum):
     """The performer's masks of a video (``segmentation``)."""
 

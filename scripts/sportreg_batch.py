@@ -50,13 +50,19 @@ def parse_args(argv):
     p.add_argument("--truth", default=None, help="performer case folder: compare the results with its truth")
     p.add_argument("--config", default=None,
                    help="TOML file of solver settings: top-level job settings and [alignment], [registration], "
-                        "[registration.bp], [segmentation], [camera_estimate], [camera] tables (field names of the "
+                        "[registration.bp], [segmentation], [camera_estimate], [camera_solve], [camera] tables (field names of the "
                         "parameter dataclasses)")
     p.add_argument("--bvh-scale", type=float, default=None,
                    help="metres per BVH unit (default: guessed from the skeleton's height)")
     p.add_argument("--k", type=float, default=None, help="window factor k (w = ceil(k L / L')); default 1.5")
     p.add_argument("--yaw-deg", type=float, default=None,
                    help="performer's facing relative to the reference, degrees (searched +-30 around it); default 0")
+    p.add_argument("--camera-fov-deg", type=float, default=None,
+                   help="the video's horizontal field of view, degrees, when known (no camera file): the prior of "
+                        "the camera solve")
+    p.add_argument("--no-camera-solve", action="store_true",
+                   help="no camera file: guess the camera (60 deg, or --camera-fov-deg) instead of solving it from "
+                        "the video and the reference")
     p.add_argument("--camera-distance-m", type=float, default=5.0, help="default camera distance, metres")
     p.add_argument("--image-size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"),
                    help="default camera image size, pixels")
@@ -139,6 +145,10 @@ def build_job(args):
         job = dataclasses.replace(job, phases=dataclasses.replace(job.phases, **phases))
     if args.working_person_height_px is not None:
         job = dataclasses.replace(job, working_person_height_px=args.working_person_height_px)
+    if args.camera_fov_deg is not None:
+        job = dataclasses.replace(job, camera_fov_deg=args.camera_fov_deg)
+    if args.no_camera_solve:
+        job = dataclasses.replace(job, camera_solve=dataclasses.replace(job.camera_solve, enabled=False))
     return job
 
 

@@ -58,6 +58,7 @@ from ..core.imaging.working import working_view
 from ..core.job import JobResult
 from ..core.status import JobStatus, PathStatus
 from .adapter import load_reference
+from .camera_solve import solve_job_camera
 from .coach_outputs import band_figures, check_phase_settings, coach_outputs
 from .comparison_video import ComparisonInputs, write_comparison_video
 from .figures import alignment_overlay, background_frames, plots, write_reference
@@ -177,7 +178,8 @@ def _run_stages(run):
     run.report["camera"] = {"source": info.source, "estimated": info.estimated, "message": info.message,
                             "distortion": list(camera.distortion), "undistorted": bool(camera.has_distortion)}
     run.report["camera_estimated"] = info.estimated
-    if info.estimated and (job.masks_path or job.video_path):
+    solving = info.estimated and job.camera_solve.enabled and job.last_stage >= 2 and video is not None
+    if info.estimated and (job.masks_path or job.video_path) and not solving:
         run.warn(info.message)
     if camera.has_distortion:
         run.begin("undistort")
@@ -202,6 +204,8 @@ def _run_stages(run):
                              "for its body model.")
     run.body = _solver_body(run, ref)
     masks, valid, video = read_job_masks(run, camera, video, ref, info)
+    if solving:  # no camera file: solved from the masks and the reference (or guessed, with a warning)
+        camera = solve_job_camera(run, ref, camera, masks, valid)
     # Stages 2-3 at the working resolution (the person's box, scaled); the outputs at the video's.
     view = working_view(masks, valid, job.working_person_height_px)
     run.report["working_view"] = view.to_report()

@@ -1,0 +1,482 @@
+"""The camera solved from the video's masks and the reference when no camera file is given (issue 21 item 2).
+
+Unknowns: the focal length f (square pixels, principal point at the image centre, no distortion), the camera's
+height above the floor h and its tilt (pitch down) theta; no roll. The camera's yaw and its place on the floor are
+the gauge that stage 2's rigid transform T already searches (the reference is turned about the vertical and put
+with its feet on the observed feet, ``temporal.alignment``), so the solve places the camera at (0, 0, floor + h)
+looking along +Y.
+
+What is known: the reference's body (its size and joint lengths through the body model H), the floor under its
+feet, and the masks of the video's still frames (address, finish), which some reference posture near the
+reference's own still phases explains. For each (f, h) on a grid, theta is the one that gives the body its
+observed height in pixels with its feet on the observed feet row (a vertical-segment model of the body); the
+score is stage 2's silhouette distance d_S (``temporal.alignment._pair_costs``: the render shifted onto each
+mask's centroid) of the best reference candidate per still frame, at the best of a few yaws; a pattern search
+over (ln f, h, theta) then refines the best grid point. A prior focal length (a user's field of view, a
+QuickTime 35 mm equivalent) adds ``prior_weight`` * ((ln f - ln f_prior) / sigma)^2.
+
+Focal length and distance trade off (the body's size in pixels fixes f / distance; only perspective separates
+them), so the result says how well each is determined: the range of f (and of h) whose profile cost (the best over
+the other unknowns) is within the noise of the best, the noise being the standard error of the mean cost over the
+still frames. A range that spans the whole grid is a flat cost: the solve gives up (``CameraSolveStatus``).
+
+Pixel coordinates are (col, row), images (row, col), as in ``core.camera.pinhole``.
+"""
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..body.skeleton import forward_kinematics, transform_postures, yaw_matrix
+from ..errors import ParameterError
+from ..imaging.raster import project_points, rasterize_mask
+from ..imaging.silhouette import SilhouetteDistanceParams
+from ..imaging.working import working_view
+from ..status import CameraSolveStatus
+from ..temporal.alignment import _feet_ground_point, _Observed, _pair_costs
+from .pinhole import look_at_camera
+
+log = logging.getLogger(__name__)
+
+FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)  # a "35 mm equivalent" focal length refers to this diagonal
+
+
+@dataclass(frozen=True)
+class CameraSolveParams:
+    """Settings of the camera solve. Fields of view are of the image's long side, degrees."""
+
+    enabled: bool = True  # False: no solve, the camera is guessed (``sources.CameraEstimateParams``)
+    # The solve's own working view (``core.imaging.working``): perspective, which alone separates focal length from
+    # distance, is a few pixels at stage 2's 80 px (a 54 deg lens at 4 m came out at twice its focal length there,
+    # 6% off at 200 px: docs/experiments.md).
+    person_height_px: int = 200
+    fov_long_side_range_deg: tuple = (10.0, 100.0)  # focal lengths searched: a phone's zoom to its wide lens
+    n_focal: int = 11  # log-spaced focal lengths on the grid
+    height_range_m: tuple = (0.3, 3.0)  # camera heights above the floor searched
+    n_height: int = 7
+    still_change_max: float = 0.06  # a still frame's mask differs from its neighbours' by at most this (1 - IoU)
+    min_still_frames: int = 2  # fewer still frames: the guess is kept (``no_still_phase``)
+    max_solve_frames: int = 6  # still frames scored (spread over the still ones)
+    n_reference_candidates: int = 24  # reference frames tried first (the slowest third and a spread over the motion)
+    n_yaws_kept: int = 1  # yaws of T kept after the first pass (the best ones at the grid's middle camera)
+    n_candidates_kept: int = 1  # per still frame, its best reference candidates there are kept
+    refine_rounds: int = 3  # pattern-search rounds after the grid (each halves the steps)
+    n_starts: int = 3  # pattern searches, from the best grid points
+    prior_sigma_rel: float = 0.05  # a user's field of view: its focal length's relative std
+    metadata_sigma_rel: float = 0.08  # a focal length read from the video file: its relative std
+    prior_weight: float = 0.01  # cost units per squared prior sigma
+    min_noise: float = 0.002  # floor of the cost noise (d_S units) for the uncertainty ranges
+    # ... and a share of the best cost: the reference never explains the masks exactly, and the truth's cost was up
+    # to 1.7x the solution's on rasterised clips (docs/experiments.md)
+    noise_rel: float = 0.1
+
+    def __post_init__(self):
+        lo, hi = self.fov_long_side_range_deg
+        if not 1.0 < lo < hi < 170.0:
+            raise ParameterError(f"`fov_long_side_range_deg` must be (low, high) within (1, 170) degrees, got "
+                                 f"{self.fov_long_side_range_deg}.")
+        lo, hi = self.height_range_m
+        if not 0.0 < lo < hi:
+            raise ParameterError(f"`height_range_m` must be (low, high) with 0 < low < high, got {self.height_range_m}.")
+        for name in ("n_focal", "n_height"):
+            if getattr(self, name) < 3:
+                raise ParameterError(f"`{name}` must be at least 3, got {getattr(self, name)}.")
+        for name in ("min_still_frames", "max_solve_frames", "n_reference_candidates", "n_yaws_kept",
+                     "n_candidates_kept", "n_starts"):
+            if getattr(self, name) < 1:
+                raise ParameterError(f"`{name}` must be at least 1, got {getattr(self, name)}.")
+        if self.person_height_px < 16:
+            raise ParameterError(f"`person_height_px` must be at least 16, got {self.person_height_px}.")
+        if not 0.0 < self.still_change_max < 1.0:
+            raise ParameterError(f"`still_change_max` must be in (0, 1), got {self.still_change_max}.")
+        for name in ("prior_sigma_rel", "metadata_sigma_rel", "min_noise", "noise_rel"):
+            if not getattr(self, name) > 0:
+                raise ParameterError(f"`{name}` must be positive, got {getattr(self, name)}.")
+        if not (self.prior_weight >= 0 and self.refine_rounds >= 0):
+            raise ParameterError("`prior_weight` and `refine_rounds` must be >= 0.")
+
+
+@dataclass(frozen=True)
+class FocalPrior:
+    """A focal length known beforehand: ``focal_px`` with a relative std ``sigma_rel``; ``source`` says whence."""
+
+    focal_px: float
+    sigma_rel: float
+    source: str
+
+    def __post_init__(self):
+        if not (np.isfinite(self.focal_px) and self.focal_px > 0):
+            raise ParameterError(f"`focal_px` of the focal-length prior must be positive, got {self.focal_px}.")
+        if not self.sigma_rel > 0:
+            raise ParameterError(f"`sigma_rel` of the focal-length prior must be positive, got {self.sigma_rel}.")
+
+
+def fov_prior(fov_x_deg, width_px, params=CameraSolveParams()):
+    """The prior of a user-given horizontal field of view (``camera_fov_deg``), validated."""
+    if fov_x_deg is None or not 1.0 < float(fov_x_deg) < 170.0:
+        raise ParameterError(f"`camera_fov_deg` must be in (1, 170) degrees, got {fov_x_deg}.")
+    f_px = 0.5 * width_px / math.tan(math.radians(float(fov_x_deg)) / 2)
+    return FocalPrior(f_px, params.prior_sigma_rel, f"a horizontal field of view of {float(fov_x_deg):g} deg given")
+
+
+def focal_35mm_prior(focal_35mm, size_px, params=CameraSolveParams()):
+    """The prior of a 35 mm equivalent focal length (mm, of the image diagonal) read from the video file."""
+    f_px = float(focal_35mm) / FULL_FRAME_DIAGONAL_MM * math.hypot(*size_px)
+    return FocalPrior(f_px, params.metadata_sigma_rel, f"a 35 mm equivalent focal length of {float(focal_35mm):g} "
+                                                       "mm in the video file")
+
+
+@dataclass(kw_only=True)
+class CameraSolveResult:
+    status: CameraSolveStatus
+    message: str
+    camera: object = None  # PinholeCamera of the video's size; None unless ok
+    focal_px: float = float("nan")
+    fov_x_deg: float = float("nan")
+    fov_y_deg: float = float("nan")
+    height_m: float = float("nan")  # above the floor under the reference's feet
+    tilt_deg: float = float("nan")  # pitch down from the horizontal
+    distance_m: float = float("nan")  # along the floor, to the point under the observed feet
+    focal_range_px: tuple = (float("nan"), float("nan"))  # profile cost within the noise of the best
+    height_range_m: tuple = (float("nan"), float("nan"))
+    focal_rel_uncertainty: float = float("nan")  # half the focal range's width in ln f
+    height_uncertainty_m: float = float("nan")  # half the height range's width
+    cost: float = float("nan")  # mean d_S over the still frames at the solution (prior term excluded)
+    noise: float = float("nan")
+    yaw_deg: float = float("nan")
+    used_frames: list = field(default_factory=list)  # indices into the masks given
+    prior: dict | None = None
+    n_evaluations: int = 0
+    seconds: float = 0.0
+
+    def __post_init__(self):
+        self.status = CameraSolveStatus(self.status)  # also checks it
+
+    def to_report(self):
+        keys = ("focal_px", "fov_x_deg", "fov_y_deg", "height_m", "tilt_deg", "distance_m", "focal_rel_uncertainty",
+                "height_uncertainty_m", "cost", "noise", "yaw_deg", "n_evaluations", "seconds")
+        out = {"status": str(self.status), "message": self.message, "used_frames": list(map(int, self.used_frames)),
+               "prior": self.prior, "focal_range_px": [float(v) for v in self.focal_range_px],
+               "height_range_m": [float(v) for v in self.height_range_m]}
+        out.update({k: (float(getattr(self, k)) if np.isfinite(getattr(self, k)) else None) for k in keys})
+        return out
+
+
+def solved_camera(focal_px, height_above_floor_m, tilt_deg, floor_z_m, size_px):
+    """The camera at (0, 0, floor + h) looking along +Y, pitched down by ``tilt_deg``."""
+    eye = np.array([0.0, 0.0, floor_z_m + height_above_floor_m])
+    t = math.radians(tilt_deg)
+    fov_x = math.degrees(2 * math.atan(size_px[0] / 2 / focal_px))
+    return look_at_camera(eye, eye + np.array([0.0, math.cos(t), -math.sin(t)]), fov_x_deg=fov_x,
+                          width_px=int(size_px[0]), height_px=int(size_px[1]))
+
+
+def still_frames(masks, valid, change_max):
+    """Indices of the frames whose mask differs from each valid neighbour's by at most ``change_max`` (1 - IoU)."""
+    idx = np.nonzero(np.asarray(valid, bool))[0]
+    if len(idx) < 2:
+        return np.zeros(0, int)
+    a, b = masks[idx[:-1]], masks[idx[1:]]
+    inter = (a & b).reshape(len(a), -1).sum(1)
+    union = np.maximum((a | b).reshape(len(a), -1).sum(1), 1)
+    change = 1.0 - inter / union
+    before = np.r_[np.inf, change]
+    after = np.r_[change, np.inf]
+    both = np.minimum(before, after) <= change_max
+    both &= np.where(np.isfinite(before), before, 0) <= change_max
+    both &= np.where(np.isfinite(after), after, 0) <= change_max
+    return idx[both]
+
+
+def _reference_candidates(skeleton, ref_postures, n):
+    """Reference frames to try: the slowest third of n (its still phases) and a spread over the motion."""
+    x = forward_kinematics(skeleton, ref_postures).joint_xyz_m
+    speed = np.r_[np.linalg.norm(np.diff(x, axis=0), axis=-1).mean(axis=1), np.inf]
+    speed[-1] = speed[-2] if len(speed) > 1 else 0.0
+    n_slow = max(1, n // 3)
+    slow = np.argsort(speed, kind="stable")[:n_slow]
+    spread = np.linspace(0, ref_postures.n_frames - 1, max(n - n_slow, 2)).round().astype(int)
+    return np.unique(np.r_[slow, spread]), np.sort(slow)
+
+
+class _Scorer:
+    """d_S of the reference candidates against the still masks under one camera hypothesis."""
+
+    def __init__(self, skeleton, body, ref_postures, masks, view, params, distance):
+        self.view, self.size = view, tuple(view.video_size_px)
+        self.obs_masks = masks
+        self.obs = _Observed(masks, distance)
+        self.distance = distance
+        fk_all = forward_kinematics(skeleton, ref_postures)
+        self.floor_z = float(np.min(fk_all.joint_xyz_m[..., 2]))  # stage 2's feet-on-feet plane
+        pivot = np.array([*fk_all.joint_xyz_m[:, 0, :2].mean(axis=0), self.floor_z])
+        cands, slow = _reference_candidates(skeleton, ref_postures, params.n_reference_candidates)
+        self.triangles = body.triangles
+        self._skeleton, self._body, self._pivot = skeleton, body, pivot
+        self._cands = ref_postures.select(cands)
+        self.verts = {}
+        v0 = self._vertices(0.0)
+        self.active = np.arange(len(cands))  # the candidates scored
+        self.sole_z = float(v0[..., 2].min())  # the floor the camera's height is measured from
+        slow_sel = np.isin(cands, slow)
+        self.body_height_m = float(np.median(v0[slow_sel, :, 2].max(axis=1) - self.sole_z))
+        rows = [np.nonzero(m.any(axis=1))[0] for m in masks]
+        # Observed top and bottom rows in the video's pixels (row centres; the bottom edge of the lowest row).
+        top = view.to_video_px(np.array([[0.0, r[0]] for r in rows]))[:, 1]
+        bottom = view.to_video_px(np.array([[0.0, r[-1] + 1.0] for r in rows]))[:, 1]
+        self.top_row, self.bottom_row = float(np.median(top)), float(np.median(bottom))
+        self.n_evaluations = 0
+
+    def _vertices(self, yaw):
+        """(n_candidates, V, 3) posed vertices of the candidates turned by ``yaw`` (deg) about the pivot, cached."""
+        yaw = round(float(yaw), 3)
+        if yaw not in self.verts:
+            turned = transform_postures(self._skeleton, self._cands, yaw_matrix(np.radians(yaw)), np.zeros(3),
+                                        self._pivot)
+            self.verts[yaw] = self._body.posed_vertices(forward_kinematics(self._skeleton, turned))
+        return self.verts[yaw]
+
+    def _lowest_vertex_shift(self, verts, cam, feet_obs):
+        """The floor shift that puts the ray through the lowest projected vertex on ``feet_obs`` (a first guess)."""
+        shift = np.array([*(feet_obs - self._pivot)[:2], 0.0])  # the body in front of the camera first
+        uv, depth = project_points(verts + shift, cam)
+        low = int(np.argmax(np.where(depth > 0, uv[:, 1], -np.inf)))
+        origin, d = cam.rays(uv[low][None])
+        if abs(d[0, 2]) < 1e-9 or (self.floor_z - origin[2]) / d[0, 2] <= 0:
+            return shift
+        ground = origin + (self.floor_z - origin[2]) / d[0, 2] * d[0]
+        return shift + np.array([*(feet_obs - ground)[:2], 0.0])
+
+    def tilt_for(self, f_px, h_m):
+        """The tilt (deg) that gives a vertical body of the reference's height its observed pixel height with its
+        feet on the observed bottom row, or None."""
+        cy = self.size[1] / 2
+        theta = np.radians(np.arange(-45.0, 85.0, 0.1))
+        beta_f = theta + np.arctan((self.bottom_row - cy) / f_px)
+        ok = beta_f > 1e-3
+        dist = np.where(ok, h_m / np.tan(np.where(ok, beta_f, 1.0)), np.nan)
+        beta_t = np.arctan((h_m - self.body_height_m) / dist)
+        top = cy + f_px * np.tan(beta_t - theta)
+        g = top - self.top_row
+        sign = np.sign(g)
+        cross = np.nonzero(ok[:-1] & ok[1:] & (sign[:-1] * sign[1:] <= 0))[0]
+        if len(cross) == 0:
+            return None
+        i = cross[0]
+        w = g[i] / (g[i] - g[i + 1]) if g[i] != g[i + 1] else 0.0
+        return float(np.degrees(theta[i] + w * (theta[i + 1] - theta[i])))
+
+    def camera(self, f_px, h_m, tilt_deg):
+        return solved_camera(f_px, h_m, tilt_deg, self.sole_z, self.size)
+
+    def __call__(self, f_px, h_m, tilt_deg, yaws, per_candidate=None):
+        """(mean cost, best yaw, per-frame costs) under the hypothesis (inf when the feet are above the horizon);
+        ``per_candidate``: a dict that gets {yaw: (n_active, n_frames) costs}."""
+        self.n_evaluations += 1
+        cam = self.view.camera(self.camera(f_px, h_m, tilt_deg))
+        feet_obs = _feet_ground_point(self.obs_masks, cam, self.floor_z)
+        best = (np.inf, None, None)
+        if feet_obs is None:
+            return best
+        frames = np.arange(len(self.obs_masks))
+        for yaw in yaws:
+            # Each candidate's feet on the observed feet, by the same estimator on its render as on the masks
+            # (stage 2's): its biases cancel.
+            costs = []
+            for v in self._vertices(yaw)[self.active]:
+                v = v + self._lowest_vertex_shift(v, cam, feet_obs)  # near the feet first: the estimator's bias
+                # changes with the body's place in the image
+                feet_ref = _feet_ground_point([rasterize_mask(v, self.triangles, cam)], cam, self.floor_z)
+                if feet_ref is None:
+                    continue
+                base = np.array([*(feet_obs - feet_ref)[:2], 0.0])
+                costs.append(_pair_costs(rasterize_mask(v + base, self.triangles, cam), self.obs, frames,
+                                         self.distance, 1)[0])
+            if len(costs) < len(self.active):
+                continue
+            costs = np.stack(costs)
+            if per_candidate is not None:
+                per_candidate[yaw] = costs
+            per_frame = costs.min(axis=0)
+            if per_frame.mean() < best[0]:
+                best = (float(per_frame.mean()), yaw, per_frame)
+        return best
+
+
+def _profile_range(offsets, inside):
+    """(low, high) offsets of a profile through the solution: halfway from the last offset within the noise to the
+    first one beyond it (the last offset tried when all are within)."""
+    offsets, inside = np.asarray(offsets, float), np.asarray(inside, bool)
+    out = []
+    for side in (offsets < 0, offsets > 0):
+        o, ins = offsets[side], inside[side]
+        order = np.argsort(np.abs(o))
+        o, ins = o[order], ins[order]
+        k = int(np.argmin(ins)) if not ins.all() else len(o)
+        out.append(o[-1] if k == len(o) else (0.5 * o[k] if k == 0 else 0.5 * (o[k - 1] + o[k])))
+    return tuple(out)
+
+
+def solve_camera(skeleton, body, ref_postures, masks, valid, yaws_deg, params=CameraSolveParams(), prior=None):
+    """The camera of a video from its masks ((n_video, H, W) bool, at the video's size; ``valid``: the frames
+    holding the person) and the reference (see the module docstring). ``yaws_deg``: the yaws of T to try (stage 2's grid). Returns a
+    CameraSolveResult; when its status is not ok, ``camera`` is None and the message says why."""
+    t0 = time.perf_counter()
+    masks = np.asarray(masks, bool)
+    valid = np.asarray(valid, bool)
+    if masks.ndim != 3 or len(valid) != len(masks):
+        raise ParameterError(f"`masks` must be (n_video, H, W) with one `valid` flag per frame, got {masks.shape} "
+                             f"and {valid.shape}.")
+    if len(tuple(yaws_deg)) == 0:
+        raise ParameterError("`yaws_deg` is empty: at least one yaw of T is needed.")
+    prior_report = None if prior is None else {"focal_px": prior.focal_px, "sigma_rel": prior.sigma_rel,
+                                                "source": prior.source}
+    still = still_frames(masks, valid, params.still_change_max)
+    if len(still) < params.min_still_frames:
+        return CameraSolveResult(status=CameraSolveStatus.NO_STILL_PHASE, prior=prior_report,
+                                 message=f"{len(still)} still video frames (the mask changing by at most "
+                                         f"{params.still_change_max:g} from its neighbours'); "
+                                         f"{params.min_still_frames} needed.", seconds=time.perf_counter() - t0)
+    view = working_view(masks, valid, params.person_height_px)
+    used = still[np.unique(np.linspace(0, len(still) - 1, min(len(still), params.max_solve_frames)).round()
+                           .astype(int))]
+    yaws = [float(y) for y in yaws_deg]
+    score = _Scorer(skeleton, body, ref_postures, view.masks(masks[used]), view, params, SilhouetteDistanceParams())
+    long_side = max(score.size)
+    f_lo, f_hi = (0.5 * long_side / math.tan(math.radians(a) / 2) for a in params.fov_long_side_range_deg[::-1])
+    focals = np.geomspace(f_lo, f_hi, params.n_focal)
+    heights = np.linspace(*params.height_range_m, params.n_height)
+
+    def prior_cost(f_px):
+        if prior is None:
+            return 0.0
+        return params.prior_weight * (math.log(f_px / prior.focal_px) / prior.sigma_rel) ** 2
+
+    # The yaws: the best few at the grid's middle camera (or the prior's), at a usual height.
+    f_mid = prior.focal_px if prior is not None else float(np.sqrt(f_lo * f_hi))
+    h_mid = float(np.clip(1.3, *params.height_range_m))
+    tilt = score.tilt_for(f_mid, h_mid)
+    if tilt is not None:
+        per_candidate = {}
+        per_yaw = {y: score(f_mid, h_mid, tilt, [y], per_candidate)[0] for y in yaws}
+        order = sorted(per_yaw, key=per_yaw.get)
+        # The best yaw, refined between the grid's (the focal length otherwise makes up for a yaw off by 7 deg).
+        y_best, step = order[0], (abs(yaws[1] - yaws[0]) / 2 if len(yaws) > 1 else 0.0)
+        while step >= 1.0:
+            for y in (y_best - step, y_best + step):
+                per_yaw[y] = score(f_mid, h_mid, tilt, [y], per_candidate)[0]
+            y_best = min(per_yaw, key=per_yaw.get)
+            step /= 2
+        yaws = [y_best] + [y for y in order if y != y_best][:params.n_yaws_kept - 1]
+        # ... and the reference candidates that explain some still frame best there.
+        kept = [np.argsort(per_candidate[y], axis=0)[:params.n_candidates_kept] for y in yaws if y in per_candidate]
+        if kept:
+            score.active = score.active[np.unique(np.concatenate(kept).ravel())]
+    table = np.full((len(focals), len(heights)), np.inf)
+    frames_table, grid_points = {}, []
+    for i, f in enumerate(focals):
+        for j, h in enumerate(heights):
+            tilt = score.tilt_for(f, h)
+            if tilt is None:
+                continue
+            c, yaw, per_frame = score(f, h, tilt, yaws)
+            table[i, j] = c + prior_cost(f)
+            frames_table[i, j] = per_frame
+            grid_points.append((table[i, j], (f, h, tilt), c, yaw, per_frame))
+    if not np.isfinite(table).any():
+        return CameraSolveResult(status=CameraSolveStatus.INFEASIBLE, prior=prior_report, used_frames=used.tolist(),
+                                 message="no camera on the grid puts the observed feet below the horizon with the "
+                                         "body at its observed size.", n_evaluations=score.n_evaluations,
+                                 seconds=time.perf_counter() - t0)
+    # Pattern search from the best grid point over (ln f, h, tilt offset from ``tilt_for``, yaw), and along the valley
+    # where f and h trade off (the view's elevation kept: h - mid scales with f).
+    mid = score.body_height_m / 2
+
+    def hypothesis(y):
+        f, h = math.exp(y[0]), y[1]
+        if not params.height_range_m[0] <= h <= params.height_range_m[1]:
+            return None
+        tilt = score.tilt_for(f, h)
+        return None if tilt is None else (f, h, tilt + y[2])
+    def pattern_search(start):
+        steps = np.array([0.5 * math.log(focals[1] / focals[0]), 0.5 * (heights[1] - heights[0]), 1.0, 4.0])
+        x = np.array([math.log(start[1][0]), start[1][1], start[1][2] - score.tilt_for(*start[1][:2]), start[3]])
+        out = start
+        for _ in range(params.refine_rounds):
+            moved = True
+            while moved:
+                moved = False
+                for k in range(5):
+                    for sign in (-1.0, 1.0):
+                        y = x.copy()
+                        if k < 4:
+                            y[k] += sign * steps[k]
+                        else:
+                            y[0] += sign * steps[0]
+                            y[1] = mid + (x[1] - mid) * math.exp(sign * steps[0])
+                        hyp = hypothesis(y)
+                        if hyp is None:
+                            continue
+                        c, yaw, pf = score(*hyp, [y[3]])
+                        total = c + prior_cost(hyp[0])
+                        if total < out[0] - 1e-9:
+                            out, x, moved = (total, hyp, c, yaw, pf), y, True
+            steps = steps / 2
+        return out
+    # The cost is piecewise flat at the pixel level: the search starts from the best few grid points.
+    starts = sorted(grid_points, key=lambda g: g[0])[:params.n_starts]
+    best = min((pattern_search(g) for g in starts), key=lambda r: r[0])
+    total, (f_px, h_m, tilt_deg), cost, yaw, per_frame = best
+    x = np.array([math.log(f_px), h_m])
+
+    def inside(c_total, pf):  # within the noise of the best: a paired test over the still frames
+        d = pf - per_frame
+        se = float(np.std(d)) / math.sqrt(len(d))
+        ses.append(se)
+        return c_total - total <= max(se, params.min_noise, params.noise_rel * cost)
+    ses = []
+    grid_in = np.zeros(table.shape, bool)
+    for (i, j), pf in frames_table.items():
+        grid_in[i, j] = inside(table[i, j], pf)
+    flat = bool(grid_in[0].any() and grid_in[-1].any())
+
+    def evaluate(f, h):
+        tilt = score.tilt_for(f, h) if params.height_range_m[0] <= h <= params.height_range_m[1] else None
+        if tilt is None:
+            return False
+        c, _, pf = score(f, h, tilt, [yaw])
+        return np.isfinite(c) and inside(c + prior_cost(f), pf)
+    # Profiles through the solution, each also along the valley.
+    ratio = lambda h2: (h2 - mid) / (h_m - mid) if abs(h_m - mid) > 0.05 else 1.0  # noqa: E731
+    offsets = np.array([-0.4, -0.2, -0.1, -0.05, 0.05, 0.1, 0.2, 0.4])
+    f_in = [evaluate(f_px * math.exp(o), h_m) or evaluate(f_px * math.exp(o), mid + (h_m - mid) * math.exp(o))
+            for o in offsets]
+    h_in = [evaluate(f_px, h_m + o) or (0.5 < ratio(h_m + o) < 2.0 and evaluate(f_px * ratio(h_m + o), h_m + o))
+            for o in offsets]
+    lf_lo, lf_hi = (x[0] + v for v in _profile_range(offsets, f_in))
+    h_lo, h_hi = (h_m + v for v in _profile_range(offsets, h_in))
+    noise = max(float(np.median(ses)) if ses else 0.0, params.min_noise, params.noise_rel * cost)
+    common = dict(prior=prior_report, used_frames=used.tolist(), n_evaluations=score.n_evaluations, cost=cost,
+                  noise=noise, focal_range_px=(math.exp(lf_lo), math.exp(lf_hi)), height_range_m=(h_lo, h_hi),
+                  focal_rel_uncertainty=(lf_hi - lf_lo) / 2, height_uncertainty_m=(h_hi - h_lo) / 2)
+    if flat and prior is None:
+        return CameraSolveResult(status=CameraSolveStatus.FLAT_COST, seconds=time.perf_counter() - t0,
+                                 message=f"focal lengths at both ends of the grid ({focals[0]:.0f} and {focals[-1]:.0f} "
+                                         f"px) explain the still frames within the noise ({noise:.4f}) of the best.",
+                                 **common)
+    cam = score.camera(f_px, h_m, tilt_deg)
+    fov_x = math.degrees(2 * math.atan(score.size[0] / 2 / f_px))
+    fov_y = math.degrees(2 * math.atan(score.size[1] / 2 / f_px))
+    feet = _feet_ground_point(score.obs_masks, view.camera(cam), score.floor_z)
+    distance = float(np.hypot(*(feet - cam.center_world_m)[:2])) if feet is not None else float("nan")
+    msg = (f"camera solved from {len(used)} still frames: focal length {f_px:.0f} px (horizontal field of view "
+           f"{fov_x:.1f} deg; within the noise from {math.exp(lf_lo):.0f} to {math.exp(lf_hi):.0f} px, +-"
+           f"{100 * (lf_hi - lf_lo) / 2:.0f}%), height {h_m:.2f} m (+-{(h_hi - h_lo) / 2:.2f} m), tilt "
+           f"{tilt_deg:.1f} deg down, {distance:.1f} m from the performer"
+           + (f"; prior: {prior.source}" if prior is not None else "") + ".")
+    return CameraSolveResult(status=CameraSolveStatus.OK, message=msg, camera=cam, focal_px=f_px, fov_x_deg=fov_x,
+                             fov_y_deg=fov_y, height_m=h_m, tilt_deg=tilt_deg, distance_m=distance, yaw_deg=yaw,
+                             seconds=time.perf_counter() - t0, **common)
