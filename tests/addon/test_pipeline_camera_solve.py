@@ -1,0 +1,61 @@
+"""The pipeline without a camera file: the camera solved from the sample's masks and the reference (report.json
+``camera``, the warning), the user's field of view as its prior, and the fallback to the guess when the clip has no
+still phase."""
+
+import json
+
+from pipeline_jobs import CASE, small_job
+
+
+def run(job):
+    from sportreg.sportreg_addon.pipeline import run_job
+    return run_job(job)
+
+
+def report(out):
+    return json.loads((out / "report.json").read_text())
+
+
+def test_no_camera_file_solves_the_camera(clean_scene, tmp_path):
+    from sportreg.core.camera.pinhole import load_camera_json
+    true_fx = load_camera_json(CASE / "case.json").fx_px
+    out = tmp_path / "out"
+    result = run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False))
+    assert result.status == "ok", result.message
+    cam = report(out)["camera"]
+    assert cam["source"] == "solved" and cam["estimated"] is True and cam["solve"]["status"] == "ok"
+    for key in ("focal_px", "fov_x_deg", "height_m", "tilt_deg", "focal_rel_uncertainty", "height_uncertainty_m"):
+        assert isinstance(cam[key], float), key
+    # The sample's performer is not the reference (6.8 deg apart on average): measured 9% off its true focal length.
+    assert abs(cam["focal_px"] / true_fx - 1) <= 0.15, (cam["focal_px"], true_fx)
+    lo, hi = cam["focal_range_px"]
+    assert lo <= cam["focal_px"] <= hi
+    warnings = report(out)["warnings"]
+    assert any("camera solved from" in w and "+-" in w for w in warnings), warnings
+    assert report(out)["cache"]["camera_solve"] == "computed"
+    # A rerun reuses the solve.
+    assert run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False)).status == "ok"
+    assert report(out)["cache"]["camera_solve"] == "reused" and report(out)["camera"]["focal_px"] == cam["focal_px"]
+
+
+def test_the_users_field_of_view_is_the_prior(clean_scene, tmp_path):
+    out = tmp_path / "out"
+    result = run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False,
+                           camera_fov_deg=40.0))
+    assert result.status == "ok", result.message
+    solve = report(out)["camera"]["solve"]
+    assert solve["prior"]["source"] == "a horizontal field of view of 40 deg given"
+    assert solve["fov_x_deg"] is not None and abs(solve["fov_x_deg"] - 40.0) < 4.0
+
+
+def test_a_clip_with_no_still_phase_falls_back_to_the_guess(clean_scene, tmp_path):
+    from sportreg.core.camera.solve import CameraSolveParams
+    out = tmp_path / "out"
+    # No frame changes by less than 0.1% from its neighbours: no still phase.
+    result = run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False,
+                           camera_solve=CameraSolveParams(still_change_max=0.001)))
+    assert result.status == "ok", result.message
+    saved = report(out)
+    assert saved["camera"]["solve"]["status"] == "no_still_phase"
+    assert saved["camera"]["source"] == "estimated from the image size" and saved["camera"]["fov_x_deg"] == 60.0
+    assert any("could not be solved (no_still_phase" in w and "60 deg" in w for w in saved["warnings"])
