@@ -30,6 +30,7 @@ def job_from_settings(settings):
     """The pipeline's ``RegistrationJob`` for a flat settings dict (the keys of :func:`settings_keys`)."""
     from dataclasses import replace
 
+    from ..core.camera.solve import CameraSolveParams
     from ..core.temporal.alignment import AlignmentParams
     from ..core.refinement.registration import RegistrationParams
     from ..core.job import PhaseSettings, RegistrationJob
@@ -61,14 +62,17 @@ def job_from_settings(settings):
         phases=PhaseSettings(motion=s["phase_motion"] or "auto", handedness=s["handedness"],
                              event_frames=dict(s["phase_frames"] or {})),
         working_person_height_px=(RegistrationJob.working_person_height_px if s["working_person_height_px"] is None
-                                  else int(s["working_person_height_px"])))
+                                  else int(s["working_person_height_px"])),
+        camera_solve=CameraSolveParams(enabled=s["camera_solve"] is not False),
+        camera_fov_deg=None if s["camera_fov_deg"] is None else float(s["camera_fov_deg"]))
 
 
 def settings_keys():
     return ("reference_path", "output_dir", "masks_path", "camera_path", "camera_id", "video_path", "clean_plate_path",
             "truth_dir", "bvh_scale_m_per_unit", "k", "initial_yaw_deg", "last_stage", "max_video_frames",
             "n_candidates", "smoothness_per_deg", "deviation_smoothing_frames", "save_blend", "body_model",
-            "comparison_video", "phase_motion", "handedness", "phase_frames", "working_person_height_px")
+            "comparison_video", "phase_motion", "handedness", "phase_frames", "working_person_height_px",
+            "camera_solve", "camera_fov_deg")
 
 
 class BackgroundJob:

@@ -70,7 +70,8 @@ class SPORTREG_PT_solver(_SportregPanel, bpy.types.Panel):
         props = context.scene.sportreg
         col = self.layout.column()
         for name in ("window_factor_k", "initial_yaw_deg", "n_candidates", "smoothness_per_deg",
-                     "deviation_smoothing_frames", "body_model", "working_person_height_px", "max_video_frames",
+                     "deviation_smoothing_frames", "body_model", "working_person_height_px", "camera_solve",
+                     "camera_fov_deg", "max_video_frames",
                      "phase_motion", "handedness", "phase_frames", "save_blend", "comparison_video", "output_dir"):
             col.prop(props, name)
 

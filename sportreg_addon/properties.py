@@ -157,6 +157,14 @@ class SportregSceneProperties(bpy.types.PropertyGroup):
         name="Working Height", default=_JOB["working_person_height_px"].default, min=0, soft_max=400, subtype="PIXEL",
         description="Stages 2-3 work on the person's box scaled so the person is this many pixels tall (never "
                     "enlarged); 0 works on the video as it is")
+    camera_solve: bpy.props.BoolProperty(
+        name="Solve Camera", default=True,
+        description="With no camera file, solve the focal length, height and tilt of the camera from the video's "
+                    "still frames and the reference; off, guess a 60 degree horizontal field of view")
+    camera_fov_deg: bpy.props.FloatProperty(
+        name="Field of View", default=0.0, min=0.0, max=169.0, precision=1,
+        description="The video's horizontal field of view in degrees when you know it (with no camera file): the "
+                    "camera solve's prior; 0 when unknown")
     output_dir: bpy.props.StringProperty(
         name="Output", subtype="DIR_PATH", default="//sportreg_results",
         description="Folder for the run's outputs (arrays, CSV of per-bone errors in degrees, report.json)")

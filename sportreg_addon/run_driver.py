@@ -103,7 +103,8 @@ def job_settings(context, last_stage):
             "body_model": props.body_model, "phase_motion": props.phase_motion, "handedness": props.handedness,
             "phase_frames": parse_event_frames([p for p in props.phase_frames.split(",") if p.strip()],
                                                "Phase Frames"),
-            "working_person_height_px": props.working_person_height_px}
+            "working_person_height_px": props.working_person_height_px,
+            "camera_solve": props.camera_solve, "camera_fov_deg": props.camera_fov_deg or None}
 
 
 class RunDriver:

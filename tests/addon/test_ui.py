@@ -310,6 +310,12 @@ def test_bad_solver_settings_are_refused_before_the_child_starts(registered, tmp
     props.handedness, props.phase_frames = "auto", ""
     job = background_job.job_from_settings(run_driver.job_settings(bpy.context, 2))
     assert job.phases.handedness is None and job.phases.event_frames == {}
+    # The camera solve's settings: on with no prior by default; a field of view the user knows is its prior.
+    assert job.camera_solve.enabled and job.camera_fov_deg is None
+    props.camera_solve, props.camera_fov_deg = False, 42.0
+    job = background_job.job_from_settings(run_driver.job_settings(bpy.context, 2))
+    assert not job.camera_solve.enabled and job.camera_fov_deg == 42.0
+    props.camera_solve, props.camera_fov_deg = True, 0.0
     props.phase_frames = "top 64"
     with pytest.raises(sportreg.core.errors.ParameterError, match="Phase Frames 'top 64': expected NAME=FRAME"):
         run_driver.job_settings(bpy.context, 2)
