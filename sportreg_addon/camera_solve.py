@@ -3,6 +3,7 @@ report section and warning, and the fallback to the guess when it cannot be solv
 
 import hashlib
 import logging
+from dataclasses import replace
 
 import numpy as np
 
@@ -33,22 +34,28 @@ def solve_job_camera(run, ref, camera, masks, valid):
     job = run.job
     size = (camera.width_px, camera.height_px)
     prior = camera_prior(job, size)
-    yaws = tuple(job.alignment.initial_yaw_deg + o for o in job.alignment.yaw_offsets_deg)
     digest = hashlib.sha256(np.packbits(masks).tobytes() + np.packbits(valid).tobytes()).hexdigest()
     key = stage_key("camera_solve", run.report["inputs"]["reference"]["sha256"], job.bvh_scale_m_per_unit,
-                    job.reference_armature, run.body_key, masks.shape, digest, yaws, job.camera_solve, prior)
+                    job.reference_armature, run.body_key, masks.shape, digest, job.alignment.initial_yaw_deg,
+                    job.camera_solve, prior)
     res = run.cache.load("camera_solve", key, [CameraSolveResult, PinholeCamera])
     run.begin("camera solve")
     if res is not None:
         run.report["cache"]["camera_solve"] = "reused"
         run.result.history.append({"stage": "camera solve", "seconds": 0.0, "cached": True})
     else:
-        res = run.timed("camera solve", solve_camera, ref.skeleton, run.body, ref.postures, masks, valid, yaws,
-                        job.camera_solve, prior)
+        res = run.timed("camera solve", solve_camera, ref.skeleton, run.body, ref.postures, masks, valid,
+                        job.alignment.initial_yaw_deg, job.camera_solve, prior)
         run.cache.save("camera_solve", key, res)
         run.report["cache"]["camera_solve"] = "computed"
     entry = run.report["camera"]
     entry["solve"] = res.to_report()
+    if np.isfinite(res.yaw_deg):
+        # Stage 2 searches T's yaw around the solve's best: the camera may stand on any side of the performer (also
+        # for the guess, which looks the same way as the solve's cameras).
+        yaw = round(float((res.yaw_deg + 180.0) % 360.0 - 180.0), 2)
+        run.job = replace(job, alignment=replace(job.alignment, initial_yaw_deg=yaw))
+        entry["stage2_initial_yaw_deg"] = yaw
     if res.status == CameraSolveStatus.OK:
         keys = ("focal_px", "fov_x_deg", "fov_y_deg", "height_m", "tilt_deg", "distance_m", "focal_rel_uncertainty",
                 "height_uncertainty_m", "focal_range_px", "height_range_m")

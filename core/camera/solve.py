@@ -61,6 +61,9 @@ class CameraSolveParams:
     min_still_frames: int = 2  # fewer still frames: the guess is kept (``no_still_phase``)
     max_solve_frames: int = 6  # still frames scored (spread over the still ones)
     n_reference_candidates: int = 24  # reference frames tried first (the slowest third and a spread over the motion)
+    # Yaws of T tried first: the whole circle around the given facing (without a camera file the camera may stand on
+    # any side of the performer), in steps of this.
+    yaw_step_deg: float = 30.0
     n_yaws_kept: int = 1  # yaws of T kept after the first pass (the best ones at the grid's middle camera)
     n_candidates_kept: int = 1  # per still frame, its best reference candidates there are kept
     refine_rounds: int = 3  # pattern-search rounds after the grid (each halves the steps)
@@ -71,7 +74,7 @@ class CameraSolveParams:
     min_noise: float = 0.002  # floor of the cost noise (d_S units) for the uncertainty ranges
     # ... and a share of the best cost: the reference never explains the masks exactly, and the truth's cost was up
     # to 1.7x the solution's on rasterised clips (docs/experiments.md)
-    noise_rel: float = 0.1
+    noise_rel: float = 0.35
 
     def __post_init__(self):
         lo, hi = self.fov_long_side_range_deg
@@ -95,6 +98,8 @@ class CameraSolveParams:
         for name in ("prior_sigma_rel", "metadata_sigma_rel", "min_noise", "noise_rel"):
             if not getattr(self, name) > 0:
                 raise ParameterError(f"`{name}` must be positive, got {getattr(self, name)}.")
+        if not 0.0 < self.yaw_step_deg <= 180.0:
+            raise ParameterError(f"`yaw_step_deg` must be in (0, 180], got {self.yaw_step_deg}.")
         if not (self.prior_weight >= 0 and self.refine_rounds >= 0):
             raise ParameterError("`prior_weight` and `refine_rounds` must be >= 0.")
 
@@ -320,9 +325,11 @@ def _profile_range(offsets, inside):
     return tuple(out)
 
 
-def solve_camera(skeleton, body, ref_postures, masks, valid, yaws_deg, params=CameraSolveParams(), prior=None):
+def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0, params=CameraSolveParams(),
+                 prior=None):
     """The camera of a video from its masks ((n_video, H, W) bool, at the video's size; ``valid``: the frames
-    holding the person) and the reference (see the module docstring). ``yaws_deg``: the yaws of T to try (stage 2's grid). Returns a
+    holding the person) and the reference (see the module docstring). ``initial_yaw_deg``: the performer's facing
+    relative to the reference as far as known (stage 2's; the whole circle around it is tried). Returns a
     CameraSolveResult; when its status is not ok, ``camera`` is None and the message says why."""
     t0 = time.perf_counter()
     masks = np.asarray(masks, bool)
@@ -330,8 +337,8 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, yaws_deg, params=Ca
     if masks.ndim != 3 or len(valid) != len(masks):
         raise ParameterError(f"`masks` must be (n_video, H, W) with one `valid` flag per frame, got {masks.shape} "
                              f"and {valid.shape}.")
-    if len(tuple(yaws_deg)) == 0:
-        raise ParameterError("`yaws_deg` is empty: at least one yaw of T is needed.")
+    if not np.isfinite(initial_yaw_deg):
+        raise ParameterError(f"`initial_yaw_deg` must be finite, got {initial_yaw_deg}.")
     prior_report = None if prior is None else {"focal_px": prior.focal_px, "sigma_rel": prior.sigma_rel,
                                                 "source": prior.source}
     still = still_frames(masks, valid, params.still_change_max)
@@ -343,7 +350,7 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, yaws_deg, params=Ca
     view = working_view(masks, valid, params.person_height_px)
     used = still[np.unique(np.linspace(0, len(still) - 1, min(len(still), params.max_solve_frames)).round()
                            .astype(int))]
-    yaws = [float(y) for y in yaws_deg]
+    yaws = [float(initial_yaw_deg + o) for o in np.arange(-180.0, 180.0, params.yaw_step_deg)]
     score = _Scorer(skeleton, body, ref_postures, view.masks(masks[used]), view, params, SilhouetteDistanceParams())
     long_side = max(score.size)
     f_lo, f_hi = (0.5 * long_side / math.tan(math.radians(a) / 2) for a in params.fov_long_side_range_deg[::-1])
@@ -457,16 +464,17 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, yaws_deg, params=Ca
     h_in = [evaluate(f_px, h_m + o) or (0.5 < ratio(h_m + o) < 2.0 and evaluate(f_px * ratio(h_m + o), h_m + o))
             for o in offsets]
     lf_lo, lf_hi = (x[0] + v for v in _profile_range(offsets, f_in))
+    flat = flat or bool(f_in[0] and f_in[-1])  # within the noise from 0.67x to 1.5x the solution and beyond
     h_lo, h_hi = (h_m + v for v in _profile_range(offsets, h_in))
     noise = max(float(np.median(ses)) if ses else 0.0, params.min_noise, params.noise_rel * cost)
-    common = dict(prior=prior_report, used_frames=used.tolist(), n_evaluations=score.n_evaluations, cost=cost,
+    common = dict(prior=prior_report, used_frames=used.tolist(), n_evaluations=score.n_evaluations, cost=cost, yaw_deg=yaw,
                   noise=noise, focal_range_px=(math.exp(lf_lo), math.exp(lf_hi)), height_range_m=(h_lo, h_hi),
                   focal_rel_uncertainty=(lf_hi - lf_lo) / 2, height_uncertainty_m=(h_hi - h_lo) / 2)
     if flat and prior is None:
         return CameraSolveResult(status=CameraSolveStatus.FLAT_COST, seconds=time.perf_counter() - t0,
-                                 message=f"focal lengths at both ends of the grid ({focals[0]:.0f} and {focals[-1]:.0f} "
-                                         f"px) explain the still frames within the noise ({noise:.4f}) of the best.",
-                                 **common)
+                                 message=f"the focal length is not determined: from {math.exp(lf_lo):.0f} px or less "
+                                         f"to {math.exp(lf_hi):.0f} px or more (the best {f_px:.0f} px) explain the "
+                                         f"still frames within the noise ({noise:.4f}) of the best.", **common)
     cam = score.camera(f_px, h_m, tilt_deg)
     fov_x = math.degrees(2 * math.atan(score.size[0] / 2 / f_px))
     fov_y = math.degrees(2 * math.atan(score.size[1] / 2 / f_px))
@@ -478,5 +486,5 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, yaws_deg, params=Ca
            f"{tilt_deg:.1f} deg down, {distance:.1f} m from the performer"
            + (f"; prior: {prior.source}" if prior is not None else "") + ".")
     return CameraSolveResult(status=CameraSolveStatus.OK, message=msg, camera=cam, focal_px=f_px, fov_x_deg=fov_x,
-                             fov_y_deg=fov_y, height_m=h_m, tilt_deg=tilt_deg, distance_m=distance, yaw_deg=yaw,
+                             fov_y_deg=fov_y, height_m=h_m, tilt_deg=tilt_deg, distance_m=distance,
                              seconds=time.perf_counter() - t0, **common)

@@ -16,36 +16,43 @@ def report(out):
     return json.loads((out / "report.json").read_text())
 
 
-def test_no_camera_file_solves_the_camera(clean_scene, tmp_path):
-    from sportreg.core.camera.pinhole import load_camera_json
-    true_fx = load_camera_json(CASE / "case.json").fx_px
+def test_no_camera_file_runs_the_solve_and_says_how_well_it_did(clean_scene, tmp_path):
     out = tmp_path / "out"
     result = run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False))
     assert result.status == "ok", result.message
-    cam = report(out)["camera"]
-    assert cam["source"] == "solved" and cam["estimated"] is True and cam["solve"]["status"] == "ok"
-    for key in ("focal_px", "fov_x_deg", "height_m", "tilt_deg", "focal_rel_uncertainty", "height_uncertainty_m"):
-        assert isinstance(cam[key], float), key
-    # The sample's performer is not the reference (6.8 deg apart on average): measured 9% off its true focal length.
-    assert abs(cam["focal_px"] / true_fx - 1) <= 0.15, (cam["focal_px"], true_fx)
-    lo, hi = cam["focal_range_px"]
-    assert lo <= cam["focal_px"] <= hi
-    warnings = report(out)["warnings"]
-    assert any("camera solved from" in w and "+-" in w for w in warnings), warnings
-    assert report(out)["cache"]["camera_solve"] == "computed"
-    # A rerun reuses the solve.
+    saved = report(out)
+    cam = saved["camera"]
+    # The sample's performer is not the reference (6.8 deg apart on average): the focal length that fits best is 9%
+    # off the true 440 px, but 0.67x to 1.5x of it fit within the noise: not determined, the guess is kept.
+    solve = cam["solve"]
+    assert solve["status"] == "flat_cost" and "not determined" in solve["message"]
+    assert solve["focal_rel_uncertainty"] >= 0.4 and solve["used_frames"]
+    assert cam["source"] == "estimated from the image size" and cam["fov_x_deg"] == 60.0
+    assert any("could not be solved (flat_cost" in w for w in saved["warnings"]), saved["warnings"]
+    # Stage 2 searches T's yaw around the solve's best (the camera may stand on any side of the performer).
+    assert cam["stage2_initial_yaw_deg"] == saved["parameters"]["alignment"]["initial_yaw_deg"]
+    assert saved["cache"]["camera_solve"] == "computed"
     assert run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False)).status == "ok"
-    assert report(out)["cache"]["camera_solve"] == "reused" and report(out)["camera"]["focal_px"] == cam["focal_px"]
+    assert report(out)["cache"]["camera_solve"] == "reused"
 
 
 def test_the_users_field_of_view_is_the_prior(clean_scene, tmp_path):
+    from sportreg.core.camera.pinhole import load_camera_json
+    true_fx = load_camera_json(CASE / "case.json").fx_px  # a 40.0 deg horizontal field of view
     out = tmp_path / "out"
     result = run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False,
                            camera_fov_deg=40.0))
     assert result.status == "ok", result.message
-    solve = report(out)["camera"]["solve"]
-    assert solve["prior"]["source"] == "a horizontal field of view of 40 deg given"
-    assert solve["fov_x_deg"] is not None and abs(solve["fov_x_deg"] - 40.0) < 4.0
+    saved = report(out)
+    cam = saved["camera"]
+    assert cam["source"] == "solved" and cam["estimated"] is True and cam["solve"]["status"] == "ok"
+    assert cam["solve"]["prior"]["source"] == "a horizontal field of view of 40 deg given"
+    for key in ("focal_px", "fov_x_deg", "height_m", "tilt_deg", "focal_rel_uncertainty", "height_uncertainty_m"):
+        assert isinstance(cam[key], float), key
+    assert abs(cam["focal_px"] / true_fx - 1) <= 0.05 and abs(cam["fov_x_deg"] - 40.0) < 2.0
+    lo, hi = cam["focal_range_px"]
+    assert lo <= cam["focal_px"] <= hi
+    assert any("camera solved from" in w and "+-" in w and "prior" in w for w in saved["warnings"]), saved["warnings"]
 
 
 def test_a_clip_with_no_still_phase_falls_back_to_the_guess(clean_scene, tmp_path):

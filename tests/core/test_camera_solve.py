@@ -19,7 +19,6 @@ from sportreg.core.imaging.raster import rasterize_mask
 from sportreg.core.job import RegistrationJob
 from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
 
-YAWS = (-30.0, -15.0, 0.0, 15.0, 30.0)
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +49,7 @@ def clip(performer, size, fov_x_deg, eye_m):
 def test_the_solve_recovers_focal_length_and_height(performer, size, fov_x_deg, eye_m):
     sk, body, ref, _ = performer
     masks, valid, cam, height_m = clip(performer, size, fov_x_deg, eye_m)
-    res = solve_camera(sk, body, ref, masks, valid, YAWS)
+    res = solve_camera(sk, body, ref, masks, valid)
     assert res.status == "ok", res.message
     assert abs(res.focal_px / cam.fx_px - 1) <= 0.10, (res.focal_px, cam.fx_px)
     assert abs(res.height_m - height_m) <= 0.15, (res.height_m, height_m)
@@ -73,13 +72,13 @@ def test_a_prior_is_used(performer):
     fov = math.degrees(2 * math.atan(270 / cam.fx_px))
     prior = fov_prior(fov, 540)
     assert prior.focal_px == pytest.approx(cam.fx_px)
-    res = solve_camera(sk, body, ref, masks, valid, YAWS, prior=prior)
+    res = solve_camera(sk, body, ref, masks, valid, prior=prior)
     assert res.status == "ok", res.message
     assert abs(res.focal_px / cam.fx_px - 1) <= 0.05
     assert res.prior["source"].startswith("a horizontal field of view of") and "prior" in res.message
     # A prior 30% off pulls the solution towards it, against the masks.
     far = fov_prior(math.degrees(2 * math.atan(270 / (1.3 * cam.fx_px))), 540)
-    pulled = solve_camera(sk, body, ref, masks, valid, YAWS, CameraSolveParams(prior_weight=1.0), prior=far)
+    pulled = solve_camera(sk, body, ref, masks, valid, 0.0, CameraSolveParams(prior_weight=1.0), prior=far)
     assert pulled.focal_px > 1.15 * cam.fx_px
 
 
@@ -88,7 +87,7 @@ def test_nothing_still_falls_back(performer):
     masks, valid, _, _ = clip(performer, (320, 240), 50.0, (0.5, -4.0, 1.2))
     moving = masks[8:36:3]  # every third frame of the swing: no frame like its neighbours
     assert len(still_frames(moving, np.ones(len(moving), bool), 0.06)) == 0
-    res = solve_camera(sk, body, ref, moving, np.ones(len(moving), bool), YAWS)
+    res = solve_camera(sk, body, ref, moving, np.ones(len(moving), bool))
     assert res.status == "no_still_phase" and res.camera is None
     assert "still video frames" in res.message
 
@@ -104,9 +103,9 @@ def test_bad_input_is_refused_naming_the_parameter(performer):
         CameraSolveParams(person_height_px=4)
     sk, body, ref, _ = performer
     with pytest.raises(ParameterError, match="masks"):
-        solve_camera(sk, body, ref, np.zeros((3, 10, 10), bool), np.ones(2, bool), YAWS)
-    with pytest.raises(ParameterError, match="yaws_deg"):
-        solve_camera(sk, body, ref, np.zeros((3, 10, 10), bool), np.ones(3, bool), ())
+        solve_camera(sk, body, ref, np.zeros((3, 10, 10), bool), np.ones(2, bool))
+    with pytest.raises(ParameterError, match="initial_yaw_deg"):
+        solve_camera(sk, body, ref, np.zeros((3, 10, 10), bool), np.ones(3, bool), float("nan"))
 
 
 def _atom(kind, payload):
