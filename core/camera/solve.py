@@ -170,9 +170,9 @@ class CameraSolveResult:
         return out
 
 
-def solved_camera(focal_px, height_above_floor_m, tilt_deg, floor_z_m, size_px):
-    """The camera at (0, 0, floor + h) looking along +Y, pitched down by ``tilt_deg``."""
-    eye = np.array([0.0, 0.0, floor_z_m + height_above_floor_m])
+def solved_camera(focal_px, height_above_floor_m, tilt_deg, floor_z_m, size_px, eye_xy_m=(0.0, 0.0)):
+    """The camera at (x, y, floor + h) looking along +Y, pitched down by ``tilt_deg``."""
+    eye = np.array([*eye_xy_m, floor_z_m + height_above_floor_m])
     t = math.radians(tilt_deg)
     fov_x = math.degrees(2 * math.atan(size_px[0] / 2 / focal_px))
     return look_at_camera(eye, eye + np.array([0.0, math.cos(t), -math.sin(t)]), fov_x_deg=fov_x,
@@ -479,7 +479,12 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
     fov_x = math.degrees(2 * math.atan(score.size[0] / 2 / f_px))
     fov_y = math.degrees(2 * math.atan(score.size[1] / 2 / f_px))
     feet = _feet_ground_point(score.obs_masks, view.camera(cam), score.floor_z)
-    distance = float(np.hypot(*(feet - cam.center_world_m)[:2])) if feet is not None else float("nan")
+    distance = float("nan")
+    if feet is not None:
+        distance = float(np.hypot(*(feet - cam.center_world_m)[:2]))
+        # The camera moved along the floor so that it sees the feet where the reference stands (stage 2 puts the
+        # reference's feet on the observed ones starting from the reference's own place).
+        cam = solved_camera(f_px, h_m, tilt_deg, score.sole_z, score.size, (score._pivot - feet)[:2])
     msg = (f"camera solved from {len(used)} still frames: focal length {f_px:.0f} px (horizontal field of view "
            f"{fov_x:.1f} deg; within the noise from {math.exp(lf_lo):.0f} to {math.exp(lf_hi):.0f} px, +-"
            f"{100 * (lf_hi - lf_lo) / 2:.0f}%), height {h_m:.2f} m (+-{(h_hi - h_lo) / 2:.2f} m), tilt "

@@ -53,6 +53,9 @@ def test_the_users_field_of_view_is_the_prior(clean_scene, tmp_path):
     lo, hi = cam["focal_range_px"]
     assert lo <= cam["focal_px"] <= hi
     assert any("camera solved from" in w and "+-" in w and "prior" in w for w in saved["warnings"]), saved["warnings"]
+    # Stage 2 finds the reference under the solved camera (measured 0.29; 0.89 when the camera stood where the
+    # reference does instead of where it sees the feet there).
+    assert saved["figures"]["stage2"]["mean_cost"] < 0.4
 
 
 def test_a_clip_with_no_still_phase_falls_back_to_the_guess(clean_scene, tmp_path):
