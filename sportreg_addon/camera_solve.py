@@ -58,7 +58,7 @@ def solve_job_camera(run, ref, camera, masks, valid):
         entry["stage2_initial_yaw_deg"] = yaw
     if res.status == CameraSolveStatus.OK:
         keys = ("focal_px", "fov_x_deg", "fov_y_deg", "height_m", "tilt_deg", "distance_m", "focal_rel_uncertainty",
-                "height_uncertainty_m", "focal_range_px", "height_range_m")
+                "height_uncertainty_m", "focal_range_px", "height_range_m", "focal_determined")
         entry.update({k: entry["solve"][k] for k in keys}, source="solved", estimated=True, message=res.message)
         run.report["camera_estimated"] = True
         run.warn(f"{job.masks_path or job.video_path}: no camera file: the {res.message[0].lower()}{res.message[1:]} "

@@ -148,6 +148,7 @@ class CameraSolveResult:
     focal_range_px: tuple = (float("nan"), float("nan"))  # profile cost within the noise of the best
     height_range_m: tuple = (float("nan"), float("nan"))
     focal_rel_uncertainty: float = float("nan")  # half the focal range's width in ln f
+    focal_determined: bool = False  # False: the range reaches the profile's ends (0.67x-1.5x): at least that wide
     height_uncertainty_m: float = float("nan")  # half the height range's width
     cost: float = float("nan")  # mean d_S over the still frames at the solution (prior term excluded)
     noise: float = float("nan")
@@ -165,7 +166,8 @@ class CameraSolveResult:
                 "height_uncertainty_m", "cost", "noise", "yaw_deg", "n_evaluations", "seconds")
         out = {"status": str(self.status), "message": self.message, "used_frames": list(map(int, self.used_frames)),
                "prior": self.prior, "focal_range_px": [float(v) for v in self.focal_range_px],
-               "height_range_m": [float(v) for v in self.height_range_m]}
+               "height_range_m": [float(v) for v in self.height_range_m],
+               "focal_determined": bool(self.focal_determined)}
         out.update({k: (float(getattr(self, k)) if np.isfinite(getattr(self, k)) else None) for k in keys})
         return out
 
@@ -439,15 +441,18 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
     total, (f_px, h_m, tilt_deg), cost, yaw, per_frame = best
     x = np.array([math.log(f_px), h_m])
 
-    def inside(c_total, pf):  # within the noise of the best: a paired test over the still frames
+    def inside(c_total, pf, share=params.noise_rel):  # within the noise of the best: a paired test over the frames
         d = pf - per_frame
         se = float(np.std(d)) / math.sqrt(len(d))
         ses.append(se)
-        return c_total - total <= max(se, params.min_noise, params.noise_rel * cost)
+        return c_total - total <= max(se, params.min_noise, share * cost)
     ses = []
+    # Flat: the grid's ends as good as the best by the paired test alone (the share of the cost, which widens the
+    # ranges for the reference's misfit, would call a poor match flat and leave stage 2 the guess, which fitted the
+    # sample's masks at d_S 0.53 against 0.29 under the solved camera).
     grid_in = np.zeros(table.shape, bool)
     for (i, j), pf in frames_table.items():
-        grid_in[i, j] = inside(table[i, j], pf)
+        grid_in[i, j] = inside(table[i, j], pf, 0.0)
     flat = bool(grid_in[0].any() and grid_in[-1].any())
 
     def evaluate(f, h):
@@ -464,7 +469,10 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
     h_in = [evaluate(f_px, h_m + o) or (0.5 < ratio(h_m + o) < 2.0 and evaluate(f_px * ratio(h_m + o), h_m + o))
             for o in offsets]
     lf_lo, lf_hi = (x[0] + v for v in _profile_range(offsets, f_in))
-    flat = flat or bool(f_in[0] and f_in[-1])  # within the noise from 0.67x to 1.5x the solution and beyond
+    # Within the noise from 0.67x to 1.5x the solution and beyond: the body's size and the view are determined, the
+    # focal length hardly (it trades with the distance). Stage 2 still fits the masks far better under this camera
+    # than under the guess (docs/experiments.md): it is kept, and said to be poorly determined.
+    focal_determined = prior is not None or not bool(f_in[0] and f_in[-1])
     h_lo, h_hi = (h_m + v for v in _profile_range(offsets, h_in))
     noise = max(float(np.median(ses)) if ses else 0.0, params.min_noise, params.noise_rel * cost)
     common = dict(prior=prior_report, used_frames=used.tolist(), n_evaluations=score.n_evaluations, cost=cost, yaw_deg=yaw,
@@ -472,9 +480,9 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
                   focal_rel_uncertainty=(lf_hi - lf_lo) / 2, height_uncertainty_m=(h_hi - h_lo) / 2)
     if flat and prior is None:
         return CameraSolveResult(status=CameraSolveStatus.FLAT_COST, seconds=time.perf_counter() - t0,
-                                 message=f"the focal length is not determined: from {math.exp(lf_lo):.0f} px or less "
-                                         f"to {math.exp(lf_hi):.0f} px or more (the best {f_px:.0f} px) explain the "
-                                         f"still frames within the noise ({noise:.4f}) of the best.", **common)
+                                 message=f"focal lengths at both ends of the grid ({focals[0]:.0f} and "
+                                         f"{focals[-1]:.0f} px) explain the still frames within the noise "
+                                         f"({noise:.4f}) of the best.", **common)
     cam = score.camera(f_px, h_m, tilt_deg)
     fov_x = math.degrees(2 * math.atan(score.size[0] / 2 / f_px))
     fov_y = math.degrees(2 * math.atan(score.size[1] / 2 / f_px))
@@ -487,9 +495,12 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
         cam = solved_camera(f_px, h_m, tilt_deg, score.sole_z, score.size, (score._pivot - feet)[:2])
     msg = (f"camera solved from {len(used)} still frames: focal length {f_px:.0f} px (horizontal field of view "
            f"{fov_x:.1f} deg; within the noise from {math.exp(lf_lo):.0f} to {math.exp(lf_hi):.0f} px, +-"
-           f"{100 * (lf_hi - lf_lo) / 2:.0f}%), height {h_m:.2f} m (+-{(h_hi - h_lo) / 2:.2f} m), tilt "
+           f"{100 * (lf_hi - lf_lo) / 2:.0f}%" + ("" if focal_determined else
+                                                  " or more: poorly determined, it trades with the distance")
+           + f"), height {h_m:.2f} m (+-{(h_hi - h_lo) / 2:.2f} m), tilt "
            f"{tilt_deg:.1f} deg down, {distance:.1f} m from the performer"
            + (f"; prior: {prior.source}" if prior is not None else "") + ".")
     return CameraSolveResult(status=CameraSolveStatus.OK, message=msg, camera=cam, focal_px=f_px, fov_x_deg=fov_x,
                              fov_y_deg=fov_y, height_m=h_m, tilt_deg=tilt_deg, distance_m=distance,
+                             focal_determined=focal_determined,
                              seconds=time.perf_counter() - t0, **common)

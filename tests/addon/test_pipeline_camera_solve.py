@@ -17,23 +17,30 @@ def report(out):
 
 
 def test_no_camera_file_runs_the_solve_and_says_how_well_it_did(clean_scene, tmp_path):
+    from sportreg.core.camera.pinhole import load_camera_json
+    true_fx = load_camera_json(CASE / "case.json").fx_px
     out = tmp_path / "out"
     result = run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False))
     assert result.status == "ok", result.message
     saved = report(out)
     cam = saved["camera"]
-    # The sample's performer is not the reference (6.8 deg apart on average): the focal length that fits best is 9%
-    # off the true 440 px, but 0.67x to 1.5x of it fit within the noise: not determined, the guess is kept.
-    solve = cam["solve"]
-    assert solve["status"] == "flat_cost" and "not determined" in solve["message"]
-    assert solve["focal_rel_uncertainty"] >= 0.4 and solve["used_frames"]
-    assert cam["source"] == "estimated from the image size" and cam["fov_x_deg"] == 60.0
-    assert any("could not be solved (flat_cost" in w for w in saved["warnings"]), saved["warnings"]
-    # Stage 2 searches T's yaw around the solve's best (the camera may stand on any side of the performer).
+    assert cam["source"] == "solved" and cam["estimated"] is True and cam["solve"]["status"] == "ok"
+    for key in ("focal_px", "fov_x_deg", "height_m", "tilt_deg", "focal_rel_uncertainty", "height_uncertainty_m"):
+        assert isinstance(cam[key], float), key
+    # The sample's performer is not the reference (6.8 deg apart on average): the best focal length is 9% off the
+    # true 440 px, but 0.67x to 1.5x of it fit within the noise: poorly determined, and said so.
+    assert abs(cam["focal_px"] / true_fx - 1) <= 0.15, (cam["focal_px"], true_fx)
+    assert cam["focal_determined"] is False and cam["focal_rel_uncertainty"] >= 0.4
+    lo, hi = cam["focal_range_px"]
+    assert lo <= cam["focal_px"] <= hi
+    assert any("camera solved from" in w and "poorly determined" in w for w in saved["warnings"]), saved["warnings"]
+    # Stage 2 searches T's yaw around the solve's best (the camera may stand on any side of the performer), and fits
+    # the masks under the solved camera (measured 0.27; 0.53 under the 60 deg guess).
     assert cam["stage2_initial_yaw_deg"] == saved["parameters"]["alignment"]["initial_yaw_deg"]
+    assert saved["figures"]["stage2"]["mean_cost"] < 0.4
     assert saved["cache"]["camera_solve"] == "computed"
     assert run(small_job(out, camera_path=None, max_video_frames=None, last_stage=2, save_blend=False)).status == "ok"
-    assert report(out)["cache"]["camera_solve"] == "reused"
+    assert report(out)["cache"]["camera_solve"] == "reused" and report(out)["camera"]["focal_px"] == cam["focal_px"]
 
 
 def test_the_users_field_of_view_is_the_prior(clean_scene, tmp_path):
