@@ -30,14 +30,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..body.skeleton import forward_kinematics, transform_postures, yaw_matrix
 from ..errors import ParameterError
-from ..imaging.raster import project_points, rasterize_mask
 from ..imaging.silhouette import SilhouetteDistanceParams
 from ..imaging.working import working_view
 from ..status import CameraSolveStatus
-from ..temporal.alignment import _feet_ground_point, _Observed, _pair_costs
-from .pinhole import look_at_camera
+from ..temporal.alignment import _feet_ground_point
+from .solve_score import _profile_range, _Scorer, solved_camera, still_frames  # noqa: F401 (still_frames: API)
 
 log = logging.getLogger(__name__)
 
@@ -170,161 +168,6 @@ class CameraSolveResult:
                "focal_determined": bool(self.focal_determined)}
         out.update({k: (float(getattr(self, k)) if np.isfinite(getattr(self, k)) else None) for k in keys})
         return out
-
-
-def solved_camera(focal_px, height_above_floor_m, tilt_deg, floor_z_m, size_px, eye_xy_m=(0.0, 0.0)):
-    """The camera at (x, y, floor + h) looking along +Y, pitched down by ``tilt_deg``."""
-    eye = np.array([*eye_xy_m, floor_z_m + height_above_floor_m])
-    t = math.radians(tilt_deg)
-    fov_x = math.degrees(2 * math.atan(size_px[0] / 2 / focal_px))
-    return look_at_camera(eye, eye + np.array([0.0, math.cos(t), -math.sin(t)]), fov_x_deg=fov_x,
-                          width_px=int(size_px[0]), height_px=int(size_px[1]))
-
-
-def still_frames(masks, valid, change_max):
-    """Indices of the frames whose mask differs from each valid neighbour's by at most ``change_max`` (1 - IoU)."""
-    idx = np.nonzero(np.asarray(valid, bool))[0]
-    if len(idx) < 2:
-        return np.zeros(0, int)
-    a, b = masks[idx[:-1]], masks[idx[1:]]
-    inter = (a & b).reshape(len(a), -1).sum(1)
-    union = np.maximum((a | b).reshape(len(a), -1).sum(1), 1)
-    change = 1.0 - inter / union
-    before = np.r_[np.inf, change]
-    after = np.r_[change, np.inf]
-    both = np.minimum(before, after) <= change_max
-    both &= np.where(np.isfinite(before), before, 0) <= change_max
-    both &= np.where(np.isfinite(after), after, 0) <= change_max
-    return idx[both]
-
-
-def _reference_candidates(skeleton, ref_postures, n):
-    """Reference frames to try: the slowest third of n (its still phases) and a spread over the motion."""
-    x = forward_kinematics(skeleton, ref_postures).joint_xyz_m
-    speed = np.r_[np.linalg.norm(np.diff(x, axis=0), axis=-1).mean(axis=1), np.inf]
-    speed[-1] = speed[-2] if len(speed) > 1 else 0.0
-    n_slow = max(1, n // 3)
-    slow = np.argsort(speed, kind="stable")[:n_slow]
-    spread = np.linspace(0, ref_postures.n_frames - 1, max(n - n_slow, 2)).round().astype(int)
-    return np.unique(np.r_[slow, spread]), np.sort(slow)
-
-
-class _Scorer:
-    """d_S of the reference candidates against the still masks under one camera hypothesis."""
-
-    def __init__(self, skeleton, body, ref_postures, masks, view, params, distance):
-        self.view, self.size = view, tuple(view.video_size_px)
-        self.obs_masks = masks
-        self.obs = _Observed(masks, distance)
-        self.distance = distance
-        fk_all = forward_kinematics(skeleton, ref_postures)
-        self.floor_z = float(np.min(fk_all.joint_xyz_m[..., 2]))  # stage 2's feet-on-feet plane
-        pivot = np.array([*fk_all.joint_xyz_m[:, 0, :2].mean(axis=0), self.floor_z])
-        cands, slow = _reference_candidates(skeleton, ref_postures, params.n_reference_candidates)
-        self.triangles = body.triangles
-        self._skeleton, self._body, self._pivot = skeleton, body, pivot
-        self._cands = ref_postures.select(cands)
-        self.verts = {}
-        v0 = self._vertices(0.0)
-        self.active = np.arange(len(cands))  # the candidates scored
-        self.sole_z = float(v0[..., 2].min())  # the floor the camera's height is measured from
-        slow_sel = np.isin(cands, slow)
-        self.body_height_m = float(np.median(v0[slow_sel, :, 2].max(axis=1) - self.sole_z))
-        rows = [np.nonzero(m.any(axis=1))[0] for m in masks]
-        # Observed top and bottom rows in the video's pixels (row centres; the bottom edge of the lowest row).
-        top = view.to_video_px(np.array([[0.0, r[0]] for r in rows]))[:, 1]
-        bottom = view.to_video_px(np.array([[0.0, r[-1] + 1.0] for r in rows]))[:, 1]
-        self.top_row, self.bottom_row = float(np.median(top)), float(np.median(bottom))
-        self.n_evaluations = 0
-
-    def _vertices(self, yaw):
-        """(n_candidates, V, 3) posed vertices of the candidates turned by ``yaw`` (deg) about the pivot, cached."""
-        yaw = round(float(yaw), 3)
-        if yaw not in self.verts:
-            turned = transform_postures(self._skeleton, self._cands, yaw_matrix(np.radians(yaw)), np.zeros(3),
-                                        self._pivot)
-            self.verts[yaw] = self._body.posed_vertices(forward_kinematics(self._skeleton, turned))
-        return self.verts[yaw]
-
-    def _lowest_vertex_shift(self, verts, cam, feet_obs):
-        """The floor shift that puts the ray through the lowest projected vertex on ``feet_obs`` (a first guess)."""
-        shift = np.array([*(feet_obs - self._pivot)[:2], 0.0])  # the body in front of the camera first
-        uv, depth = project_points(verts + shift, cam)
-        low = int(np.argmax(np.where(depth > 0, uv[:, 1], -np.inf)))
-        origin, d = cam.rays(uv[low][None])
-        if abs(d[0, 2]) < 1e-9 or (self.floor_z - origin[2]) / d[0, 2] <= 0:
-            return shift
-        ground = origin + (self.floor_z - origin[2]) / d[0, 2] * d[0]
-        return shift + np.array([*(feet_obs - ground)[:2], 0.0])
-
-    def tilt_for(self, f_px, h_m):
-        """The tilt (deg) that gives a vertical body of the reference's height its observed pixel height with its
-        feet on the observed bottom row, or None."""
-        cy = self.size[1] / 2
-        theta = np.radians(np.arange(-45.0, 85.0, 0.1))
-        beta_f = theta + np.arctan((self.bottom_row - cy) / f_px)
-        ok = beta_f > 1e-3
-        dist = np.where(ok, h_m / np.tan(np.where(ok, beta_f, 1.0)), np.nan)
-        beta_t = np.arctan((h_m - self.body_height_m) / dist)
-        top = cy + f_px * np.tan(beta_t - theta)
-        g = top - self.top_row
-        sign = np.sign(g)
-        cross = np.nonzero(ok[:-1] & ok[1:] & (sign[:-1] * sign[1:] <= 0))[0]
-        if len(cross) == 0:
-            return None
-        i = cross[0]
-        w = g[i] / (g[i] - g[i + 1]) if g[i] != g[i + 1] else 0.0
-        return float(np.degrees(theta[i] + w * (theta[i + 1] - theta[i])))
-
-    def camera(self, f_px, h_m, tilt_deg):
-        return solved_camera(f_px, h_m, tilt_deg, self.sole_z, self.size)
-
-    def __call__(self, f_px, h_m, tilt_deg, yaws, per_candidate=None):
-        """(mean cost, best yaw, per-frame costs) under the hypothesis (inf when the feet are above the horizon);
-        ``per_candidate``: a dict that gets {yaw: (n_active, n_frames) costs}."""
-        self.n_evaluations += 1
-        cam = self.view.camera(self.camera(f_px, h_m, tilt_deg))
-        feet_obs = _feet_ground_point(self.obs_masks, cam, self.floor_z)
-        best = (np.inf, None, None)
-        if feet_obs is None:
-            return best
-        frames = np.arange(len(self.obs_masks))
-        for yaw in yaws:
-            # Each candidate's feet on the observed feet, by the same estimator on its render as on the masks
-            # (stage 2's): its biases cancel.
-            costs = []
-            for v in self._vertices(yaw)[self.active]:
-                v = v + self._lowest_vertex_shift(v, cam, feet_obs)  # near the feet first: the estimator's bias
-                # changes with the body's place in the image
-                feet_ref = _feet_ground_point([rasterize_mask(v, self.triangles, cam)], cam, self.floor_z)
-                if feet_ref is None:
-                    continue
-                base = np.array([*(feet_obs - feet_ref)[:2], 0.0])
-                costs.append(_pair_costs(rasterize_mask(v + base, self.triangles, cam), self.obs, frames,
-                                         self.distance, 1)[0])
-            if len(costs) < len(self.active):
-                continue
-            costs = np.stack(costs)
-            if per_candidate is not None:
-                per_candidate[yaw] = costs
-            per_frame = costs.min(axis=0)
-            if per_frame.mean() < best[0]:
-                best = (float(per_frame.mean()), yaw, per_frame)
-        return best
-
-
-def _profile_range(offsets, inside):
-    """(low, high) offsets of a profile through the solution: halfway from the last offset within the noise to the
-    first one beyond it (the last offset tried when all are within)."""
-    offsets, inside = np.asarray(offsets, float), np.asarray(inside, bool)
-    out = []
-    for side in (offsets < 0, offsets > 0):
-        o, ins = offsets[side], inside[side]
-        order = np.argsort(np.abs(o))
-        o, ins = o[order], ins[order]
-        k = int(np.argmin(ins)) if not ins.all() else len(o)
-        out.append(o[-1] if k == len(o) else (0.5 * o[k] if k == 0 else 0.5 * (o[k - 1] + o[k])))
-    return tuple(out)
 
 
 def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0, params=CameraSolveParams(),
