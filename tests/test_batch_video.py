@@ -90,13 +90,21 @@ def test_missing_camera_id_exits_2_naming_the_id_and_the_file(tmp_path):
 
 
 def test_no_camera_is_estimated_and_said_so(tmp_path):
+    args = [BATCH, "--reference", str(SAMPLE), "--video", str(CASE / "video.mp4"), "--masks", str(CASE / "truth.npz"),
+            "--max-video-frames", "6", "--stages", "2", "--no-blend"]
+    # By default the camera is solved from the still frames and the reference, and said so.
+    res = run(args + ["--out", str(tmp_path / "solved")], tmp_path)
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "solved" / "report.json").read_text())
+    assert report["camera_estimated"] is True and report["camera"]["source"] == "solved"
+    assert any("camera solved from" in w for w in report["warnings"])
+    # --no-camera-solve: the 60 deg guess.
     out = tmp_path / "out"
-    res = run([BATCH, "--reference", str(SAMPLE), "--out", str(out), "--video", str(CASE / "video.mp4"),
-               "--masks", str(CASE / "truth.npz"), "--max-video-frames", "6", "--stages", "2", "--no-blend"], tmp_path)
+    res = run(args + ["--out", str(out), "--no-camera-solve"], tmp_path)
     assert res.returncode == 0, res.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["camera_estimated"] is True and report["camera"]["estimated"] is True
-    assert "field of view of 60 deg" in report["camera"]["message"]
+    assert "field of view of 60 deg" in report["camera"]["message"] and "solve" not in report["camera"]
     assert any("camera estimated" in w for w in report["warnings"])
     assert report["figures"]["stage2"]["status"] == "ok"
     assert tuple(np.load(out / "reference.npz")["camera_size_px"]) == (320, 240)
