@@ -20,7 +20,12 @@ Figures per clip and in ``overall``:
   ``per_frame_s_1080p`` (1920x1080), ``per_frame_s_320x240`` and their ratio (target <= 1.3);
 * ``posture_error_deg``: the recovered posture against the performer's capture (d_B, mean over frames), and
   ``posture_minus_still_deg`` against the still 320x240 control;
-* ``working_view``: the crop and scale stages 2-3 ran at.
+* ``working_view``: the crop and scale stages 2-3 ran at;
+* the camera solve (``camera_<clip>`` and in ``overall``, medians; ``--camera only`` runs just these): the two phone
+  clips from 64_04's address (frames 12-75, ``--quick`` 12-40) run with the true camera, without a camera file (the
+  solve) and with the 60 deg guess (the solve off): ``focal_error_rel`` (|solved / true - 1|, target <= 0.10),
+  ``camera_height_error_m`` (target <= 0.15), ``guess_focal_error_rel``, ``posture_error_{true,solved,guess}_camera_deg``
+  and their differences to the true camera's, ``solve_seconds`` against ``stage2_seconds``.
 """
 
 import argparse
@@ -140,6 +145,90 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     return fig
 
 
+# The camera solve (issue 21 item 2): the handheld phone clips with the address in them (the solve needs still frames;
+# 64_04's address ends near frame 27), run three ways: with the true camera (frame 0's), without a camera file (the
+# solve) and with today's guess (a 60 deg field of view, the solve off).
+CAMERA_CLIPS = (("handheld_1080x1920", (1080, 1920)), ("handheld_1920x1080", (1920, 1080)))
+CAMERA_FRAMES, CAMERA_QUICK_FRAMES = (12, 75), (12, 40)
+
+
+def camera_case(name, size, sk, body, truth, work, workers):
+    """Figures of one clip: the solved camera against the true one, and the posture error with each camera."""
+    from sportreg.core.body.posture_error import posture_error_deg
+    from sportreg.core.body.skeleton import PostureSequence, forward_kinematics
+    from sportreg.core.camera.pinhole import PinholeCamera
+    from sportreg.core.camera.solve import CameraSolveParams
+    from sportreg.core.job import RegistrationJob
+    from sportreg.core.refinement.registration import RegistrationParams
+    from sportreg.sportreg_addon.pipeline import run_job
+    make_clip(name, size, True, sk, body, truth, work, truth.fps)
+    true_cam = PinholeCamera.from_dict(json.loads((work / "camera.json").read_text()))
+    floor_z = float(body.posed_vertices(forward_kinematics(sk, truth))[..., 2].min())
+    fig = {"size_px": list(size), "n_video_frames": truth.n_frames, "true_focal_px": true_cam.fx_px,
+           "true_height_m": float(true_cam.center_world_m[2] - floor_z)}
+    for mode in ("true", "solved", "guess"):
+        out = work / f"out_{mode}"
+        job = RegistrationJob(str(GOLF), str(out), camera_path=str(work / "camera.json") if mode == "true" else None,
+                              video_path=str(work / "video.mp4"), clean_plate_path=str(work / "plate.png"),
+                              registration=RegistrationParams(n_workers=workers), save_blend=False,
+                              export_comparison=False, comparison_video=False,
+                              camera_solve=CameraSolveParams(enabled=mode == "solved"))
+        res = run_job(job)
+        report = json.loads((out / "report.json").read_text())
+        fig[f"{mode}_status"] = str(res.status)
+        if res.status != "ok":
+            fig[f"{mode}_message"] = res.message
+            continue
+        reg = np.load(out / "registration.npz")
+        product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"],
+                                  truth.fps)
+        fig[f"posture_error_{mode}_camera_deg"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
+        cam = report["camera"]
+        if mode == "solved":
+            solve = cam.get("solve", {})
+            fig.update(solve_status=solve.get("status"), solve_message=solve.get("message"),
+                       solve_seconds=report["timings_s"].get("camera solve"),
+                       stage2_seconds=report["timings_s"].get("stage 2"),
+                       focal_rel_uncertainty=solve.get("focal_rel_uncertainty"),
+                       height_uncertainty_m=solve.get("height_uncertainty_m"), solved_focal_px=cam.get("focal_px"),
+                       solved_height_m=cam.get("height_m"), solved_tilt_deg=cam.get("tilt_deg"))
+            fig["focal_error_rel"] = abs(cam["focal_px"] / true_cam.fx_px - 1)
+            if cam.get("height_m") is not None:
+                fig["camera_height_error_m"] = abs(cam["height_m"] - fig["true_height_m"])
+        elif mode == "guess":
+            fig["guess_focal_error_rel"] = abs(cam["focal_px"] / true_cam.fx_px - 1)
+    for mode in ("solved", "guess"):
+        if f"posture_error_{mode}_camera_deg" in fig and "posture_error_true_camera_deg" in fig:
+            fig[f"posture_{mode}_minus_true_camera_deg"] = (fig[f"posture_error_{mode}_camera_deg"]
+                                                            - fig["posture_error_true_camera_deg"])
+    return fig
+
+
+def camera_figures(args, figures, overall, sk, body, work):
+    """The camera solve's clips (``camera_<clip>`` in the figures) and their medians in ``overall``."""
+    from sportreg.sportreg_addon.adapter import load_reference
+    first, last = CAMERA_QUICK_FRAMES if args.quick else CAMERA_FRAMES
+    truth = load_reference(GOLF2).postures.select(np.arange(first, last + 1))
+    cases = []
+    for name, size in CAMERA_CLIPS:
+        f = figures[f"camera_{name}"] = camera_case(name, size, sk, body, truth, work / f"camera_{name}",
+                                                     args.workers)
+        cases.append(f)
+        print(f"camera {name}: solve {f.get('solve_status')}; focal error {f.get('focal_error_rel', float('nan')):.3f} "
+              f"(60 deg guess {f.get('guess_focal_error_rel', float('nan')):.3f}), height error "
+              f"{f.get('camera_height_error_m', float('nan')):.3f} m; posture {f.get('posture_error_true_camera_deg')}"
+              f" true / {f.get('posture_error_solved_camera_deg')} solved / {f.get('posture_error_guess_camera_deg')}"
+              f" guess deg; solve {f.get('solve_seconds')} s, stage 2 {f.get('stage2_seconds')} s", flush=True)
+    for key in ("focal_error_rel", "camera_height_error_m", "guess_focal_error_rel", "posture_error_true_camera_deg",
+                "posture_error_solved_camera_deg", "posture_error_guess_camera_deg",
+                "posture_solved_minus_true_camera_deg", "posture_guess_minus_true_camera_deg", "solve_seconds",
+                "stage2_seconds"):
+        values = [f[key] for f in cases if f.get(key) is not None]
+        if values:
+            overall[key] = float(np.median(values))
+    overall["camera_n_frames"] = truth.n_frames
+
+
 def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="write the figures there")
@@ -149,6 +238,9 @@ def parse_args(argv):
                                                  f"{', '.join(c[0] for c in CLIPS)})")
     p.add_argument("--work", default=None, help="folder for the clips' files (default: a temporary one)")
     p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    p.add_argument("--camera", choices=("also", "only", "no"), default="also",
+                   help="the camera solve's clips (run with the true camera, solved, and the 60 deg guess): also, "
+                        "only them, or not")
     return p.parse_args(argv)
 
 
@@ -168,6 +260,8 @@ def main(argv=None):
     truth = load_reference(GOLF2).postures.select(np.arange(first, last + 1))
     body = body_for(sk)
     figures = {}
+    if args.camera == "only":
+        clips = []
     for name, size, handheld in clips:
         f = figures[name] = run_clip(name, size, handheld, GOLF, sk, expert.postures, truth, body, work / name,
                                      args.workers)
@@ -201,6 +295,8 @@ def main(argv=None):
         o["per_frame_s_1080p"] = ok["handheld_1920x1080"]["per_frame_s"]
         o["per_frame_s_320x240"] = ok["handheld_320x240"]["per_frame_s"]
         o["per_frame_ratio_1080p_320x240"] = o["per_frame_s_1080p"] / o["per_frame_s_320x240"]
+    if args.camera != "no":
+        camera_figures(args, figures, o, sk, body, work)
     print("overall: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in o.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
