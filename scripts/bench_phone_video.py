@@ -158,6 +158,7 @@ def camera_case(name, size, sk, body, truth, work, workers):
     from sportreg.core.body.skeleton import PostureSequence, forward_kinematics
     from sportreg.core.camera.pinhole import PinholeCamera
     from sportreg.core.camera.solve import CameraSolveParams
+    from sportreg.core.camera.sources import estimate_camera
     from sportreg.core.job import RegistrationJob
     from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.sportreg_addon.pipeline import run_job
@@ -196,7 +197,8 @@ def camera_case(name, size, sk, body, truth, work, workers):
             if cam.get("height_m") is not None:
                 fig["camera_height_error_m"] = abs(cam["height_m"] - fig["true_height_m"])
         elif mode == "guess":
-            fig["guess_focal_error_rel"] = abs(cam["focal_px"] / true_cam.fx_px - 1)
+            guess = estimate_camera(*size, job.camera_estimate).camera
+            fig["guess_focal_error_rel"] = abs(guess.fx_px / true_cam.fx_px - 1)
     for mode in ("solved", "guess"):
         if f"posture_error_{mode}_camera_deg" in fig and "posture_error_true_camera_deg" in fig:
             fig[f"posture_{mode}_minus_true_camera_deg"] = (fig[f"posture_error_{mode}_camera_deg"]
