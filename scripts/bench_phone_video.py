@@ -188,8 +188,11 @@ def camera_case(name, size, sk, body, truth, work, workers):
         if mode == "solved":
             solve = cam.get("solve", {})
             fig.update(solve_status=solve.get("status"), solve_message=solve.get("message"),
-                       solve_seconds=report["timings_s"].get("camera solve"),
-                       stage2_seconds=report["timings_s"].get("stage 2"),
+                       # A rerun in the same --work reuses the cache: its times are not the stages'.
+                       solve_seconds=(report["timings_s"].get("camera solve")
+                                      if report["cache"].get("camera_solve") == "computed" else None),
+                       stage2_seconds=(report["timings_s"].get("stage 2")
+                                       if report["cache"].get("stage2") == "computed" else None),
                        focal_rel_uncertainty=solve.get("focal_rel_uncertainty"),
                        height_uncertainty_m=solve.get("height_uncertainty_m"), solved_focal_px=cam.get("focal_px"),
                        solved_height_m=cam.get("height_m"), solved_tilt_deg=cam.get("tilt_deg"))
