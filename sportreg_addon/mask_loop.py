@@ -76,11 +76,12 @@ def prior_pass(run, ref, camera, masks, valid, video, matched, stage2_fn):
     return new, new_valid, view, solve, stage2_fn(run, ref, camera, new, new_valid, video, solve)
 
 
-def judge_masks(run, skeleton, postures, solve, valid, registered=True):
+def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_match=False):
     """"mask_quality" in the report: each registered frame's mask (at the working view) against the render of
     ``postures`` (one per video frame: the performer's after stage 4, ``registered``; else stage 2's matched
     reference, whose overlap is the expert's pose against the performer's: then only the overlap against the clip's
-    median, far and missing parts are judged); a warning names the flagged frames."""
+    median, far and missing parts are judged); a warning names the flagged frames. With ``poor_match`` (stage 2 found
+    the reference a poor match for the video) the warning says the reference may be what does not fit."""
     job = run.job
     solve_camera, solve_masks = solve
     renders = run.timed("mask quality", body_renders, run.body, skeleton, postures, solve_camera)
@@ -93,8 +94,11 @@ def judge_masks(run, skeleton, postures, solve, valid, registered=True):
         shown = ", ".join(map(str, frames[:20])) + (", ..." if len(frames) > 20 else "")
         run.warn(f"{job.masks_path or job.video_path}: the masks of {len(frames)} of {int(valid.sum())} frames are "
                  f"doubtful (the registered body does not explain them: {_why(quality, frames)}): frames {shown}. "
-                 "Their posture errors may be the segmentation's; check segmentation_overlay.png, or give a clean "
-                 "plate or masks.")
+                 + ("The reference does not match the video's motion either: either may be what does not fit."
+                    if poor_match else
+                    "Their posture errors may be the masks'; check the masks you gave." if job.masks_path else
+                    "Their posture errors may be the segmentation's; check segmentation_overlay.png, or give a "
+                    "clean plate or masks."))
     return quality
 
 

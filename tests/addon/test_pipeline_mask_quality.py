@@ -35,6 +35,7 @@ def test_corrupted_masks_are_flagged_and_named(clean_scene, tmp_path):
     assert "far_parts" in quality["reasons"]["3"]
     warning = [w for w in report["warnings"] if "doubtful" in w]
     assert len(warning) == 1 and "masks.npz" in warning[0] and "3" in warning[0] and "8" in warning[0]
+    assert "check the masks you gave" in warning[0]  # not "give a clean plate": the user gave the masks
 
 
 def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(clean_scene, tmp_path):
