@@ -80,12 +80,15 @@ def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_mat
     """"mask_quality" in the report: each registered frame's mask (at the working view) against the render of
     ``postures`` (one per video frame: the performer's after stage 4, ``registered``; else stage 2's matched
     reference, whose overlap is the expert's pose against the performer's: then only the overlap against the clip's
-    median, far and missing parts are judged); a warning names the flagged frames. With ``poor_match`` (stage 2 found
+    median, far and missing parts are judged; with the user's masks only far and missing parts); a warning names the
+    flagged frames. With ``poor_match`` (stage 2 found
     the reference a poor match for the video) the warning says the reference may be what does not fit."""
     job = run.job
     solve_camera, solve_masks = solve
     renders = run.timed("mask quality", body_renders, run.body, skeleton, postures, solve_camera)
     params = job.mask_quality if registered else replace(job.mask_quality, min_render_iou=0.0)
+    if job.masks_path:  # the user's masks: a low overlap is as likely the registration's, so only far and missing parts
+        params = replace(params, min_render_iou=0.0, max_iou_drop=1.0)
     quality = mask_quality(solve_masks, renders, valid, params)
     run.report["mask_quality"] = dict(quality.to_report(), judged_against="performer" if registered
                                       else "stage 2 matched reference")
