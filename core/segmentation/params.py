@@ -22,6 +22,8 @@ class SegmentationParams:
     background_context_px: int = 4  # the varying region is grown by this before the surrounding is inpainted
     prior_dilate_px: int = 6  # the person prior (the registered body's render) grown by this (the render is the
     # expert's body, not the performer's)
+    plate_refine_iterations: int = 3  # a given clean plate is replaced by the video's own background where the person
+    # leaves it uncovered, over this many rounds (``plate``; 0: the plate as given)
     person_prior_pass: bool = True  # without a clean plate: a second pass seeded by stage 2's render (the
     # pipeline's loop of segmentation and registration, one extra round)
     prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
@@ -70,6 +72,8 @@ class SegmentationParams:
         if self.background_method not in ("uncovered", "median", "mog2"):
             raise ParameterError(f"`background_method` must be 'uncovered', 'median' or 'mog2', got "
                                  f"{self.background_method!r}.")
+        if self.plate_refine_iterations < 0:
+            raise ParameterError(f"`plate_refine_iterations` must be >= 0, got {self.plate_refine_iterations}.")
         if self.background_max_frames < 1:
             raise ParameterError(f"`background_max_frames` must be >= 1, got {self.background_max_frames}.")
         if not 0 < self.weak_diff_u8 <= self.strong_diff_u8:

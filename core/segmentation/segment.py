@@ -12,7 +12,8 @@ Steps, per video (``segment_video``):
    leaving the view: status ``moving_camera`` naming the frames, no masks) or ``compensate_camera`` is off.
    A reference image whose features cluster in a small part of it (a plain backdrop: they sit
    on the performer) cannot show camera motion; the check is skipped then.
-2. Background: the user's clean plate, else each pixel's background from the frames that leave it uncovered
+2. Background: the user's clean plate, brought to the video's own pixels where the person leaves them uncovered
+   (``plate.refined_plate``: a plate shot apart differs by exposure and compression), else each pixel's background from the frames that leave it uncovered
    (``background.uncovered_background``: held poses found by their fit to the surrounding background, the person
    excluded over iterations; with a ``person_prior``, the second pass, its pixels excluded too and those never
    uncovered inpainted), or the per-pixel temporal median of sampled frames, or OpenCV's MOG2 background image
@@ -56,6 +57,7 @@ from ..errors import InputFileError, ParameterError, SportregError
 from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
 from .background import uncovered_background
+from .plate import refined_plate
 from .stabilize import CameraMotion, compensate, median_seen, warp_video
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
@@ -227,7 +229,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
     t0 = time.perf_counter()
     unknown = None
     if plate_small is not None:
-        background = plate_small
+        background = refined_plate(small, plate_small, params, seen)
     elif params.background_method == "uncovered":
         estimate = uncovered_background(small, params, seen, prior)
         background, unknown = estimate.background_bgr, estimate.unknown

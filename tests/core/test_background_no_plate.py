@@ -155,3 +155,20 @@ def test_bad_parameters_are_refused_naming_them(plate):
         segment_video(frames, person_prior=truth[:, :10])
     with pytest.raises(ParameterError, match="renders"):
         mask_quality(truth, truth[:3])
+
+
+def test_a_plate_shot_apart_is_brought_to_the_video(plate):
+    """Frames through a real lossy codec (OpenCV's JPEG at quality 75: the background 16-18 levels off the plate at
+    its 90th percentile, the benchmarks' mp4 clips 10), the plate given as shot apart (4 % brighter): as given, its
+    mismatch makes a halo and a second "person"; brought to the video, neither (measured 0.80 -> 0.855)."""
+    frames, truth, _ = _clip(plate)
+    video = np.array([cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 75])[1], cv2.IMREAD_COLOR)
+                      for f in frames])
+    apart = np.clip(plate.astype(np.float32) * 1.04, 0, 255).astype(np.uint8)
+    as_given = segment_video(video, SegmentationParams(plate_refine_iterations=0), clean_plate_bgr=apart)
+    refined = segment_video(video, clean_plate_bgr=apart)
+    iou_given, iou = np.median(_iou(as_given.masks, truth)), np.median(_iou(refined.masks, truth))
+    assert iou >= 0.84 and iou > iou_given + 0.03, (iou, iou_given)
+    assert as_given.status == "multiple_people" and refined.status == "ok", refined.message
+    with pytest.raises(ParameterError, match="plate_refine_iterations"):
+        SegmentationParams(plate_refine_iterations=-1)
