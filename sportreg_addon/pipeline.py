@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.temporal.alignment import AlignmentResult, align_time
+from ..core.temporal.alignment import AlignmentResult, align_time, silhouette_motion
 from ..core.body.asset import default_body_asset_path, make_body
 from ..core.camera.sources import undistort_frames
 from ..core.postures.candidates import CandidateSet
@@ -76,6 +76,9 @@ log = logging.getLogger(__name__)
 # Below this stage 2's motion contrast (core.temporal.alignment.motion_contrast) is a poor match: real pairs of one
 # motion lie well above it, mismatched pairs well below (docs/experiments.md).
 MIN_MOTION_CONTRAST = 0.12
+# Below this the clip's silhouettes hardly change (``silhouette_motion``): a still clip cannot show whether its motion
+# matches (a golf address alone 0.06; every moving clip of bench_real_pairs 0.60-1.0).
+MIN_CLIP_MOTION = 0.2
 MIN_FRAMES_MATCH_CHECK = 10  # a clip of a few frames shows too little motion to judge the match by
 MIN_REFERENCE_TRAVEL_M = 0.02  # a reference whose joints all stay within this of their first-frame place is static
 
@@ -267,8 +270,14 @@ def _stage2(run, ref, camera, masks, valid, video, solve):
             fig.update(mean_abs_correspondence_error_frames=float(err.mean()),
                        max_abs_correspondence_error_frames=int(err.max()))
     fig["motion_contrast"] = res.motion_contrast
+    fig["clip_motion"] = silhouette_motion(solve_masks[valid])
     judged = res.status != PathStatus.NO_PATH and valid.sum() >= MIN_FRAMES_MATCH_CHECK
-    if judged and not res.motion_contrast >= MIN_MOTION_CONTRAST:
+    if judged and not res.motion_contrast >= MIN_MOTION_CONTRAST and not fig["clip_motion"] >= MIN_CLIP_MOTION:
+        run.warn(f"{job.masks_path or job.video_path}: the video hardly moves (its silhouettes change by "
+                 f"{fig['clip_motion']:.2f} at most, 1 - IoU; below {MIN_CLIP_MOTION}), so whether it matches the "
+                 f"reference's motion cannot be judged; it was registered to reference frames {int(full_c.min())}-"
+                 f"{int(full_c.max())}, the part of the reference it fits best.")
+    elif judged and not res.motion_contrast >= MIN_MOTION_CONTRAST:
         run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
                  f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "
                  f"the others do (motion contrast {res.motion_contrast:.3f}, below {MIN_MOTION_CONTRAST}; real "

@@ -180,3 +180,20 @@ def test_a_swing_against_a_reference_that_does_not_swing_is_reported(tmp_path, a
     assert report["status"] == "ok"
     assert any("does not match the reference" in w for w in report["warnings"]), report["warnings"]
     assert report["figures"]["stage2"]["motion_contrast"] < 0.12
+
+
+def test_a_clip_that_hardly_moves_is_not_called_a_mismatch(tmp_path):
+    """The sample's first silhouette held for 12 frames (a performer at address, filmed only there): its motion
+    contrast is ~0 whatever the reference, so the report says the match cannot be judged, not that it fails."""
+    held = np.repeat(np.load(CASE / "truth.npz")["silhouettes"][:1], 12, axis=0)
+    masks = tmp_path / "held.npz"
+    np.savez_compressed(masks, silhouettes=held)
+    out = tmp_path / "o"
+    res = run([str(REPO / "scripts" / "sportreg_batch.py"), "--reference", str(SAMPLE), "--out", str(out),
+               "--masks", str(masks), "--camera", str(CASE / "case.json"), "--stages", "2", "--no-blend"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    report = json.loads((out / "report.json").read_text())
+    stage2 = report["figures"]["stage2"]
+    assert stage2["clip_motion"] == 0.0 and stage2["motion_contrast"] < 0.12
+    assert any("hardly moves" in w and "cannot be judged" in w for w in report["warnings"]), report["warnings"]
+    assert not any("does not match" in w for w in report["warnings"])

@@ -5,7 +5,7 @@ transforms, the DP, and T.
 """
 
 from .dp import DEFAULT_WINDOW_FACTOR, TemporalResult, correspondence_dp, window_size
-from .alignment import AlignmentParams, AlignmentResult, align_time, motion_contrast
+from .alignment import AlignmentParams, AlignmentResult, align_time, motion_contrast, silhouette_motion
 
 __all__ = ["DEFAULT_WINDOW_FACTOR", "TemporalResult", "correspondence_dp", "window_size", "AlignmentParams",
-           "AlignmentResult", "align_time", "motion_contrast"]
+           "AlignmentResult", "align_time", "motion_contrast", "silhouette_motion"]

@@ -446,6 +446,21 @@ def motion_contrast(cost, correspondence, quantile=90.0):
     return float(gain.mean()) if len(gain) else float("nan")
 
 
+def silhouette_motion(masks, max_frames=30, quantile=90.0):
+    """How much a clip's silhouettes (N, H, W) bool change: the ``quantile`` of 1 - IoU over the pairs of up to
+    ``max_frames`` evenly spaced frames (0: the same silhouette throughout). A clip that hardly moves cannot show
+    whether it matches a reference's motion (``motion_contrast`` is ~0 for it whatever the reference)."""
+    masks = np.asarray(masks, dtype=bool)
+    if len(masks) < 2:
+        return float("nan")
+    idx = np.unique(np.linspace(0, len(masks) - 1, min(len(masks), max_frames)).round().astype(int))
+    flat = masks[idx].reshape(len(idx), -1)
+    inter = (flat[:, None] & flat[None]).sum(-1)
+    union = (flat[:, None] | flat[None]).sum(-1)
+    change = 1.0 - inter / np.maximum(union, 1)
+    return float(np.percentile(change[np.triu_indices(len(idx), 1)], quantile))
+
+
 def _to_reference_frames(cost, scale, n_ref):
     """(n_video, n_work) costs over a resampled reference -> (n_video, n_ref): per reference frame, the least cost
     of the resampled frames that round to it."""
