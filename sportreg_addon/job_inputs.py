@@ -101,6 +101,14 @@ def segment(run, video, camera, info):
     return res.masks, (frames, video[1])
 
 
+def _upright(run):
+    """'' or a note that the video's frames were turned upright by its rotation tag (a size that does not match
+    may be a camera or masks made for the stored, sideways frames)."""
+    rotation = (run.report.get("video") or {}).get("rotation_deg")
+    return (f" (as displayed: the video's rotation tag turns its stored frames by {rotation} deg; give the camera and "
+            "masks for the upright frames)") if rotation else ""
+
+
 def read_job_masks(run, camera, video, ref, info):
     """(masks, valid frames, video): the video's frames warped to the reference frame when the camera moved."""
     job = run.job
@@ -121,13 +129,14 @@ def read_job_masks(run, camera, video, ref, info):
         raise InputFileError(mask_file, f"{n_all} masks but the video ({job.video_path}) has {len(video[0])} "
                                              "frames: give one mask per video frame.")
     if video is not None and video[0].shape[1:3] != masks.shape[1:]:
-        raise InputFileError(job.video_path, f"frames are {video[0].shape[2]}x{video[0].shape[1]} px but the masks "
-                                             f"({mask_file}) are {masks.shape[2]}x{masks.shape[1]}.")
+        raise InputFileError(job.video_path, f"frames are {video[0].shape[2]}x{video[0].shape[1]} px{_upright(run)} "
+                                             f"but the masks ({mask_file}) are {masks.shape[2]}x{masks.shape[1]}.")
     if job.max_video_frames is not None and job.max_video_frames < n_all:
         masks = masks[:job.max_video_frames]
     if masks.shape[1:] != (camera.height_px, camera.width_px):
-        raise ParameterError(f"{mask_file}: masks are {masks.shape[2]}x{masks.shape[1]} px but the camera "
-                             f"({job.camera_path}) is {camera.width_px}x{camera.height_px}.")
+        raise ParameterError(f"{mask_file}: masks are {masks.shape[2]}x{masks.shape[1]} px"
+                             f"{'' if job.masks_path else _upright(run)} but the camera ({job.camera_path}) is "
+                             f"{camera.width_px}x{camera.height_px}.")
     area = masks.reshape(len(masks), -1).sum(axis=1)
     valid = area >= max(job.min_mask_area_px, 1)
     if not valid.any():
@@ -148,7 +157,7 @@ def read_job_masks(run, camera, video, ref, info):
     elif abs(video_fps - ref_fps) > 1e-3 * ref_fps:
         note = (f"the video runs at {video_fps:.3f} fps and the reference at {ref_fps:.3f} fps: C maps video frames "
                 "to reference frames whatever the rates; the result timeline runs at the video's rate.")
-    run.report["video"] = {"n_frames_in_input": n_all, "n_frames_used": len(masks), "fps": video_fps,
+    run.report["video"] = {**run.report.get("video", {}), "n_frames_in_input": n_all, "n_frames_used": len(masks), "fps": video_fps,
                            "reference_fps": ref_fps, "fps_note": note,
                            "empty_mask_frames": np.nonzero(~valid)[0].tolist(),
                            "mask_area_px": area.tolist()}

@@ -55,7 +55,7 @@ from ..core.refinement.registration import register
 from ..core.io.report import per_bone_summary
 from ..core.body.skeleton import PostureSequence, forward_kinematics
 from ..core.io.cache import StageCache, stage_key
-from ..core.io.video import read_video
+from ..core.io.video import read_video, video_rotation_deg
 from ..core.imaging.working import working_view
 from ..core.job import JobResult
 from ..core.status import JobStatus, PathStatus
@@ -175,7 +175,8 @@ def _run_stages(run):
         run.begin("read video")
         run.report["inputs"]["video"] = input_entry(job.video_path)
         video = run.timed("read video", read_video, job.video_path)
-        run.report["video"] = {"n_frames_in_input": len(video[0]), "fps": video[1] if video[1] > 0 else None}
+        run.report["video"] = {"n_frames_in_input": len(video[0]), "fps": video[1] if video[1] > 0 else None,
+                               "rotation_deg": video_rotation_deg(job.video_path)}
     run.begin("camera")
     if job.camera_path:
         run.report["inputs"]["camera"] = input_entry(job.camera_path, camera_id=job.camera_id)

@@ -29,27 +29,69 @@ def read_image_sequence(path, max_frames=None):
     return np.stack(frames)
 
 
+# The container's display rotation (degrees clockwise) -> the cv2.rotate code that applies it.
+_ROTATIONS = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}
+
+
+class VideoReader:
+    """A video file's frames as displayed (upright), its frame rate and its rotation tag.
+
+    Phones store a portrait clip as landscape frames with a rotation tag (the track matrix); this OpenCV build
+    reads the tag (``CAP_PROP_ORIENTATION_META``) but leaves the frames sideways unless asked
+    (``CAP_PROP_ORIENTATION_AUTO``). Frames are rotated by the backend, or here when it declines. Use as a context
+    manager."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputFileError(self.path, "video file not found.")
+        self._cap = cv2.VideoCapture(str(self.path))
+        if not self._cap.isOpened():
+            self._cap.release()
+            raise InputFileError(self.path, "OpenCV cannot open it as a video.")
+        self.fps = float(self._cap.get(cv2.CAP_PROP_FPS)) or 0.0
+        tag = self._cap.get(cv2.CAP_PROP_ORIENTATION_META)
+        self.rotation_deg = int(round(tag)) % 360 if np.isfinite(tag) else 0
+        if self.rotation_deg not in _ROTATIONS:
+            self.rotation_deg = 0
+        auto = bool(self.rotation_deg) and self._cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1) and \
+            self._cap.get(cv2.CAP_PROP_ORIENTATION_AUTO) == 1
+        self._rotate = _ROTATIONS.get(self.rotation_deg) if self.rotation_deg and not auto else None
+
+    def frames(self, max_frames=None):
+        """Upright frames (H, W, 3) uint8 BGR, up to ``max_frames``."""
+        n = 0
+        while max_frames is None or n < max_frames:
+            ok, frame = self._cap.read()
+            if not ok:
+                return
+            n += 1
+            yield frame if self._rotate is None else cv2.rotate(frame, self._rotate)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._cap.release()
+
+
+def video_rotation_deg(path):
+    """The display rotation a video file's container asks for (0, 90, 180, 270; 0 for a folder of images)."""
+    if Path(path).is_dir():
+        return 0
+    with VideoReader(path) as reader:
+        return reader.rotation_deg
+
+
 def read_video(path, max_frames=None):
-    """All frames (N, H, W, 3) uint8 BGR and the frame rate (frames per second) of a video file, or of a
-    folder of images (an image sequence; its frame rate is unknown: 0)."""
+    """All frames (N, H, W, 3) uint8 BGR, upright (``VideoReader``), and the frame rate (frames per second) of a video
+    file, or of a folder of images (an image sequence; its frame rate is unknown: 0)."""
     path = Path(path)
     if path.is_dir():
         return read_image_sequence(path, max_frames), 0.0
-    if not path.is_file():
-        raise InputFileError(path, "video file not found.")
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            raise InputFileError(path, "OpenCV cannot open it as a video.")
-        fps = float(cap.get(cv2.CAP_PROP_FPS)) or 0.0
-        frames = []
-        while max_frames is None or len(frames) < max_frames:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            frames.append(frame)
-    finally:
-        cap.release()
+    with VideoReader(path) as reader:
+        frames = list(reader.frames(max_frames))
+        fps = reader.fps
     if not frames:
         raise InputFileError(path, "the video holds no readable frame.")
     return np.stack(frames), fps

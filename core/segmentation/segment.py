@@ -62,7 +62,7 @@ from .stabilize import CameraMotion, compensate, median_seen, warp_video
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
 from .tracks import blob_mask, disk, frame_blobs, is_person, link_tracks, track_motion
-from ..io.video import read_masks
+from ..io.video import VideoReader, read_masks
 
 log = logging.getLogger(__name__)
 
@@ -156,22 +156,14 @@ def segment_video_file(path, params=SegmentationParams(), clean_plate_bgr=None, 
         raise InputFileError(path, "video file not found.")
     if max_frames is not None and int(max_frames) < 2:
         raise ParameterError(f"`max_frames` must be at least 2, got {max_frames}.")
-    cap = cv2.VideoCapture(str(path))
     t0 = time.perf_counter()
     small, full = [], None
-    try:
-        if not cap.isOpened():
-            raise InputFileError(path, "OpenCV cannot open it as a video.")
-        while max_frames is None or len(small) < int(max_frames):
-            ok, frame = cap.read()
-            if not ok:
-                break
+    with VideoReader(path) as reader:
+        for frame in reader.frames(None if max_frames is None else int(max_frames)):
             if full is None:
                 full = (frame.shape[1], frame.shape[0])
                 size = _working_size(*full, params)
             small.append(_resize(frame, size))
-    finally:
-        cap.release()
     if len(small) < 2:
         raise InputFileError(path, f"holds {len(small)} readable frame(s); segmentation needs at least 2.")
     plate_small = None
