@@ -8,7 +8,7 @@ import struct
 import cv2
 import numpy as np
 
-from sportreg.core.io.video import read_video, video_rotation_deg
+from sportreg.core.io.video import VideoReader, read_video, video_rotation_deg
 
 from test_batch import CASE, SAMPLE, run
 from test_batch_video import BATCH, _write_video
@@ -41,6 +41,8 @@ def test_a_tagged_clip_is_read_upright(tmp_path):
     assert frames.shape == upright.shape
     # Against the upright originals, only the codec's loss; turned the other way round it would not even fit.
     assert np.abs(frames.astype(int) - upright).mean() < 4
+    with VideoReader(clip, backend_rotation=False) as reader:  # turned here instead of by FFmpeg: the same frames
+        assert np.array_equal(np.array(list(reader.frames())), frames)
 
 
 def test_the_batch_registers_a_tagged_clip_and_names_the_tag_on_sizes_that_do_not_fit(tmp_path):

@@ -38,10 +38,10 @@ class VideoReader:
 
     Phones store a portrait clip as landscape frames with a rotation tag (the track matrix); this OpenCV build
     reads the tag (``CAP_PROP_ORIENTATION_META``) but leaves the frames sideways unless asked
-    (``CAP_PROP_ORIENTATION_AUTO``). Frames are rotated by the backend, or here when it declines. Use as a context
-    manager."""
+    (``CAP_PROP_ORIENTATION_AUTO``). Frames are rotated by the backend, or here (``cv2.rotate``) when it declines or
+    ``backend_rotation`` is False. Use as a context manager."""
 
-    def __init__(self, path):
+    def __init__(self, path, backend_rotation=True):
         self.path = Path(path)
         if not self.path.is_file():
             raise InputFileError(self.path, "video file not found.")
@@ -54,7 +54,7 @@ class VideoReader:
         self.rotation_deg = int(round(tag)) % 360 if np.isfinite(tag) else 0
         if self.rotation_deg not in _ROTATIONS:
             self.rotation_deg = 0
-        auto = bool(self.rotation_deg) and self._cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1) and \
+        auto = bool(self.rotation_deg) and backend_rotation and self._cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1) and \
             self._cap.get(cv2.CAP_PROP_ORIENTATION_AUTO) == 1
         self._rotate = _ROTATIONS.get(self.rotation_deg) if self.rotation_deg and not auto else None
 
