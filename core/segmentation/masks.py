@@ -96,7 +96,7 @@ def refine_mask(frame_bgr, mask, params=SegmentationParams(), background_bgr=Non
             cv2.grabCut(img, gc, None, bgd, fgd, params.grabcut_iterations, cv2.GC_INIT_WITH_MASK)
             out = np.zeros_like(mask)
             out[r0:r1, c0:c1] = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
-            out = _largest_components(out, mask)
+            out = components_touching(out, mask)
     return fill_holes(out, params.max_hole_area_fraction * h * w)
 
 
@@ -157,8 +157,9 @@ def _hysteresis(weak, strong):
     return keep[labels]
 
 
-def _largest_components(mask, seed):
-    """Components of ``mask`` that overlap ``seed`` (GrabCut can grab unconnected background patches)."""
+def components_touching(mask, seed):
+    """Components of ``mask`` that overlap ``seed`` (GrabCut can grab unconnected background patches; carried held
+    parts join the mask)."""
     n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     if n <= 2:
         return mask

@@ -25,6 +25,9 @@ class SegmentationParams:
     person_prior_pass: bool = True  # without a clean plate: a second pass seeded by stage 2's render (the
     # pipeline's loop of segmentation and registration, one extra round)
     prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
+    held_max_change_u8: float = 14.0  # without a clean plate: a pixel of the performer's mask whose colour changes
+    # by at most this to the next (or previous) frame, joined to that frame's mask, is the performer there too (parts
+    # never uncovered, ``held_parts``); 0: off
     compensate_gain: bool = True  # divide each frame by its median gain against the background
     blur_sigma_px: float = 0.0  # Gaussian blur before differencing (sensor noise, compression)
     strong_diff_u8: float = 30.0  # colour difference (max over B, G, R) that marks foreground
@@ -96,6 +99,8 @@ class SegmentationParams:
         if self.camera_motion_model not in ("homography", "similarity"):
             raise ParameterError(f"`camera_motion_model` must be 'homography' or 'similarity', got "
                                  f"{self.camera_motion_model!r}.")
+        if not self.held_max_change_u8 >= 0:
+            raise ParameterError(f"`held_max_change_u8` must be >= 0, got {self.held_max_change_u8}.")
         if not self.background_switch_margin_u8 >= 0:
             raise ParameterError(f"`background_switch_margin_u8` must be >= 0, got {self.background_switch_margin_u8}.")
         if not self.camera_max_shift_px > 0:

@@ -56,6 +56,7 @@ from ..errors import InputFileError, ParameterError, SportregError
 from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
 from .background import uncovered_background
+from .held_parts import carry_held_parts
 from .stabilize import CameraMotion, compensate, median_seen, warp_video
 from .masks import background_model, coarse_mask, refine_mask
 from .params import SegmentationParams
@@ -274,6 +275,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
     performer = max(persons, key=lambda tr: sum(blobs[f][b]["area"] for f, b in tr))
     t0 = time.perf_counter()
     in_track = dict(performer)
+    small_masks = np.zeros((n,) + small.shape[1:3], bool)
     for f in range(n):
         if f not in in_track:
             flags[f] = flags[f] + ("no_person",)
@@ -282,11 +284,15 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
             m = refine_mask(small[f], m, params, background)
             if prior is not None:
                 m = near_prior(m, prior[f], params.prior_max_gap_px)
-            masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
+            small_masks[f] = m
         if count[f] > 1:
             flags[f] = flags[f] + ("multiple_people",)
         if progress is not None:
             progress(f + 1, n)
+    if unknown is not None:  # no clean plate: the parts never uncovered carried from the frames that found them
+        small_masks = carry_held_parts(small, small_masks, params.held_max_change_u8, seen)
+    for f in range(n):
+        masks[f] = _resize(small_masks[f].astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else small_masks[f]
     timings["refine_s"] = time.perf_counter() - t0
     together = int((count > 1).sum())
     if together:

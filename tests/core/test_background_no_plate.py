@@ -155,3 +155,19 @@ def test_bad_parameters_are_refused_naming_them(plate):
         segment_video(frames, person_prior=truth[:, :10])
     with pytest.raises(ParameterError, match="renders"):
         mask_quality(truth, truth[:3])
+
+
+def test_held_parts_grabcut_decides_never_uncovered_pixels_by_colour(plate):
+    """``held_grabcut_iterations`` (off by default: on the phone benchmark the fuller torso it finds misled stage 2,
+    docs/experiments.md): around the performer, GrabCut takes the pixels no frame uncovers by their colour."""
+    frames, truth, _ = _clip(plate)
+    off = _iou(segment_video(frames).masks, truth)
+    on = _iou(segment_video(frames, SegmentationParams(held_grabcut_iterations=4)).masks, truth)
+    # Measured: median 0.92 off, 0.97 on (the held pose's edges); one frame of the step aside 0.61 on (a patch of
+    # the desk coloured like the shirt joins the arm).
+    assert np.median(on) >= np.median(off) + 0.03, (np.median(off), np.median(on))
+    assert np.median(on) >= 0.95 and (on >= 0.9).mean() >= 0.9, np.round(on, 2)
+    with pytest.raises(ParameterError, match="held_reach_fraction"):
+        SegmentationParams(held_reach_fraction=1.5)
+    with pytest.raises(ParameterError, match="held_grabcut_iterations"):
+        SegmentationParams(held_grabcut_iterations=-1)
