@@ -31,10 +31,13 @@ Steps, per video (``segment_video``):
 5. Refinement of the performer's blob (with a ``person_prior``: only its components near the prior): pixels near its edge re-decided by their alpha between the
    local foreground colour and the background (edge pixels mix the two), optionally GrabCut seeded
    from the blob (sure foreground inside, probable near the edge, background outside a band; off
-   by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled.
+   by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled. Without a
+   clean plate, parts the performer holds still are carried on from the frames whose masks found them
+   (``held_parts.carry_held_parts``: unchanged colour, joined to the next frame's mask).
 
 Limits: a background estimated from the video holds where the performer uncovers the scene in some of the sampled
-frames; parts he never moves (a golfer's feet) stay in it unless the second pass's prior covers them, and a held pose
+frames; parts he never moves (a golfer's feet) stay in it unless an earlier frame's mask found them or the second
+pass's prior covers them, and a held pose
 over a textured background may not be told from it (the mask keeps a "ghost" where he was). A clean plate is best;
 ``quality.mask_quality`` flags the frames whose masks the registered body does not explain.
 Two people who touch in every frame form one blob (one person is reported).
@@ -226,12 +229,12 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
 
     t0 = time.perf_counter()
-    unknown = None
+    unknown = switched = None
     if plate_small is not None:
         background = plate_small
     elif params.background_method == "uncovered":
         estimate = uncovered_background(small, params, seen, prior)
-        background, unknown = estimate.background_bgr, estimate.unknown
+        background, unknown, switched = estimate.background_bgr, estimate.unknown, estimate.switched
         timings["background_history"] = estimate.history
         timings["background_ghost_fraction"] = float(estimate.switched.mean())
     else:
@@ -290,7 +293,10 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
         if progress is not None:
             progress(f + 1, n)
     if unknown is not None:  # no clean plate: the parts never uncovered carried from the frames that found them
-        small_masks = carry_held_parts(small, small_masks, params.held_max_change_u8, seen)
+        # Not where the frame shows a held pose's background (``switched``: the performer has left it).
+        blocked = np.abs(small.astype(np.int16) - background).max(axis=3) <= params.weak_diff_u8
+        blocked &= switched
+        small_masks = carry_held_parts(small, small_masks, params.held_max_change_u8, seen, blocked)
     for f in range(n):
         masks[f] = _resize(small_masks[f].astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else small_masks[f]
     timings["refine_s"] = time.perf_counter() - t0
