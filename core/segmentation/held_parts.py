@@ -6,7 +6,7 @@ differ from it (the clip's first frames, before the performer settled) the mask 
 carries each frame's mask on to the next frame: a pixel the performer covered in the previous frame whose colour has
 not changed since (by at most ``held_max_change_u8``, max over B, G, R) and that joins the next frame's own mask is
 the performer there too. The floor a moving part leaves changes colour and is dropped. Not carried: where the frame
-shows a held pose's background (``blocked``: the performer has left it), thin strips (a background edge the mask
+shows a held pose's background (``held_background``: the performer has left it), thin strips (a background edge the mask
 once touched). Forwards only: carried backwards too, the held pose's region was carried into the frames before the
 performer arrived (docs/experiments.md). What it cannot tell: a part coloured like the background it leaves is
 carried as a ghost; ``quality.mask_quality`` flags such frames.
@@ -19,10 +19,12 @@ from .masks import components_touching
 from .tracks import disk
 
 
-def carry_held_parts(frames_bgr, masks, max_change_u8, seen=None, blocked=None):
+def carry_held_parts(frames_bgr, masks, max_change_u8, seen=None, held_background=None):
     """(N, H, W) bool: ``masks`` (of ``frames_bgr`` (N, H, W, 3) uint8, the performer's, empty where not found) with
     the unchanged pixels of the previous frame's (carried) mask joined. ``seen``: (N, H, W) bool pixels each frame saw
-    (a compensated moving camera), or None; ``blocked``: (N, H, W) bool pixels never carried into, or None."""
+    (a compensated moving camera), or None. ``held_background``: (background (H, W, 3) uint8, switched (H, W) bool,
+    match_u8): where a held pose's background was found (``switched``) and the frame shows it (within ``match_u8``)
+    nothing is carried; or None."""
     masks = np.asarray(masks, bool)
     out = masks.copy()
     if max_change_u8 <= 0:
@@ -34,8 +36,9 @@ def carry_held_parts(frames_bgr, masks, max_change_u8, seen=None, blocked=None):
         extra = out[t - 1] & same & ~masks[t]
         if seen is not None:
             extra &= seen[t]
-        if blocked is not None:
-            extra &= ~blocked[t]
+        if held_background is not None:
+            background, switched, match_u8 = held_background
+            extra &= ~(switched & (np.abs(frames_bgr[t].astype(np.int16) - background).max(axis=2) <= match_u8))
         out[t] = components_touching(masks[t] | extra, masks[t])
     for t in range(len(out)):
         extra = cv2.morphologyEx((out[t] & ~masks[t]).astype(np.uint8), cv2.MORPH_OPEN, disk(1)) > 0

@@ -26,8 +26,8 @@ class SegmentationParams:
     # pipeline's loop of segmentation and registration, one extra round)
     prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
     held_max_change_u8: float = 14.0  # without a clean plate: a pixel of the performer's mask whose colour changes
-    # by at most this to the next (or previous) frame, joined to that frame's mask, is the performer there too (parts
-    # never uncovered, ``held_parts``); 0: off
+    # by at most this to the next frame, joined to that frame's mask, is the performer there too (parts never
+    # uncovered, ``held_parts``); 0: off
     compensate_gain: bool = True  # divide each frame by its median gain against the background
     blur_sigma_px: float = 0.0  # Gaussian blur before differencing (sensor noise, compression)
     strong_diff_u8: float = 30.0  # colour difference (max over B, G, R) that marks foreground

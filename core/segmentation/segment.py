@@ -293,10 +293,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
         if progress is not None:
             progress(f + 1, n)
     if unknown is not None:  # no clean plate: the parts never uncovered carried from the frames that found them
-        # Not where the frame shows a held pose's background (``switched``: the performer has left it).
-        blocked = np.abs(small.astype(np.int16) - background).max(axis=3) <= params.weak_diff_u8
-        blocked &= switched
-        small_masks = carry_held_parts(small, small_masks, params.held_max_change_u8, seen, blocked)
+        small_masks = carry_held_parts(small, small_masks, params.held_max_change_u8, seen,
+                                       (background, switched, params.weak_diff_u8))
     for f in range(n):
         masks[f] = _resize(small_masks[f].astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else small_masks[f]
     timings["refine_s"] = time.perf_counter() - t0

@@ -52,7 +52,8 @@ def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(c
 
     def iou(m):
         return np.median((m & truth).sum(axis=(1, 2)) / np.maximum((m | truth).sum(axis=(1, 2)), 1))
-    # Measured: 0.54 after the first pass, 0.64 after the second (the sample's performer stays in place).
+    # Measured: 0.71 after the first pass, 0.77 after the second (the sample's performer stays in place; before the
+    # held parts were carried, 0.54 and 0.64).
     assert iou(final) >= iou(first) + 0.05 and iou(final) > 0.6, (iou(first), iou(final))
     assert "stage 2 (pass 2)" not in report["timings_s"] and "segmentation prior pass" in report["timings_s"]
     assert len(report["mask_quality"]["render_iou"]) == len(truth)
