@@ -32,10 +32,13 @@ Steps, per video (``segment_video``):
 5. Refinement of the performer's blob (with a ``person_prior``: only its components near the prior): pixels near its edge re-decided by their alpha between the
    local foreground colour and the background (edge pixels mix the two), optionally GrabCut seeded
    from the blob (sure foreground inside, probable near the edge, background outside a band; off
-   by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled.
+   by default: it lowered the benchmark IoU, see scripts/bench_segmentation.py), small holes filled. Without a
+   clean plate, parts the performer holds still are carried on from the frames whose masks found them
+   (``held_parts.carry_held_parts``: unchanged colour, joined to the next frame's mask).
 
 Limits: a background estimated from the video holds where the performer uncovers the scene in some of the sampled
-frames; parts he never moves (a golfer's feet) stay in it unless the second pass's prior covers them, and a held pose
+frames; parts he never moves (a golfer's feet) stay in it unless an earlier frame's mask found them or the second
+pass's prior covers them, and a held pose
 over a textured background may not be told from it (the mask keeps a "ghost" where he was). A clean plate is best;
 ``quality.mask_quality`` flags the frames whose masks the registered body does not explain.
 Two people who touch in every frame form one blob (one person is reported).
@@ -57,6 +60,7 @@ from ..errors import InputFileError, ParameterError, SportregError
 from ..status import SegmentationStatus
 from .camera_motion import camera_motion_px
 from .background import uncovered_background
+from .held_parts import carry_held_parts
 from .plate import refined_plate
 from .stabilize import CameraMotion, compensate, median_seen, warp_video
 from .masks import background_model, coarse_mask, refine_mask
@@ -219,12 +223,12 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings)
 
     t0 = time.perf_counter()
-    unknown = None
+    unknown = switched = None
     if plate_small is not None:
         background = refined_plate(small, plate_small, params, seen)
     elif params.background_method == "uncovered":
         estimate = uncovered_background(small, params, seen, prior)
-        background, unknown = estimate.background_bgr, estimate.unknown
+        background, unknown, switched = estimate.background_bgr, estimate.unknown, estimate.switched
         timings["background_history"] = estimate.history
         timings["background_ghost_fraction"] = float(estimate.switched.mean())
     else:
@@ -268,6 +272,7 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
     performer = max(persons, key=lambda tr: sum(blobs[f][b]["area"] for f, b in tr))
     t0 = time.perf_counter()
     in_track = dict(performer)
+    small_masks = np.zeros((n,) + small.shape[1:3], bool)
     for f in range(n):
         if f not in in_track:
             flags[f] = flags[f] + ("no_person",)
@@ -276,11 +281,16 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
             m = refine_mask(small[f], m, params, background)
             if prior is not None:
                 m = near_prior(m, prior[f], params.prior_max_gap_px)
-            masks[f] = _resize(m.astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else m
+            small_masks[f] = m
         if count[f] > 1:
             flags[f] = flags[f] + ("multiple_people",)
         if progress is not None:
             progress(f + 1, n)
+    if unknown is not None:  # no clean plate: the parts never uncovered carried from the frames that found them
+        small_masks = carry_held_parts(small, small_masks, params.held_max_change_u8, seen,
+                                       (background, switched, params.weak_diff_u8))
+    for f in range(n):
+        masks[f] = _resize(small_masks[f].astype(np.uint8) * 255, (w, h)) > 127 if size != (w, h) else small_masks[f]
     timings["refine_s"] = time.perf_counter() - t0
     together = int((count > 1).sum())
     if together:
