@@ -221,6 +221,7 @@ def _run_stages(run):
     looped = prior_pass(run, ref, camera, masks, valid, video, _stage2_matched(ref, stage2, valid), _stage2)
     if looped is not None:  # segmented again with the registered body as the person prior
         masks, valid, view, solve, stage2 = looped
+    _judge_match(run, stage2, valid)
     reg = None
     if job.last_stage >= 4:
         reg = _stages34(run, ref, *solve, valid, stage2)
@@ -272,21 +273,30 @@ def _stage2(run, ref, camera, masks, valid, video, solve):
                        max_abs_correspondence_error_frames=int(err.max()))
     fig["motion_contrast"] = res.motion_contrast
     fig["clip_motion"] = silhouette_motion(solve_masks[valid])
-    judged = res.status != PathStatus.NO_PATH and valid.sum() >= MIN_FRAMES_MATCH_CHECK
-    if judged and not res.motion_contrast >= MIN_MOTION_CONTRAST and not fig["clip_motion"] >= MIN_CLIP_MOTION:
-        run.warn(f"{job.masks_path or job.video_path}: the video hardly moves (its silhouettes change by "
-                 f"{fig['clip_motion']:.2f} at most, 1 - IoU; below {MIN_CLIP_MOTION}), so whether it matches the "
-                 f"reference's motion cannot be judged; it was registered to reference frames {int(full_c.min())}-"
-                 f"{int(full_c.max())}, the part of the reference it fits best.")
-    elif judged and not res.motion_contrast >= MIN_MOTION_CONTRAST:
-        run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
-                 f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "
-                 f"the others do (motion contrast {res.motion_contrast:.3f}, below {MIN_MOTION_CONTRAST}; real "
-                 "pairs of one motion measured 0.17-0.62). The registration is kept, but its errors may mean nothing.")
     run.result.figures["stage2"] = fig
     run.report["frames"]["stage2_correspondence"] = full_c.tolist()
     alignment_overlay(run, ref, body, camera, masks, valid, res, video)
     return res
+
+
+def _judge_match(run, res, valid):
+    """A warning when the final stage 2 (after the segmentation's second pass, when it ran) finds the video's motion
+    unexplained by the reference's, or the clip too still to tell."""
+    job, fig = run.job, run.result.figures["stage2"]
+    if (res.status == PathStatus.NO_PATH or valid.sum() < MIN_FRAMES_MATCH_CHECK
+            or res.motion_contrast >= MIN_MOTION_CONTRAST):
+        return
+    c = run.report["frames"]["stage2_correspondence"]
+    if not fig["clip_motion"] >= MIN_CLIP_MOTION:
+        run.warn(f"{job.masks_path or job.video_path}: the video hardly moves (its silhouettes change by "
+                 f"{fig['clip_motion']:.2f} at most, 1 - IoU; below {MIN_CLIP_MOTION}), so whether it matches the "
+                 f"reference's motion cannot be judged; it was registered to reference frames {int(min(c))}-"
+                 f"{int(max(c))}, the part of the reference it fits best.")
+    else:
+        run.warn(f"{job.masks_path or job.video_path}: the video's motion does not match the reference's "
+                 f"({job.reference_path}): each video frame's matched reference frame fits it hardly better than "
+                 f"the others do (motion contrast {res.motion_contrast:.3f}, below {MIN_MOTION_CONTRAST}; real "
+                 "pairs of one motion measured 0.17-0.62). The registration is kept, but its errors may mean nothing.")
 
 
 def _solver_body(run, ref):

@@ -57,6 +57,9 @@ def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(c
     assert iou(final) >= iou(first) + 0.05 and iou(final) > 0.6, (iou(first), iou(final))
     assert "stage 2 (pass 2)" not in report["timings_s"] and "segmentation prior pass" in report["timings_s"]
     assert len(report["mask_quality"]["render_iou"]) == len(truth)
+    # The match is judged once, on the second pass's stage 2 (the first pass's poorer masks do not leave a warning).
+    matched = report["figures"]["stage2"]["motion_contrast"] >= 0.12
+    assert matched == (not any("does not match" in w for w in report["warnings"])), report["warnings"]
     again = _run(small_job(out, masks_path=None, max_video_frames=None, last_stage=2, save_blend=False))
     assert again.status == "ok" and json.loads((out / "report.json").read_text())["cache"]["segmentation prior pass"] \
         == "reused"
