@@ -157,8 +157,8 @@ def read_job_masks(run, camera, video, ref, info):
     elif abs(video_fps - ref_fps) > 1e-3 * ref_fps:
         note = (f"the video runs at {video_fps:.3f} fps and the reference at {ref_fps:.3f} fps: C maps video frames "
                 "to reference frames whatever the rates; the result timeline runs at the video's rate.")
-    run.report["video"] = {**run.report.get("video", {}), "n_frames_in_input": n_all, "n_frames_used": len(masks), "fps": video_fps,
-                           "reference_fps": ref_fps, "fps_note": note,
+    run.report["video"] = {**run.report.get("video", {}), "n_frames_in_input": n_all, "n_frames_used": len(masks),
+                           "fps": video_fps, "reference_fps": ref_fps, "fps_note": note,
                            "empty_mask_frames": np.nonzero(~valid)[0].tolist(),
                            "mask_area_px": area.tolist()}
     return masks, valid, video

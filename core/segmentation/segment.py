@@ -13,10 +13,10 @@ Steps, per video (``segment_video``):
    A reference image whose features cluster in a small part of it (a plain backdrop: they sit
    on the performer) cannot show camera motion; the check is skipped then.
 2. Background: the user's clean plate, brought to the video's own pixels where the person leaves them uncovered
-   (``plate.refined_plate``: a plate shot apart differs by exposure and compression), else each pixel's background from the frames that leave it uncovered
-   (``background.uncovered_background``: held poses found by their fit to the surrounding background, the person
-   excluded over iterations; with a ``person_prior``, the second pass, its pixels excluded too and those never
-   uncovered inpainted), or the per-pixel temporal median of sampled frames, or OpenCV's MOG2 background image
+   (``plate.refined_plate``: a plate shot apart differs by exposure and compression), else each pixel's background
+   from the frames that leave it uncovered (``background.uncovered_background``: held poses found by their fit to
+   the surrounding background, the person excluded over iterations; with a ``person_prior``, the second pass, its
+   pixels excluded too and those never uncovered inpainted), or the per-pixel temporal median of sampled frames, or OpenCV's MOG2 background image
    (``background_method``). Each frame's overall gain against it is compensated (phones change exposure).
 3. Coarse mask per frame: colour difference to the background with hysteresis (strong pixels,
    plus weak ones connected to them), cast shadows removed (darker, same chromaticity), and
