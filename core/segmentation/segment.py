@@ -17,7 +17,8 @@ Steps, per video (``segment_video``):
    from the frames that leave it uncovered (``background.uncovered_background``: held poses found by their fit to
    the surrounding background, the person excluded over iterations; with a ``person_prior``, the second pass, its
    pixels excluded too and those never uncovered inpainted), or the per-pixel temporal median of sampled frames,
-   or OpenCV's MOG2 background image (``background_method``). Each frame's overall gain against it is compensated (phones change exposure).
+   or OpenCV's MOG2 background image (``background_method``). Each frame's overall gain against it is compensated
+   (phones change exposure).
 3. Coarse mask per frame: colour difference to the background with hysteresis (strong pixels,
    plus weak ones connected to them), cast shadows removed (darker, same chromaticity), and
    skin-coloured pixels (a YCrCb rule after Chai and Ngan, the explicit-rule form of the skin
