@@ -13,12 +13,16 @@ evenly sampled frames:
    samples the median's value holds (a passer-by's colour is held briefly); replaced pixels are kept only in regions (an opening
    of 1 px), not specks.
 3. Iterations (``background_iterations``): each sample's person region (difference to the current background,
-   closed and dilated by ``background_exclude_px``, and the person prior when given) is excluded and the median
-   taken over the remaining samples.
+   closed and dilated by ``background_exclude_px``) is excluded and the median taken over the remaining samples.
+   With a person prior (the registered body's render, ``person_prior``, grown by ``prior_dilate_px``) the first
+   round excludes the prior alone, later ones the prior and the difference: the difference to the median, which
+   holds a held pose's colours, marks the frames that show the true background there as the person, so a ghost
+   excluded its own correction (on the phone benchmark's 1080x1920 clip the second pass's masks went from IoU 0.74
+   to 0.87, docs/experiments.md).
 4. Pixels never uncovered (no sample left: the feet of a golfer who never moves them) are ``unknown``; with a
-   person prior (the registered body's render, ``person_prior``) those whose samples never changed are inpainted
-   from the known background around them, so the held parts differ from it and are found (``segment`` takes
-   foreground there only inside the prior); without a prior they keep the median (and are missed).
+   person prior those whose samples never changed are inpainted from the known background around them, so the held
+   parts differ from it and are found (``segment`` takes foreground there only inside the prior); without a prior
+   they keep the median (and are missed).
 
 Images are (row, col) BGR uint8 at the working size.
 """
@@ -69,10 +73,13 @@ def uncovered_background(frames_bgr, params=SegmentationParams(), seen=None, per
         k = disk(params.prior_dilate_px)
         prior = np.array([cv2.dilate(np.asarray(m, np.uint8), k) > 0 for m in np.asarray(person_prior)[idx]])
     history, unknown = [], np.zeros(background.shape[:2], bool)
-    for _ in range(params.background_iterations):
-        keep = vis & ~_person_regions(samples, background, params)
-        if prior is not None:
-            keep &= ~prior
+    for k in range(params.background_iterations):
+        if prior is not None and k == 0:
+            keep = vis & ~prior
+        else:
+            keep = vis & ~_person_regions(samples, background, params)
+            if prior is not None:
+                keep &= ~prior
         unknown = ~keep.any(axis=0)
         new = _masked_median(samples, keep, background)
         if prior is not None:

@@ -103,6 +103,19 @@ def test_the_person_prior_fills_parts_never_uncovered(plate):
     assert np.median(_iou(second.masks, truth)) >= 0.75, np.round(_iou(second.masks, truth), 2)
 
 
+def test_the_prior_pass_removes_a_held_poses_ghost(plate):
+    """The address held for 60% of the clip, then a step aside: the median holds the address, and the first pass
+    marks its ghost. A prior 3 px off the body (the registered body is the expert's, never exactly the performer's)
+    still tells the frames that show the floor there: the second pass's background has no ghost."""
+    frames, truth, _ = _clip(plate)
+    first = segment_video(frames)
+    second = segment_video(frames, person_prior=np.roll(truth, 3, axis=2), camera_motion=first.camera_motion)
+    iou = _iou(second.masks, truth)
+    # Measured 0.954 and 0.949; the prior's pixels only excluded after the difference to the median (which
+    # excluded the frames showing the floor behind the ghost): median 0.92, 0.83 in frames 28-30.
+    assert np.median(iou) >= 0.94 and iou.min() >= 0.93, np.round(iou, 2)
+
+
 def test_a_second_person_walking_by_is_flagged_and_dropped_by_the_prior(plate):
     frames, truth, walker = _clip(plate, walker=True)
     res = segment_video(frames)
