@@ -66,6 +66,12 @@ class CameraSolveParams:
     n_candidates_kept: int = 1  # per still frame, its best reference candidates there are kept
     refine_rounds: int = 3  # pattern-search rounds after the grid (each halves the steps)
     n_starts: int = 3  # pattern searches, from the best grid points
+    # Each render's lowest row on its mask's (the feet on the floor) rather than its centroid on the mask's (stage
+    # 2's): the floor contact is the evidence of the camera's height and perspective (docs/experiments.md).
+    feet_row_anchor: bool = True
+    # ... then the best shift within this many pixels of it, in the solve's view (1: a 70 deg lens at 2.6 m 23% off
+    # on the rasterised clips; 3: the phone clips' lens 81% too long, the render sliding up its mask again)
+    anchor_search_px: int = 2
     prior_sigma_rel: float = 0.05  # a user's field of view: its focal length's relative std
     metadata_sigma_rel: float = 0.08  # a focal length read from the video file: its relative std
     prior_weight: float = 0.01  # cost units per squared prior sigma
@@ -98,6 +104,8 @@ class CameraSolveParams:
                 raise ParameterError(f"`{name}` must be positive, got {getattr(self, name)}.")
         if not 0.0 < self.yaw_step_deg <= 180.0:
             raise ParameterError(f"`yaw_step_deg` must be in (0, 180], got {self.yaw_step_deg}.")
+        if self.anchor_search_px < 0:
+            raise ParameterError(f"`anchor_search_px` must be >= 0, got {self.anchor_search_px}.")
         if not (self.prior_weight >= 0 and self.refine_rounds >= 0):
             raise ParameterError("`prior_weight` and `refine_rounds` must be >= 0.")
 
@@ -146,7 +154,7 @@ class CameraSolveResult:
     focal_range_px: tuple = (float("nan"), float("nan"))  # profile cost within the noise of the best
     height_range_m: tuple = (float("nan"), float("nan"))
     focal_rel_uncertainty: float = float("nan")  # half the focal range's width in ln f
-    focal_determined: bool = False  # False: the range reaches the profile's ends (0.67x-1.5x): at least that wide
+    focal_determined: bool = False  # False: the range reaches the profile's ends (0.45x-2.2x): at least that wide
     height_uncertainty_m: float = float("nan")  # half the height range's width
     cost: float = float("nan")  # mean d_S over the still frames at the solution (prior term excluded)
     noise: float = float("nan")
@@ -306,13 +314,15 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
         return np.isfinite(c) and inside(c + prior_cost(f), pf)
     # Profiles through the solution, each also along the valley.
     ratio = lambda h2: (h2 - mid) / (h_m - mid) if abs(h_m - mid) > 0.05 else 1.0  # noqa: E731
-    offsets = np.array([-0.4, -0.2, -0.1, -0.05, 0.05, 0.1, 0.2, 0.4])
+    # Out to 0.45x-2.2x: a different golfer's masks leave the focal length that loosely determined (the range is then
+    # honest, docs/experiments.md).
+    offsets = np.array([-0.8, -0.6, -0.4, -0.2, -0.1, -0.05, 0.05, 0.1, 0.2, 0.4, 0.6, 0.8])
     f_in = [evaluate(f_px * math.exp(o), h_m) or evaluate(f_px * math.exp(o), mid + (h_m - mid) * math.exp(o))
             for o in offsets]
     h_in = [evaluate(f_px, h_m + o) or (0.5 < ratio(h_m + o) < 2.0 and evaluate(f_px * ratio(h_m + o), h_m + o))
             for o in offsets]
     lf_lo, lf_hi = (x[0] + v for v in _profile_range(offsets, f_in))
-    # Within the noise from 0.67x to 1.5x the solution and beyond: the body's size and the view are determined, the
+    # Within the noise from 0.45x to 2.2x the solution and beyond: the body's size and the view are determined, the
     # focal length hardly (it trades with the distance). Stage 2 still fits the masks far better under this camera
     # than under the guess (docs/experiments.md): it is kept, and said to be poorly determined.
     focal_determined = prior is not None or not bool(f_in[0] and f_in[-1])

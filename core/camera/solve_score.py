@@ -75,6 +75,12 @@ class _Scorer:
         top = view.to_video_px(np.array([[0.0, r[0]] for r in rows]))[:, 1]
         bottom = view.to_video_px(np.array([[0.0, r[-1] + 1.0] for r in rows]))[:, 1]
         self.top_row, self.bottom_row = float(np.median(top)), float(np.median(bottom))
+        # Each mask's lowest row (the feet on the floor) and centroid column, in the solve's view: the renders' feet
+        # go on the feet's row (``feet_row_anchor``).
+        self.obs_bottom_col = np.array([[r[-1], self.obs.centroid_rc[k, 1]] if len(r) else [np.nan, np.nan]
+                                        for k, r in enumerate(rows)], float)
+        self.feet_row_anchor = params.feet_row_anchor
+        self.search_px = params.anchor_search_px if params.feet_row_anchor else 1
         self.n_evaluations = 0
 
     def _vertices(self, yaw):
@@ -119,6 +125,17 @@ class _Scorer:
     def camera(self, f_px, h_m, tilt_deg):
         return solved_camera(f_px, h_m, tilt_deg, self.sole_z, self.size)
 
+    def _shifts(self, render):
+        """(n_frames, 2) (row, col) shifts of a render onto the masks: its lowest row on each mask's and its
+        centroid column on the mask's; None (onto the centroids, stage 2's) without ``feet_row_anchor``. Centring
+        the rows too lets a render slide up or down its mask, which frees the camera's height and focal length
+        from the floor contact: a different golfer's address then fitted best by a 2.25x too long lens."""
+        rc = np.argwhere(render)
+        if not self.feet_row_anchor or len(rc) == 0:
+            return None
+        shift = self.obs_bottom_col - np.array([rc[:, 0].max(), rc[:, 1].mean()])
+        return np.where(np.isfinite(shift), shift, 0.0)
+
     def __call__(self, f_px, h_m, tilt_deg, yaws, per_candidate=None):
         """(mean cost, best yaw, per-frame costs) under the hypothesis (inf when the feet are above the horizon);
         ``per_candidate``: a dict that gets {yaw: (n_active, n_frames) costs}."""
@@ -140,8 +157,8 @@ class _Scorer:
                 if feet_ref is None:
                     continue
                 base = np.array([*(feet_obs - feet_ref)[:2], 0.0])
-                costs.append(_pair_costs(rasterize_mask(v + base, self.triangles, cam), self.obs, frames,
-                                         self.distance, 1)[0])
+                render = rasterize_mask(v + base, self.triangles, cam)
+                costs.append(_pair_costs(render, self.obs, frames, self.distance, self.search_px, self._shifts(render))[0])
             if len(costs) < len(self.active):
                 continue
             costs = np.stack(costs)

@@ -211,9 +211,10 @@ class _Observed:
         return dt.ravel()
 
 
-def _pair_costs(render, obs, frames, params, search_px=0):
-    """d_S of one render (shifted onto each observed centroid, then by up to ``search_px`` more in each
-    direction, keeping the best) against the observed frames ``frames``.
+def _pair_costs(render, obs, frames, params, search_px=0, shift_rc=None):
+    """d_S of one render (shifted onto each observed centroid, or by ``shift_rc`` ((n, 2) (row, col) px) when
+    given, then by up to ``search_px`` more in each direction, keeping the best) against the observed frames
+    ``frames``.
 
     Returns (costs (n,), shifts (n, 2) in (row, col) px).
     """
@@ -227,7 +228,7 @@ def _pair_costs(render, obs, frames, params, search_px=0):
     m_lin = obs.linear(rc)
     e_lin = obs.linear(np.argwhere(edges))
     dt_render = obs.padded_render_distances(edges, params.distance_mask)
-    centred = np.round(obs.centroid_rc[frames] - rc.mean(axis=0)).astype(np.int64)
+    centred = np.round(obs.centroid_rc[frames] - rc.mean(axis=0) if shift_rc is None else shift_rc).astype(np.int64)
     centred[obs.area[frames] == 0] = 0
     steps = np.arange(-search_px, search_px + 1)
     offsets = np.stack(np.meshgrid(steps, steps, indexing="ij"), axis=-1).reshape(-1, 2)
