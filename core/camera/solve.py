@@ -63,7 +63,10 @@ class CameraSolveParams:
     # any side of the performer), in steps of this.
     yaw_step_deg: float = 30.0
     n_yaws_kept: int = 1  # yaws of T kept after the first pass (the best ones at the grid's middle camera)
-    n_candidates_kept: int = 1  # per still frame, its best reference candidates there are kept
+    n_candidates_kept: int = 1  # per still frame, its best reference candidates there are kept (at every bend)
+    # Each candidate also bent at the waist by these (deg): the performer's posture, not the camera, makes up for a
+    # different golfer's bend (``solve_score.bent_postures``; docs/experiments.md).
+    bends_deg: tuple = (-10.0, 0.0, 10.0)  # (-10, -5, 0, 5, 10): no better, 1.5x the time
     refine_rounds: int = 3  # pattern-search rounds after the grid (each halves the steps)
     n_starts: int = 3  # pattern searches, from the best grid points
     # Each render's lowest row on its mask's (the feet on the floor) rather than its centroid on the mask's (stage
@@ -104,6 +107,8 @@ class CameraSolveParams:
                 raise ParameterError(f"`{name}` must be positive, got {getattr(self, name)}.")
         if not 0.0 < self.yaw_step_deg <= 180.0:
             raise ParameterError(f"`yaw_step_deg` must be in (0, 180], got {self.yaw_step_deg}.")
+        if len(self.bends_deg) < 1 or not all(-45.0 <= b <= 45.0 for b in self.bends_deg):
+            raise ParameterError(f"`bends_deg` must hold 1 or more bends within +-45 deg, got {self.bends_deg}.")
         if self.anchor_search_px < 0:
             raise ParameterError(f"`anchor_search_px` must be >= 0, got {self.anchor_search_px}.")
         if not (self.prior_weight >= 0 and self.refine_rounds >= 0):
@@ -234,7 +239,7 @@ def solve_camera(skeleton, body, ref_postures, masks, valid, initial_yaw_deg=0.0
         # ... and the reference candidates that explain some still frame best there.
         kept = [np.argsort(per_candidate[y], axis=0)[:params.n_candidates_kept] for y in yaws if y in per_candidate]
         if kept:
-            score.active = score.active[np.unique(np.concatenate(kept).ravel())]
+            score.keep(score.active[np.unique(np.concatenate(kept).ravel())])
     table = np.full((len(focals), len(heights)), np.inf)
     frames_table, grid_points = {}, []
     for i, f in enumerate(focals):

@@ -5,8 +5,10 @@ candidates against the still masks under one camera hypothesis. Pixel coordinate
 import math
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from ..body.skeleton import forward_kinematics, transform_postures, yaw_matrix
+from ..body.skeleton import (PostureSequence, forward_kinematics, local_rotations_from_world, transform_postures,
+                             yaw_matrix)
 from ..imaging.raster import project_points, rasterize_mask
 from ..temporal.alignment import _feet_ground_point, _Observed, _pair_costs
 from .pinhole import look_at_camera
@@ -49,6 +51,33 @@ def _reference_candidates(skeleton, ref_postures, n):
     return np.unique(np.r_[slow, spread]), np.sort(slow)
 
 
+def bent_postures(skeleton, postures, bends_deg, joint="LowerBack"):
+    """The postures with the upper body (``joint`` and its descendants) turned by each of ``bends_deg`` about the
+    line through the hips (a forward or backward bend at the waist): (len(bends_deg) * F) postures, bend-major.
+    A golfer's address bends the upper body towards the ball (towards a face-on camera) more or less than the
+    reference's, and a depth difference that the camera alone would have to explain: under the true camera of the
+    phone clips the reference's head stood above the other golfer's (docs/experiments.md)."""
+    names = list(skeleton.joint_names)
+    if joint not in names or "LeftUpLeg" not in names or "RightUpLeg" not in names:
+        return postures
+    parents = skeleton.parent_indices
+    sub = [names.index(joint)]
+    for j in range(len(names)):  # parents come first in the joint order
+        if parents[j] in sub and j not in sub:
+            sub.append(j)
+    fk = forward_kinematics(skeleton, postures)
+    lateral = fk.joint_xyz_m[:, names.index("LeftUpLeg")] - fk.joint_xyz_m[:, names.index("RightUpLeg")]
+    lateral[:, 2] = 0.0
+    lateral /= np.maximum(np.linalg.norm(lateral, axis=1, keepdims=True), 1e-9)
+    rots = []
+    for bend in bends_deg:
+        world = fk.rotation_matrices.copy()
+        world[:, sub] = Rotation.from_rotvec(np.radians(bend) * lateral).as_matrix()[:, None] @ world[:, sub]
+        rots.append(local_rotations_from_world(skeleton, world))
+    return PostureSequence(np.tile(postures.root_translation_m, (len(bends_deg), 1)), np.concatenate(rots),
+                           postures.fps)
+
+
 class _Scorer:
     """d_S of the reference candidates against the still masks under one camera hypothesis."""
 
@@ -63,12 +92,16 @@ class _Scorer:
         cands, slow = _reference_candidates(skeleton, ref_postures, params.n_reference_candidates)
         self.triangles = body.triangles
         self._skeleton, self._body, self._pivot = skeleton, body, pivot
-        self._cands = ref_postures.select(cands)
+        self.n_postures = len(cands)  # candidate k is posture k % n_postures at bend k // n_postures
+        self._cands = bent_postures(skeleton, ref_postures.select(cands), params.bends_deg)
         self.verts = {}
         v0 = self._vertices(0.0)
-        self.active = np.arange(len(cands))  # the candidates scored
+        # The candidates scored: all at first (the yaws, the candidates kept), then each kept posture at every bend
+        # (``keep``). A first pass with the postures unbent only kept other postures, which put the phone clips'
+        # lens at +59% and +33% rather than +0.5% and +29% (docs/experiments.md).
+        self.active = np.arange(self._cands.n_frames)
         self.sole_z = float(v0[..., 2].min())  # the floor the camera's height is measured from
-        slow_sel = np.isin(cands, slow)
+        slow_sel = np.isin(np.tile(cands, self._cands.n_frames // len(cands)), slow)
         self.body_height_m = float(np.median(v0[slow_sel, :, 2].max(axis=1) - self.sole_z))
         rows = [np.nonzero(m.any(axis=1))[0] for m in masks]
         # Observed top and bottom rows in the video's pixels (row centres; the bottom edge of the lowest row).
@@ -121,6 +154,12 @@ class _Scorer:
         i = cross[0]
         w = g[i] / (g[i] - g[i + 1]) if g[i] != g[i + 1] else 0.0
         return float(np.degrees(theta[i] + w * (theta[i + 1] - theta[i])))
+
+    def keep(self, candidates):
+        """Score only these candidates' postures from now on, each at every bend."""
+        postures = np.unique(np.asarray(candidates) % self.n_postures)
+        self.active = (postures[None] + self.n_postures * np.arange(self._cands.n_frames // self.n_postures)[:, None]
+                       ).ravel()
 
     def camera(self, f_px, h_m, tilt_deg):
         return solved_camera(f_px, h_m, tilt_deg, self.sole_z, self.size)
