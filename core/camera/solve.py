@@ -10,8 +10,9 @@ What is known: the reference's body (its size and joint lengths through the body
 feet, and the masks of the video's still frames (address, finish), which some reference posture near the
 reference's own still phases explains. For each (f, h) on a grid, theta is the one that gives the body its
 observed height in pixels with its feet on the observed feet row (a vertical-segment model of the body); the
-score is stage 2's silhouette distance d_S (``temporal.alignment._pair_costs``: the render shifted onto each
-mask's centroid) of the best reference candidate per still frame, at the best of a few yaws; a pattern search
+score is stage 2's silhouette distance d_S (``temporal.alignment._pair_costs``, the render's lowest row put on the
+mask's lowest row and its centroid column on the mask's) of the best reference candidate per still frame (each
+candidate also bent at the waist a little: another golfer's bend), at the best of a few yaws; a pattern search
 over (ln f, h, theta) then refines the best grid point. A prior focal length (a user's field of view, a
 QuickTime 35 mm equivalent) adds ``prior_weight`` * ((ln f - ln f_prior) / sigma)^2.
 

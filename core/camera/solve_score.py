@@ -197,7 +197,8 @@ class _Scorer:
                     continue
                 base = np.array([*(feet_obs - feet_ref)[:2], 0.0])
                 render = rasterize_mask(v + base, self.triangles, cam)
-                costs.append(_pair_costs(render, self.obs, frames, self.distance, self.search_px, self._shifts(render))[0])
+                costs.append(_pair_costs(render, self.obs, frames, self.distance, self.search_px,
+                                         self._shifts(render))[0])
             if len(costs) < len(self.active):
                 continue
             costs = np.stack(costs)

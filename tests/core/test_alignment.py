@@ -43,6 +43,12 @@ def test_pair_costs_equal_silhouette_distance_of_the_shifted_render():
         candidates = [silhouette_distance(shifted(render, shifts[i][0] + dr, shifts[i][1] + dc), obs[i], params)
                       for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
         assert searched[i] == pytest.approx(min(candidates), abs=1e-6)
+    # Given shifts (the camera solve's feet-row anchor) replace the centring onto the centroids.
+    given = np.array([[3, -4], [-2, 5], [0, 0]])
+    fixed, f_shifts = _pair_costs(render, o, np.arange(3), params, shift_rc=given)
+    np.testing.assert_array_equal(f_shifts, given)
+    for i in range(3):
+        assert fixed[i] == pytest.approx(silhouette_distance(shifted(render, *given[i]), obs[i], params), abs=1e-6)
         assert searched[i] == pytest.approx(
             silhouette_distance(shifted(render, *s_shifts[i]), obs[i], params), abs=1e-6)
 

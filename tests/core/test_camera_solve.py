@@ -13,6 +13,7 @@ from sportreg.core.body.skeleton import forward_kinematics
 from sportreg.core.camera.pinhole import look_at_camera
 from sportreg.core.camera.solve import (CameraSolveParams, focal_35mm_prior, fov_prior, solve_camera,
                                         still_frames)
+from sportreg.core.camera.solve_score import bent_postures
 from sportreg.core.camera.video_meta import focal_length_35mm, quicktime_metadata
 from sportreg.core.errors import ParameterError
 from sportreg.core.imaging.raster import rasterize_mask
@@ -106,6 +107,33 @@ def test_bad_input_is_refused_naming_the_parameter(performer):
         solve_camera(sk, body, ref, np.zeros((3, 10, 10), bool), np.ones(2, bool))
     with pytest.raises(ParameterError, match="initial_yaw_deg"):
         solve_camera(sk, body, ref, np.zeros((3, 10, 10), bool), np.ones(3, bool), float("nan"))
+
+
+def test_bent_postures_turn_the_upper_body_about_the_hips_line(performer):
+    sk, _, ref, _ = performer
+    post = ref.select([0, 30])
+    bent = bent_postures(sk, post, (-10.0, 0.0, 10.0))
+    assert bent.n_frames == 6
+    x = forward_kinematics(sk, post).joint_xyz_m
+    xb = forward_kinematics(sk, bent).joint_xyz_m.reshape(3, 2, -1, 3)
+    np.testing.assert_allclose(xb[1], x, atol=1e-9)  # bend 0: the postures themselves
+    names = list(sk.joint_names)
+    back, head, foot = names.index("LowerBack"), names.index("Head"), names.index("LeftFoot")
+    lateral = x[:, names.index("LeftUpLeg")] - x[:, names.index("RightUpLeg")]
+    lateral[:, 2] = 0
+    lateral /= np.linalg.norm(lateral, axis=1, keepdims=True)
+    for k in (0, 2):
+        np.testing.assert_allclose(xb[k][:, foot], x[:, foot], atol=1e-9)  # the legs stay
+        np.testing.assert_allclose(xb[k][:, back], x[:, back], atol=1e-9)
+        # The head turns 10 deg about the lateral line through the lower back, at its distance from it.
+        a, b = x[:, head] - x[:, back], xb[k][:, head] - x[:, back]
+        np.testing.assert_allclose(np.linalg.norm(b, axis=1), np.linalg.norm(a, axis=1), atol=1e-9)
+        pa = a - (a * lateral).sum(1, keepdims=True) * lateral
+        pb = b - (b * lateral).sum(1, keepdims=True) * lateral
+        cos = (pa * pb).sum(1) / np.linalg.norm(pa, axis=1) / np.linalg.norm(pb, axis=1)
+        np.testing.assert_allclose(np.degrees(np.arccos(np.clip(cos, -1, 1))), 10.0, atol=1e-6)
+    with pytest.raises(ParameterError, match="bends_deg"):
+        CameraSolveParams(bends_deg=())
 
 
 def _atom(kind, payload):
