@@ -1,9 +1,10 @@
 """Segmentation and registration in a loop, and the masks' quality per frame.
 
-* ``prior_pass``: without a clean plate, the video is segmented a second time with the registered body's render
-  after stage 2 as the person prior (``core.segmentation.background``: the pixels it covers are excluded from the
-  background, those never uncovered are inpainted, mask parts far from it dropped), and stage 2 runs again on the
-  new masks. One extra round at most; the first pass's masks go to ``masks_first_pass.npz``.
+* ``prior_pass``: without a clean plate, the video is segmented again with a render of the registered body as the
+  person prior (``core.segmentation.background``: the pixels it covers are excluded from the background, those
+  never uncovered are inpainted, mask parts far from it dropped), ``person_prior_rounds`` times, each round's body
+  stage 2's matched reference fitted to the last round's masks (``core.postures.mask_fit``); then stage 2 runs again
+  on the last masks. The first pass's masks go to ``masks_first_pass.npz``.
 * ``judge_masks``: each frame's mask against the render of the registered body (``core.segmentation.quality``);
   "mask_quality" in the report, a warning naming the flagged frames.
 """
@@ -18,6 +19,7 @@ from ..core.imaging.raster import rasterize_mask
 from ..core.imaging.working import working_view
 from ..core.io.atomic import atomic_savez
 from ..core.io.cache import stage_key
+from ..core.postures.mask_fit import fit_to_masks
 from ..core.segmentation import CameraMotion, SegmentationResult, segment_video
 from ..core.segmentation.quality import mask_quality
 from ..core.segmentation.tracks import mask_iou
@@ -34,46 +36,72 @@ def body_renders(body, skeleton, postures, camera):
 
 
 def prior_pass(run, ref, camera, masks, valid, video, matched, stage2_fn):
-    """(masks, valid, view, solve, stage 2 result) of the second pass, or None when it does not run (user masks, a
-    clean plate, ``person_prior_pass`` off) or fails (a warning; the first pass stands)."""
+    """(masks, valid, view, solve, stage 2 result) of the last prior pass, or None when none runs (user masks, a
+    clean plate, ``person_prior_pass`` off) or the first fails (a warning; the first pass stands)."""
     job = run.job
     first = getattr(run, "first_segmentation", None)
     if first is None or job.clean_plate_path or not job.segmentation.person_prior_pass:
         return None
     res, frames, first_key = first
-    run.begin("segmentation: prior pass", 0, len(frames))
-    key = stage_key("segmentation prior pass", first_key, run.stage2_key)
+    rounds = job.segmentation.person_prior_rounds
+    key = stage_key("segmentation prior pass", first_key, run.stage2_key, rounds, job.working_person_height_px,
+                    job.registration.bp)
     second = run.cache.load("segmentation prior pass", key, [SegmentationResult, CameraMotion])
     run.report["cache"]["segmentation prior pass"] = "reused" if second is not None else "computed"
     if second is None:
-        prior = run.timed("person prior", body_renders, run.body, ref.skeleton, matched, camera)
-        second = run.timed("segmentation prior pass", segment_video, frames, job.segmentation, None,
-                           lambda i, n: run.progress("segmentation: prior pass", i, n), person_prior=prior,
-                           camera_motion=res.camera_motion)
-        run.cache.save("segmentation prior pass", key, second)
-    if second.masks is None or second.status not in ("ok", "multiple_people"):
-        run.warn(f"{job.video_path}: the segmentation's second pass (seeded by the registered body) failed "
-                 f"({second.status}: {second.message}); the first pass's masks are kept.")
+        second = _prior_rounds(run, ref, camera, masks, valid, matched, res, frames)
+        if second is not None:
+            run.cache.save("segmentation prior pass", key, second)
+    if second is None:
         return None
     new = second.masks[:len(masks)]
-    new_valid = new.reshape(len(new), -1).sum(axis=1) >= max(job.min_mask_area_px, 1)
-    if new_valid.sum() < 2:
-        run.warn(f"{job.video_path}: the segmentation's second pass left {int(new_valid.sum())} frames with a body "
-                 "region; the first pass's masks are kept.")
-        return None
+    new_valid = _valid(run, new)
     atomic_savez(run.out / "masks_first_pass.npz", silhouettes=masks)
     run.wrote("masks_first_pass", run.out / "masks_first_pass.npz")
     write_masks(run, new)
     segmentation_overlay(run, video[0], second)
     change = [1.0 - mask_iou(a, b) for a, b in zip(masks, new)]
     run.report["segmentation"]["prior_pass"] = {
-        "status": second.status, "message": second.message, "timings_s": second.timings_s,
+        "status": second.status, "message": second.message, "timings_s": second.timings_s, "rounds": rounds,
         "median_change": float(np.median(change)), "frames_flagged": second.frames_flagged}
     run.report["segmentation"]["frames_flagged"] = second.frames_flagged
     view = working_view(new, new_valid, job.working_person_height_px)
     run.report["working_view"] = view.to_report()
     solve = (view.camera(camera), view.masks(new))
     return new, new_valid, view, solve, stage2_fn(run, ref, camera, new, new_valid, video, solve)
+
+
+def _valid(run, masks):
+    return masks.reshape(len(masks), -1).sum(axis=1) >= max(run.job.min_mask_area_px, 1)
+
+
+def _prior_rounds(run, ref, camera, masks, valid, matched, first, frames):
+    """The segmentation's prior passes: each seeded by ``matched`` (stage 2's matched reference) fitted to the
+    last pass's masks and rendered. The last pass that ran to the end, or None (a warning) when the first did not."""
+    job = run.job
+    rounds = job.segmentation.person_prior_rounds
+    last, last_valid, done = masks, valid, None
+    for r in range(rounds):
+        stage = "segmentation: prior pass" + (f" {r + 1} of {rounds}" if rounds > 1 else "")
+        run.begin(stage, 0, len(frames))
+        fitted = run.timed("person prior fit", fit_to_masks, ref.skeleton, run.body, matched, last, last_valid,
+                           camera, job.working_person_height_px, job.registration.bp)
+        prior = run.timed("person prior", body_renders, run.body, ref.skeleton, fitted, camera)
+        second = run.timed("segmentation prior pass", segment_video, frames, job.segmentation, None,
+                           lambda i, n, stage=stage: run.progress(stage, i, n), person_prior=prior,
+                           camera_motion=first.camera_motion)
+        why = (f"{second.status}: {second.message}" if second.masks is None or second.status not in
+               ("ok", "multiple_people") else None)
+        if why is None and _valid(run, second.masks[:len(masks)]).sum() < 2:
+            why = "it left fewer than 2 frames with a body region"
+        if why is not None:
+            run.warn(f"{job.video_path}: the segmentation's prior pass {r + 1} (seeded by the registered body) "
+                     f"failed ({why}); the " + ("first pass's masks are kept." if done is None else
+                                                f"masks of pass {r} are kept."))
+            return done
+        done, last = second, second.masks[:len(masks)]
+        last_valid = _valid(run, last)
+    return done
 
 
 def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_match=False):

@@ -24,8 +24,11 @@ class SegmentationParams:
     # samples of the pixels near the body (6: IoU 0.78 against 0.79 on the phone clip at 320x240, 0: 0.76)
     plate_refine_iterations: int = 3  # a given clean plate is replaced by the video's own background where the person
     # leaves it uncovered, over this many rounds (``plate``; 0: the plate as given)
-    person_prior_pass: bool = True  # without a clean plate: a second pass seeded by stage 2's render (the
-    # pipeline's loop of segmentation and registration, one extra round)
+    person_prior_pass: bool = True  # without a clean plate: later passes seeded by the registered body's render
+    # (the pipeline's loop of segmentation and registration)
+    person_prior_rounds: int = 2  # passes after the first, each seeded by stage 2's matched reference fitted to
+    # the last pass's masks (the phone clips: 0.866 -> 0.897 -> 0.907 -> 0.914 by rounds at 1080x1920, flat at
+    # 320x240; each round ~0.5 s per 1080p frame; docs/experiments.md)
     prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
     held_max_change_u8: float = 14.0  # without a clean plate: a pixel of the performer's mask whose colour changes
     # by at most this to the next frame, joined to that frame's mask, is the performer there too (parts never
@@ -75,6 +78,9 @@ class SegmentationParams:
         if self.background_method not in ("uncovered", "median", "mog2"):
             raise ParameterError(f"`background_method` must be 'uncovered', 'median' or 'mog2', got "
                                  f"{self.background_method!r}.")
+        if self.person_prior_rounds < 1:
+            raise ParameterError(f"`person_prior_rounds` must be >= 1 (`person_prior_pass` turns the passes off), got "
+                                 f"{self.person_prior_rounds}.")
         if self.plate_refine_iterations < 0:
             raise ParameterError(f"`plate_refine_iterations` must be >= 0, got {self.plate_refine_iterations}.")
         if self.background_max_frames < 1:
