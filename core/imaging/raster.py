@@ -34,82 +34,90 @@ def project_points(vertices_world_m, camera):
     return np.stack([u, v], axis=-1), depth
 
 
-def _covered(u, v, depth, tris_t, width, height, need_depth):
+def _corners(values, tris_t):
+    """(3, T): each triangle corner's value of the per-vertex ``values`` (V,)."""
+    return np.take(values, tris_t)
+
+
+def _covered(xs, ys, ds, width, height, need_depth):
     """Covered pixel centres of front-facing triangles.
 
-    ``u``, ``v``, ``depth`` (V,) vertex columns, rows and depths; ``tris_t`` (3, T) triangle vertex indices,
-    transposed (each corner's row contiguous: the gathers below are the hot part). Returns (triangle
-    index, flat pixel index[, inverse depth]) for every covered (triangle, pixel) pair. Work is
-    proportional to the rows and pixels covered: each (triangle, pixel row) pair gets the span of
-    centres between the triangle's edges on that row.
+    ``xs``, ``ys``, ``ds`` (3, T): the columns, rows and depths of each triangle's corners (``_corners``; each
+    corner's row contiguous). Returns (triangle index, flat pixel index[, inverse depth]) for every covered
+    (triangle, pixel) pair. Work is proportional to the rows and pixels covered: each (triangle, pixel row)
+    pair gets the span of centres between the triangle's edges on that row.
     """
-    tris_t = np.asarray(tris_t)
-    xs, ys, ds = u[tris_t], v[tris_t], depth[tris_t]  # (3, T)
+    xs_all, ys_all, ds_all = xs, ys, ds
     x0, x1, x2 = xs
     y0, y1, y2 = ys
     area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
     # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
-    ok = (area < 0) & (ds[0] > NEAR_M) & (ds[1] > NEAR_M) & (ds[2] > NEAR_M) & np.isfinite(area)
-    # Rows and columns the triangle spans, from its extreme corners (min/max are exact, so these are the
-    # values the sorted corners below give); triangles without a row or off the columns dropped in one pass.
-    y_lo, y_hi = np.minimum(np.minimum(y0, y1), y2), np.maximum(np.maximum(y0, y1), y2)
-    ok &= ((np.minimum(np.floor(y_hi - 0.5), height - 1) >= np.maximum(np.ceil(y_lo - 0.5), 0))
-           & (np.maximum(np.maximum(x0, x1), x2) > 0.5) & (np.minimum(np.minimum(x0, x1), x2) < width - 0.5))
-    sel = np.nonzero(ok)[0]
-    # Sort each kept triangle's vertices by row: top (a), middle (b), bottom (c). Pairwise
-    # minimum/maximum instead of reductions over a length-3 axis, which are slow in numpy.
-    # A three-element sorting network with strict comparisons: the stable order, without argsort.
-    (xa, xb, xc), (ya, yb, yc) = xs[:, sel], ys[:, sel]
-    for first, second in ((0, 1), (1, 2), (0, 1)):
-        xs, ys = [xa, xb, xc], [ya, yb, yc]
-        swap = ys[first] > ys[second]
-        ys[first], ys[second] = np.where(swap, ys[second], ys[first]), np.where(swap, ys[first], ys[second])
-        xs[first], xs[second] = np.where(swap, xs[second], xs[first]), np.where(swap, xs[first], xs[second])
-        xa, xb, xc = xs
-        ya, yb, yc = ys
+    # Back faces (half the mesh) go first, so that the range tests below run on the front ones only.
+    sel = np.nonzero((area < 0) & (ds[0] > NEAR_M) & (ds[1] > NEAR_M) & (ds[2] > NEAR_M) & np.isfinite(area))[0]
+    xs, ys = np.take(xs, sel, axis=1), np.take(ys, sel, axis=1)
+    x0, x1, x2 = xs
+    y0, y1, y2 = ys
+    # Rows and columns the triangle spans, from its extreme corners; triangles without a row or off the
+    # columns dropped in one pass. The corners sorted by row (stable: ties keep their order): top (a) the
+    # first lowest, bottom (c) the last highest, middle (b) the other; min/max are exact, so ya and yc are
+    # the top and bottom corners' own values.
+    lo01 = np.minimum(y0, y1)
+    hi01 = np.maximum(y0, y1)
+    ya, yc = np.minimum(lo01, y2), np.maximum(hi01, y2)
     j0 = np.maximum(np.ceil(ya - 0.5), 0)
     j1 = np.minimum(np.floor(yc - 0.5), height - 1)
-    n_rows = (j1 - j0 + 1).astype(np.int64)
+    keep = np.nonzero((j1 >= j0) & (np.maximum(np.maximum(x0, x1), x2) > 0.5)
+                      & (np.minimum(np.minimum(x0, x1), x2) < width - 0.5))[0]
     empty = (np.empty(0, np.int64), np.empty(0, np.int64)) + ((np.empty(0),) if need_depth else ())
-    if len(sel) == 0:
+    if len(keep) == 0:
         return empty
+    sel, xs, ys = np.take(sel, keep), np.take(xs, keep, axis=1), np.take(ys, keep, axis=1)
+    ya, yc, j0, j1 = np.take(ya, keep), np.take(yc, keep), np.take(j0, keep), np.take(j1, keep)
+    y0, y1, y2 = ys
+    n = len(sel)
+    top = np.where(y2 < np.minimum(y0, y1), 2, (y1 < y0).astype(np.int64))
+    bottom = np.where(y2 >= np.maximum(y0, y1), 2, (y1 >= y0).astype(np.int64))
+    mid = 3 - top - bottom  # top != bottom: with all three rows equal, top 0 and bottom 2
+    at = np.arange(n)
+    xa, xb, xc = np.take(xs, top * n + at), np.take(xs, mid * n + at), np.take(xs, bottom * n + at)
+    yb = np.take(ys, mid * n + at)
+    n_rows = (j1 - j0 + 1).astype(np.int64)
     with np.errstate(divide="ignore", invalid="ignore"):
         s_ac = (xc - xa) / (yc - ya)  # a row exists, so yc > ya
         s_ab = np.where(yb > ya, (xb - xa) / (yb - ya), 0.0)
         s_bc = np.where(yc > yb, (xc - xb) / (yc - yb), 0.0)
-    k = np.repeat(np.arange(len(sel)), n_rows)
-    tri = sel[k]
-    row = (j0[k] + np.arange(len(k)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)).astype(np.int64)
+    k = np.repeat(at, n_rows)
+    tri = np.take(sel, k)
+    first = np.cumsum(n_rows) - n_rows
+    row = np.take(j0.astype(np.int64) - first, k) + np.arange(len(k))
     y = row + 0.5
-    x_long = xa[k] + (y - ya[k]) * s_ac[k]
-    upper = y < yb[k]
+    xa_k, ya_k, yb_k, xb_k = np.take(xa, k), np.take(ya, k), np.take(yb, k), np.take(xb, k)
+    dy_a = y - ya_k
+    x_long = xa_k + dy_a * np.take(s_ac, k)
     # Upper half: edge a-b; lower half: edge b-c (or, when b-c is flat on this row, its end b).
-    x_short = np.where(upper, xa[k] + (y - ya[k]) * s_ab[k],
-                       np.where(yc[k] > yb[k], xb[k] + (y - yb[k]) * s_bc[k], xb[k]))
-    lo = np.minimum(x_long, x_short)
-    hi = np.maximum(x_long, x_short)
-    i0 = np.maximum(np.ceil(lo - 0.5), 0)
-    i1 = np.minimum(np.floor(hi - 0.5), width - 1)
+    x_short = np.where(y < yb_k, xa_k + dy_a * np.take(s_ab, k),
+                       np.where(np.take(yc, k) > yb_k, xb_k + (y - yb_k) * np.take(s_bc, k), xb_k))
+    i0 = np.maximum(np.ceil(np.minimum(x_long, x_short) - 0.5), 0)
+    i1 = np.minimum(np.floor(np.maximum(x_long, x_short) - 0.5), width - 1)
     n_px = np.where(i1 >= i0, i1 - i0 + 1, 0).astype(np.int64)
     total = int(n_px.sum())
     if total == 0:
         return empty
     span = np.repeat(np.arange(len(tri)), n_px)
-    col = (i0[span] + np.arange(total) - np.repeat(np.cumsum(n_px) - n_px, n_px)).astype(np.int64)
-    tri_px = tri[span]
-    pix = row[span] * width + col
+    # Each span's pixels: its first pixel's flat index, less the span's start in the output, plus the position.
+    pix = np.take(row * width + i0.astype(np.int64) - (np.cumsum(n_px) - n_px), span) + np.arange(total)
+    tri_px = np.take(tri, span)
     if not need_depth:
         return tri_px, pix
     # Perspective-correct depth: barycentric weights (edge function of the opposite edge / area)
     # interpolate inverse depth linearly in the image.
-    corners = tris_t[:, tri_px]
-    qx, qy = u[corners], v[corners]
-    cx, cy = col + 0.5, row[span] + 0.5
+    qx, qy = np.take(xs_all, tri_px, axis=1), np.take(ys_all, tri_px, axis=1)
+    cx, cy = pix % width + 0.5, pix // width + 0.5
     w = np.empty((total, 3))
     for k in range(3):
         s, e = (k + 1) % 3, (k + 2) % 3
         w[:, k] = ((qx[e] - qx[s]) * (cy - qy[s]) - (qy[e] - qy[s]) * (cx - qx[s])) / area[tri_px]
-    inv_depth = (w / depth[corners].T).sum(axis=1)
+    inv_depth = (w / np.take(ds_all, tri_px, axis=1).T).sum(axis=1)
     return tri_px, pix, inv_depth
 
 
@@ -133,7 +141,9 @@ def covered_pixels(vertices_world_m, triangles, camera):
     repeats: a mask is the union of these over any split of the triangles."""
     v, t = _check(vertices_world_m, triangles, camera)
     u, r, depth = _project_flat(v, camera)
-    return _covered(u, r, depth, t.T, camera.width_px, camera.height_px, need_depth=False)[1]
+    tris_t = t.T
+    return _covered(_corners(u, tris_t), _corners(r, tris_t), _corners(depth, tris_t), camera.width_px,
+                    camera.height_px, need_depth=False)[1]
 
 
 def mask_from_pixels(pixels, camera):
@@ -150,7 +160,9 @@ def rasterize_labels(vertices_world_m, triangles, triangle_labels, camera):
     labels_in = np.asarray(triangle_labels)
     w, h = camera.width_px, camera.height_px
     u, r, depth = _project_flat(v, camera)
-    tri, pix, inv_depth = _covered(u, r, depth, t.T, w, h, need_depth=True)
+    tris_t = t.T
+    tri, pix, inv_depth = _covered(_corners(u, tris_t), _corners(r, tris_t), _corners(depth, tris_t), w, h,
+                                   need_depth=True)
     labels = np.full(h * w, -1, dtype=np.int32)
     depth_map = np.full(h * w, np.inf)
     if len(pix):
@@ -215,10 +227,16 @@ def compose_part_samples(base_mask, projected, part_triangles, camera, window=No
     h, w = camera.height_px, camera.width_px
     r0, r1, c0, c1 = (0, h, 0, w) if window is None else window
     wh, ww = r1 - r0, c1 - c0
-    tris_t = (np.asarray(part_triangles).T[:, None] + (np.arange(n) * n_v)[None, :, None]).reshape(3, -1)
+    # Each corner's values sample by sample, gathered within each sample's row of vertices: the triangle
+    # index is sample * T + part triangle (10x faster than one gather through a (3, N * T) index array).
+    tris_t = np.ascontiguousarray(np.asarray(part_triangles).T)
+    n_t = tris_t.shape[1]
+    corners = np.empty((3, 3, n * n_t))
+    for a, values in enumerate((u - c0, r - r0, depth)):
+        for c in range(3):
+            np.take(values, tris_t[c], axis=1, out=corners[a, c].reshape(n, n_t))
     # Rasterise directly into the window.
-    tri, pix = _covered((u - c0).reshape(-1), (r - r0).reshape(-1), depth.reshape(-1), tris_t, ww, wh,
-                        need_depth=False)
+    tri, pix = _covered(corners[0], corners[1], corners[2], ww, wh, need_depth=False)
     sample = tri // len(part_triangles)
     out = np.empty((n, wh, ww), dtype=bool)
     out[:] = base_mask[r0:r1, c0:c1]
