@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial import cKDTree
 
 from .body_tree import NodeCoverage, image_swing, image_swing_axes, prior_energy, prior_log_density, segment_axes
@@ -362,8 +363,10 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
         g = jac.T @ res
         diag = np.diag(h).copy()
         diag[diag <= 0] = 1.0
+        # The damped normal matrix is symmetric positive definite: Cholesky. numpy's solve (LU) spun its BLAS
+        # threads for 20-60 ms per 66 x 66 system with stage 3's workers on both cores; this takes 0.05 ms.
         try:
-            delta = -np.linalg.solve(h + lam * np.diag(diag), g)
+            delta = -cho_solve(cho_factor(h + lam * np.diag(diag), check_finite=False), g, check_finite=False)
         except np.linalg.LinAlgError:
             break
         r_new, x_new = fitter.apply(r_cur, x_cur, delta)
