@@ -24,6 +24,18 @@ def _as_quat(q, name="q"):
     return q
 
 
+def cross3(a, b):
+    """``np.cross`` of (..., 3) vectors, with its arithmetic (the same bits) but without its per-call
+    overhead (axis handling), which dominated on stage 3's single vectors."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)), dtype=np.result_type(a, b))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def quat_normalize(q):
     """Unit quaternions; a zero quaternion is an error, not a NaN."""
     q = _as_quat(q)
@@ -239,7 +251,7 @@ def matrix_swing_twist(m, twist_axis):
     # swing = q * conj(twist), twist = (cos, sin * axis) of half the twist angle.
     c, s = np.cos(twist_rad / 2), np.sin(twist_rad / 2)
     swing_w = w * c + proj * s
-    swing_v = c[..., None] * v - (w * s)[..., None] * axis - s[..., None] * np.cross(v, axis)
+    swing_v = c[..., None] * v - (w * s)[..., None] * axis - s[..., None] * cross3(v, axis)
     flip = np.where(swing_w < 0, -1.0, 1.0)
     n = np.linalg.norm(swing_v, axis=-1)
     angle = 2.0 * np.arctan2(n, swing_w * flip)

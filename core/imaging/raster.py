@@ -36,7 +36,7 @@ def project_points(vertices_world_m, camera):
 
 def _corners(values, tris_t):
     """(3, T): each triangle corner's value of the per-vertex ``values`` (V,)."""
-    return np.take(values, tris_t)
+    return values.take(tris_t)
 
 
 def _covered(xs, ys, ds, width, height, need_depth):
@@ -54,7 +54,7 @@ def _covered(xs, ys, ds, width, height, need_depth):
     # Row axis points down, so a counter-clockwise triangle in the camera's view has negative area here.
     # Back faces (half the mesh) go first, so that the range tests below run on the front ones only.
     sel = np.nonzero((area < 0) & (ds[0] > NEAR_M) & (ds[1] > NEAR_M) & (ds[2] > NEAR_M) & np.isfinite(area))[0]
-    xs, ys = np.take(xs, sel, axis=1), np.take(ys, sel, axis=1)
+    xs, ys = xs.take(sel, axis=1), ys.take(sel, axis=1)
     x0, x1, x2 = xs
     y0, y1, y2 = ys
     # Rows and columns the triangle spans, from its extreme corners; triangles without a row or off the
@@ -71,32 +71,32 @@ def _covered(xs, ys, ds, width, height, need_depth):
     empty = (np.empty(0, np.int64), np.empty(0, np.int64)) + ((np.empty(0),) if need_depth else ())
     if len(keep) == 0:
         return empty
-    sel, xs, ys = np.take(sel, keep), np.take(xs, keep, axis=1), np.take(ys, keep, axis=1)
-    ya, yc, j0, j1 = np.take(ya, keep), np.take(yc, keep), np.take(j0, keep), np.take(j1, keep)
+    sel, xs, ys = sel.take(keep), xs.take(keep, axis=1), ys.take(keep, axis=1)
+    ya, yc, j0, j1 = ya.take(keep), yc.take(keep), j0.take(keep), j1.take(keep)
     y0, y1, y2 = ys
     n = len(sel)
     top = np.where(y2 < np.minimum(y0, y1), 2, (y1 < y0).astype(np.int64))
     bottom = np.where(y2 >= np.maximum(y0, y1), 2, (y1 >= y0).astype(np.int64))
     mid = 3 - top - bottom  # top != bottom: with all three rows equal, top 0 and bottom 2
     at = np.arange(n)
-    xa, xb, xc = np.take(xs, top * n + at), np.take(xs, mid * n + at), np.take(xs, bottom * n + at)
-    yb = np.take(ys, mid * n + at)
+    xa, xb, xc = xs.take(top * n + at), xs.take(mid * n + at), xs.take(bottom * n + at)
+    yb = ys.take(mid * n + at)
     n_rows = (j1 - j0 + 1).astype(np.int64)
     with np.errstate(divide="ignore", invalid="ignore"):
         s_ac = (xc - xa) / (yc - ya)  # a row exists, so yc > ya
         s_ab = np.where(yb > ya, (xb - xa) / (yb - ya), 0.0)
         s_bc = np.where(yc > yb, (xc - xb) / (yc - yb), 0.0)
     k = np.repeat(at, n_rows)
-    tri = np.take(sel, k)
+    tri = sel.take(k)
     first = np.cumsum(n_rows) - n_rows
-    row = np.take(j0.astype(np.int64) - first, k) + np.arange(len(k))
+    row = (j0.astype(np.int64) - first).take(k) + np.arange(len(k))
     y = row + 0.5
-    xa_k, ya_k, yb_k, xb_k = np.take(xa, k), np.take(ya, k), np.take(yb, k), np.take(xb, k)
+    xa_k, ya_k, yb_k, xb_k = xa.take(k), ya.take(k), yb.take(k), xb.take(k)
     dy_a = y - ya_k
-    x_long = xa_k + dy_a * np.take(s_ac, k)
+    x_long = xa_k + dy_a * s_ac.take(k)
     # Upper half: edge a-b; lower half: edge b-c (or, when b-c is flat on this row, its end b).
-    x_short = np.where(y < yb_k, xa_k + dy_a * np.take(s_ab, k),
-                       np.where(np.take(yc, k) > yb_k, xb_k + (y - yb_k) * np.take(s_bc, k), xb_k))
+    x_short = np.where(y < yb_k, xa_k + dy_a * s_ab.take(k),
+                       np.where(yc.take(k) > yb_k, xb_k + (y - yb_k) * s_bc.take(k), xb_k))
     i0 = np.maximum(np.ceil(np.minimum(x_long, x_short) - 0.5), 0)
     i1 = np.minimum(np.floor(np.maximum(x_long, x_short) - 0.5), width - 1)
     n_px = np.where(i1 >= i0, i1 - i0 + 1, 0).astype(np.int64)
@@ -105,19 +105,19 @@ def _covered(xs, ys, ds, width, height, need_depth):
         return empty
     span = np.repeat(np.arange(len(tri)), n_px)
     # Each span's pixels: its first pixel's flat index, less the span's start in the output, plus the position.
-    pix = np.take(row * width + i0.astype(np.int64) - (np.cumsum(n_px) - n_px), span) + np.arange(total)
-    tri_px = np.take(tri, span)
+    pix = (row * width + i0.astype(np.int64) - (np.cumsum(n_px) - n_px)).take(span) + np.arange(total)
+    tri_px = tri.take(span)
     if not need_depth:
         return tri_px, pix
     # Perspective-correct depth: barycentric weights (edge function of the opposite edge / area)
     # interpolate inverse depth linearly in the image.
-    qx, qy = np.take(xs_all, tri_px, axis=1), np.take(ys_all, tri_px, axis=1)
+    qx, qy = xs_all.take(tri_px, axis=1), ys_all.take(tri_px, axis=1)
     cx, cy = pix % width + 0.5, pix // width + 0.5
     w = np.empty((total, 3))
     for k in range(3):
         s, e = (k + 1) % 3, (k + 2) % 3
         w[:, k] = ((qx[e] - qx[s]) * (cy - qy[s]) - (qy[e] - qy[s]) * (cx - qx[s])) / area[tri_px]
-    inv_depth = (w / np.take(ds_all, tri_px, axis=1).T).sum(axis=1)
+    inv_depth = (w / ds_all.take(tri_px, axis=1).T).sum(axis=1)
     return tri_px, pix, inv_depth
 
 
@@ -234,7 +234,7 @@ def compose_part_samples(base_mask, projected, part_triangles, camera, window=No
     corners = np.empty((3, 3, n * n_t))
     for a, values in enumerate((u - c0, r - r0, depth)):
         for c in range(3):
-            np.take(values, tris_t[c], axis=1, out=corners[a, c].reshape(n, n_t))
+            values.take(tris_t[c], axis=1, out=corners[a, c].reshape(n, n_t))
     # Rasterise directly into the window.
     tri, pix = _covered(corners[0], corners[1], corners[2], ww, wh, need_depth=False)
     sample = tri // len(part_triangles)

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..imaging.raster import covered_pixels, mask_from_pixels
-from ..body.rotations import matrix_to_quat, quat_to_matrix, quat_to_rotvec
+from ..body.rotations import cross3, matrix_to_quat, quat_to_matrix, quat_to_rotvec
 from ..body.skeleton import PostureSequence, forward_kinematics, local_rotations_from_world
 
 CMU_BP_JOINTS = ("Hips", "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot",
@@ -122,7 +122,7 @@ def segment_axes(tree, k, est_r, est_x, camera_centre):
     seg = est_r[k] @ tree.segment_axis[k]
     ray = est_x[k] - camera_centre
     ray /= np.linalg.norm(ray)
-    across = np.cross(seg, ray)
+    across = cross3(seg, ray)
     n = np.linalg.norm(across)
     if n < 1e-6:  # segment along the ray
         return None

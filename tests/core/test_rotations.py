@@ -110,3 +110,13 @@ def test_bad_input_is_named():
         rot.quat_to_matrix([0, 0, 0, 0])
     with pytest.raises(ParameterError, match="length 4"):
         rot.quat_to_matrix([1, 0, 0])
+
+
+def test_cross3_is_numpy_cross_bit_for_bit():
+    # Stage 3 relies on the same bits as np.cross (its results must not move with the speed-up).
+    rng = np.random.default_rng(3)
+    for shape_a, shape_b in [((3,), (3,)), ((40, 3), (40, 3)), ((5, 4, 3), (3,)), ((3,), (6, 3))]:
+        a = rng.normal(size=shape_a) * 10.0 ** rng.uniform(-6, 6, size=shape_a)
+        b = rng.normal(size=shape_b)
+        assert np.array_equal(rot.cross3(a, b), np.cross(a, b))
+    assert np.array_equal(rot.cross3(np.array([1.0, 0, 0]), np.array([0, 1.0, 0])), [0, 0, 1])
