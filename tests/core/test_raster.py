@@ -31,6 +31,43 @@ def test_pixel_centre_coverage_by_hand():
     assert mask.sum() == 21  # 6 + 5 + 4 + 3 + 2 + 1 centres
 
 
+def _brute_force_coverage(corners_colrow, width, height):
+    """Pixel centres inside each front-facing (negative image area) triangle, by its three edge functions."""
+    cols, rows = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    mask = np.zeros((height, width), bool)
+    for (x0, y0), (x1, y1), (x2, y2) in corners_colrow:
+        area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+        if not area < 0:
+            continue
+        e = [(xb - xa) * (rows - ya) - (yb - ya) * (cols - xa) for (xa, ya), (xb, yb) in
+             (((x0, y0), (x1, y1)), ((x1, y1), (x2, y2)), ((x2, y2), (x0, y0)))]
+        mask |= (e[0] <= 0) & (e[1] <= 0) & (e[2] <= 0)
+    return mask
+
+
+def test_random_triangles_match_a_brute_force_oracle():
+    # Random triangles partly off the image, some with two corners on one row (flat tops and bottoms, where the
+    # corner sort's tie order matters), some slivers: coverage equals the per-pixel edge-function test.
+    rng = np.random.default_rng(11)
+    cam = PinholeCamera(10.0, 10.0, 0.0, 0.0, np.eye(3), [0, 0, 0], 23, 17)
+    for trial in range(60):
+        n = 12
+        colrow = rng.uniform(-4, 27, size=(n, 3, 2))
+        if trial % 3 == 0:  # two corners on one row
+            colrow[:, 1, 1] = colrow[:, rng.integers(0, 3), 1] if trial % 2 else colrow[:, 0, 1]
+        if trial % 5 == 0:  # slivers
+            colrow[:, 2] = colrow[:, 0] + rng.uniform(-0.3, 0.3, size=(n, 2)) * (colrow[:, 1] - colrow[:, 0])
+        depth = rng.uniform(1, 3, size=(n, 3))
+        verts = np.column_stack([(colrow[..., 0] / 10 * depth).ravel(), (colrow[..., 1] / 10 * depth).ravel(),
+                                 depth.ravel()])
+        tris = np.arange(3 * n).reshape(n, 3)
+        projected = 10 * verts[:, :2] / verts[:, 2:]  # the rasteriser's own rounding of the corners
+        expected = _brute_force_coverage(projected.reshape(n, 3, 2), 23, 17)
+        np.testing.assert_array_equal(rasterize_mask(verts, tris, cam), expected)
+        labels, _ = rasterize_labels(verts, tris, np.arange(n), cam)
+        np.testing.assert_array_equal(labels >= 0, expected)
+
+
 def test_back_faces_are_culled():
     v = world_from_pixels([(1, 1), (1, 7), (7, 1)])
     assert rasterize_mask(v, [[0, 2, 1]], CAM).sum() == 0
