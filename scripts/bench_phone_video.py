@@ -19,8 +19,18 @@ Figures per clip and in ``overall``:
   ``overall`` ``mask_iou_moving_camera_no_plate`` (the median of the moving clips'); ``flag_recall`` (of the frames
   whose true IoU is below 0.8, the share the report's ``mask_quality`` flags) and ``false_flag_rate`` (of the others);
   ``posture_error_deg_no_plate`` against ``posture_error_deg`` (the plate's run);
-* ``per_frame_s``: stages 2-4 seconds per video frame (the report's "stage 2" + "stages 3-4"); ``overall`` has
-  ``per_frame_s_1080p`` (1920x1080), ``per_frame_s_320x240`` and their ratio (target <= 1.3);
+* ``per_frame_s`` / ``per_frame_cpu_s``: stages 2-4 wall / CPU seconds per video frame of the clip's run (the
+  report's "stage 2" + "stages 3-4", ``timings_s`` / ``cpu_timings_s``);
+* ``timing`` (``--timing-repeats``, default 2; ``scripts/stage_timing.py``): the 1920x1080 and 320x240 handheld jobs
+  run again back to back, alternated (A B B A ...), each in a fresh folder with its segmentation reused, stages 2-4
+  computed; per clip the medians over the runs, per stage. ``overall``: ``per_frame_s_1080p`` /
+  ``per_frame_s_320x240`` (wall medians), ``per_frame_cpu_s_1080p`` / ``per_frame_cpu_s_320x240`` (CPU medians),
+  ``per_frame_wall_ratio_1080p_320x240`` and the target ``per_frame_ratio_1080p_320x240`` (<= 1.3): the ratio of
+  the CPU medians. CPU time because the figure asks whether the stages' work grows with the video's size, and on a
+  shared machine wall time also counts the time the stages' processes wait while other jobs run (wall 1.5x the CPU
+  time at load 6 on 2 cores); contention still moves CPU time by up to ~1.4x between runs, which the interleaving
+  and the medians damp. Wall ratio next to it: the two apart says the load changed between the clips' runs. With
+  ``--timing-repeats 0`` the figures come from the clips' own runs, minutes apart (as before);
 * ``posture_error_deg``: the recovered posture against the performer's capture (d_B, mean over frames), and
   ``posture_minus_still_deg`` against the still 320x240 control;
 * ``working_view``: the crop and scale stages 2-3 ran at;
@@ -43,10 +53,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
+from stage_timing import per_frame_figures, summarise, timed_runs  # noqa: E402
 
 GOLF, GOLF2 = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh", SHARED_DATA / "cmu_golf" / "64_04_30fps.bvh"
 CLIPS = (("handheld_1080x1920", (1080, 1920), True), ("handheld_1920x1080", (1920, 1080), True),
          ("handheld_320x240", (320, 240), True), ("still_320x240", (320, 240), False))
+TIMED_CLIPS = ("handheld_1920x1080", "handheld_320x240")  # the per-frame ratio's clips, timed back to back
 PERSON_FILL = 0.55  # the performer's standing height as a share of the frame's height (a phone framing)
 FRAMES, QUICK_FRAMES = (36, 75), (36, 53)  # 64_04 frames: the backswing to the finish; --quick: to the top
 
@@ -209,9 +221,9 @@ def run_clip(name, size, handheld, expert_path, sk, expert, truth, body, work, w
     masks = np.load(work / "out" / "masks.npz")["silhouettes"]
     fig["mask_iou_median"] = iou_median(masks, made["ref_masks"])
     fig.update(flag_counts(frame_iou(masks, made["ref_masks"]), report, "plate_"))
-    timings = report["timings_s"]
-    fig["per_frame_s"] = (timings.get("stage 2", 0.0) + timings.get("stages 3-4", 0.0)) / truth.n_frames
-    fig["timings_s"] = timings
+    per_frame = per_frame_figures(report)
+    fig.update(per_frame_s=per_frame["wall_s"], per_frame_cpu_s=per_frame["cpu_s"], timings_s=report["timings_s"],
+               cpu_timings_s=report.get("cpu_timings_s"))
     reg = np.load(work / "out" / "registration.npz")
     product = PostureSequence(reg["performer_root_translation_m"], reg["performer_local_rotations_wxyz"], truth.fps)
     fig["posture_error_deg"] = float(np.mean(posture_error_deg(sk, truth, product).mean_deg))
@@ -267,6 +279,38 @@ def ghost_case_figures(sk, body, performer, work):
     print(f"ghost case: IoU median {fig['median']['mask_iou_median']:.3f} (median background) -> "
           f"{fig['uncovered']['mask_iou_median']:.3f} (uncovered)", flush=True)
     return fig
+
+
+def timing_figures(args, sk, body, truth, work):
+    """The per-frame ratio's runs (``scripts/stage_timing.py``): TIMED_CLIPS' jobs (as run_clip's, without the
+    comparison video) timed back to back, interleaved, ``args.timing_repeats`` times; the clips' files are made
+    where ``work`` lacks them."""
+    from sportreg.core.job import RegistrationJob
+    from sportreg.core.refinement.registration import RegistrationParams
+    sizes = {name: (size, handheld) for name, size, handheld in CLIPS}
+    for name in TIMED_CLIPS:
+        if not all((work / name / f).is_file() for f in ("video.mp4", "plate.png", "camera.json")):
+            make_clip(name, sizes[name][0], sizes[name][1], sk, body, truth, work / name, truth.fps)
+
+    def make_job(name, out, last_stage):
+        clip = work / name
+        return RegistrationJob(str(GOLF), str(out), camera_path=str(clip / "camera.json"),
+                               video_path=str(clip / "video.mp4"), clean_plate_path=str(clip / "plate.png"),
+                               registration=RegistrationParams(n_workers=args.workers), save_blend=False,
+                               export_comparison=False, comparison_video=False, last_stage=last_stage)
+    runs = timed_runs(make_job, TIMED_CLIPS, work / "timing", args.timing_repeats)
+    return {"runs": runs, "median": summarise(runs)}
+
+
+def ratio_overall(o, per_clip):
+    """``overall``'s per-frame figures from per-clip ``wall_s`` / ``cpu_s`` (the timing runs' medians, or the clips'
+    own runs); the target is the CPU ratio (module docstring)."""
+    hi, lo = (per_clip[name] for name in TIMED_CLIPS)
+    o.update(per_frame_s_1080p=hi["wall_s"], per_frame_s_320x240=lo["wall_s"],
+             per_frame_wall_ratio_1080p_320x240=hi["wall_s"] / lo["wall_s"])
+    if hi["cpu_s"] and lo["cpu_s"]:
+        o.update(per_frame_cpu_s_1080p=hi["cpu_s"], per_frame_cpu_s_320x240=lo["cpu_s"],
+                 per_frame_ratio_1080p_320x240=hi["cpu_s"] / lo["cpu_s"])
 
 
 # The camera solve (issue 21 item 2): the handheld phone clips with the address in them (the solve needs still frames;
@@ -371,6 +415,11 @@ def parse_args(argv):
                                                          "plain backdrop, segmentation only)")
     p.add_argument("--pose2sim", type=int, default=0, help="also segment the first N real Pose2Sim videos (no plate; "
                                                           "time and overlays); --clips none: only those")
+    p.add_argument("--timing-repeats", type=int, default=2,
+                   help="times the per-frame ratio's two clips are timed again back to back, alternated (0: take "
+                        "the clips' own runs)")
+    p.add_argument("--timing-only", action="store_true",
+                   help="only the per-frame ratio's timing runs (the clips' files in --work are reused)")
     p.add_argument("--camera", choices=("also", "only", "no"), default="also",
                    help="the camera solve's clips (run with the true camera, solved, and the 60 deg guess): also, "
                         "only them, or not")
@@ -393,7 +442,7 @@ def main(argv=None):
     truth = load_reference(GOLF2).postures.select(np.arange(first, last + 1))
     body = body_for(sk)
     figures = {}
-    if args.camera == "only":
+    if args.camera == "only" or args.timing_only:
         clips = []
     for name, size, handheld in clips:
         f = figures[name] = run_clip(name, size, handheld, GOLF, sk, expert.postures, truth, body, work / name,
@@ -428,12 +477,13 @@ def main(argv=None):
             f["posture_minus_still_deg"] = f["posture_error_deg"] - still
         if moving:
             o["posture_minus_still_deg"] = o["posture_error_deg"] - still
-    if "handheld_1920x1080" in ok and "handheld_320x240" in ok:
-        o["per_frame_s_1080p"] = ok["handheld_1920x1080"]["per_frame_s"]
-        o["per_frame_s_320x240"] = ok["handheld_320x240"]["per_frame_s"]
-        o["per_frame_ratio_1080p_320x240"] = o["per_frame_s_1080p"] / o["per_frame_s_320x240"]
+    if args.timing_repeats > 0 and (args.timing_only or all(n in ok for n in TIMED_CLIPS)):
+        figures["timing"] = timing_figures(args, sk, body, truth, work)
+        ratio_overall(o, figures["timing"]["median"])
+    elif all(n in ok for n in TIMED_CLIPS):
+        ratio_overall(o, {n: {"wall_s": ok[n]["per_frame_s"], "cpu_s": ok[n]["per_frame_cpu_s"]} for n in TIMED_CLIPS})
     o.update(no_plate_overall(figures))
-    if args.camera != "no":
+    if args.camera != "no" and not args.timing_only:
         camera_figures(args, figures, o, sk, body, work)
     print("overall: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in o.items()))
     if args.json:

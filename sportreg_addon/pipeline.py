@@ -35,6 +35,7 @@ DP (``core.refinement.registration``). Then what the user gets back: ``report.js
 
 import hashlib
 import logging
+import os
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -98,9 +99,10 @@ class _Run:
         self.progress(stage, i, n)
 
     def timed(self, name, fn, *args, **kwargs):
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), cpu_seconds()
         value = fn(*args, **kwargs)
-        self.result.history.append({"stage": name, "seconds": round(time.perf_counter() - t0, 4)})
+        self.result.history.append({"stage": name, "seconds": round(time.perf_counter() - t0, 4),
+                                    "cpu_seconds": round(cpu_seconds() - cpu0, 4)})
         return value
 
     def wrote(self, key, path):
@@ -110,6 +112,13 @@ class _Run:
         """A warning the run goes on after; listed under "warnings" in the report."""
         log.warning("%s", message)
         self.report["warnings"].append(message)
+
+
+def cpu_seconds():
+    """CPU seconds of this process (all its threads) and of its children that have ended (stage 3's workers, once
+    their pool is shut down; not a Dask cluster's): the work of a stage, whatever else loads the machine."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def run_job(job, progress=None):
