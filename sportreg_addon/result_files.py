@@ -37,7 +37,7 @@ def write_report(run):
     payload["versions"] = versions({"bpy": bpy.app.version_string})
     payload["timings_s"] = {h["stage"]: h["seconds"] for h in result.history}
     payload["timings_s"]["total"] = round(time.perf_counter() - run.t_start, 3)
-    payload["cpu_timings_s"] = {h["stage"]: h["cpu_seconds"] for h in result.history if "cpu_seconds" in h}
+    payload["cpu_timings_s"] = {h["stage"]: h.get("cpu_seconds", 0.0) for h in result.history}  # cached: 0
     payload.update(figures=result.figures, history=result.history, outputs=dict(result.outputs))
     path = run.out / REPORT_NAME
     try:
