@@ -27,9 +27,10 @@ Figures per clip and in ``overall``:
   ``per_frame_s_320x240`` (wall medians), ``per_frame_cpu_s_1080p`` / ``per_frame_cpu_s_320x240`` (CPU medians),
   ``per_frame_wall_ratio_1080p_320x240`` and the target ``per_frame_ratio_1080p_320x240`` (<= 1.3): the ratio of
   the CPU medians. CPU time because the figure asks whether the stages' work grows with the video's size, and on a
-  shared machine wall time also counts the time the stages' processes wait while other jobs run (wall 1.5x the CPU
-  time at load 6 on 2 cores); contention still moves CPU time by up to ~1.4x between runs, which the interleaving
-  and the medians damp. Wall ratio next to it: the two apart says the load changed between the clips' runs. With
+  shared machine wall time also counts the time the stages' processes wait while other jobs run (wall 1.1-1.6x the
+  CPU time at load 4-6 on 2 cores, varying from run to run); contention still moves CPU time, less (one clip's
+  stages 3-4 2.09-2.47 CPU s per frame over five runs), which the interleaving and the medians damp. The wall
+  ratio next to it: far from the CPU ratio, the clips' runs met different loads. With
   ``--timing-repeats 0`` the figures come from the clips' own runs, minutes apart (as before);
 * ``posture_error_deg``: the recovered posture against the performer's capture (d_B, mean over frames), and
   ``posture_minus_still_deg`` against the still 320x240 control;

@@ -70,3 +70,18 @@ def test_timed_runs_recompute_stages_2_to_4(tmp_path):
         assert set(report["cpu_timings_s"]) == set(report["timings_s"]) - {"total"}
         with pytest.raises(RuntimeError, match="read from the cache"):
             _check_computed({**report, "cache": {"stage2": "reused", "stage3": "3 of 3 frames reused"}}, name)
+
+
+def test_bench_ratio_is_the_cpu_medians():
+    from bench_phone_video import ratio_overall
+    o = {}
+    ratio_overall(o, {"handheld_1920x1080": {"wall_s": 3.0, "cpu_s": 2.2}, "handheld_320x240": {"wall_s": 4.0,
+                                                                                              "cpu_s": 2.0}})
+    assert o["per_frame_ratio_1080p_320x240"] == pytest.approx(1.1)  # the target: CPU
+    assert o["per_frame_wall_ratio_1080p_320x240"] == pytest.approx(0.75)
+    assert (o["per_frame_s_1080p"], o["per_frame_cpu_s_320x240"]) == (3.0, 2.0)
+    # Runs without CPU timings (an older report): the wall figures only, no target figure made up from them.
+    o = {}
+    ratio_overall(o, {"handheld_1920x1080": {"wall_s": 3.0, "cpu_s": None}, "handheld_320x240": {"wall_s": 4.0,
+                                                                                               "cpu_s": None}})
+    assert "per_frame_ratio_1080p_320x240" not in o and o["per_frame_wall_ratio_1080p_320x240"] == pytest.approx(0.75)
