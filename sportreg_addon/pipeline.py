@@ -116,7 +116,8 @@ class _Run:
 
 def cpu_seconds():
     """CPU seconds of this process (all its threads) and of its children that have ended (stage 3's workers, once
-    their pool is shut down; not a Dask cluster's): the work of a stage, whatever else loads the machine."""
+    their pool is shut down; not a Dask cluster's, and any other child ending meanwhile counts too): a stage's work
+    without the time it waited for the cores while other jobs ran."""
     t = os.times()
     return t.user + t.system + t.children_user + t.children_system
 
