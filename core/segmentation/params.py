@@ -44,12 +44,7 @@ class SegmentationParams:
     skin_cr_range_u8: tuple = (135, 175)  # YCrCb Cr range of skin
     skin_cb_range_u8: tuple = (80, 128)  # YCrCb Cb range of skin
     open_radius_px: int = 0  # morphological opening (removes specks)
-    close_radius_px: int = 3  # morphological closing (joins thin gaps), for a figure ``close_reference_height_px``
-    # tall in the working frames: scaled with the figure's height (rounded down) when ``close_scales_with_figure``
-    # (3 px closed the gaps between the limbs of a 50-70 px figure: masks 0.79 / 0.75 / 0.77 against 0.87 / 0.85 /
-    # 0.86 without; docs/experiments.md)
-    close_reference_height_px: int = 200
-    close_scales_with_figure: bool = True
+    close_radius_px: int = 3  # morphological closing (joins thin gaps)
     group_gap_fraction: float = 0.025  # components with a gap below this share of the image height are one
     # blob (a hand the coarse mask detached stays with the body)
     min_component_area_fraction: float = 0.0005  # components smaller than this share of the image are noise
@@ -78,8 +73,6 @@ class SegmentationParams:
     seed: int = 0  # OpenCV's RNG seed (GrabCut's GMM initialisation)
 
     def __post_init__(self):
-        if self.close_reference_height_px < 1:
-            raise ParameterError(f"`close_reference_height_px` must be >= 1, got {self.close_reference_height_px}.")
         if self.working_height_px < 32:
             raise ParameterError(f"`working_height_px` must be at least 32, got {self.working_height_px}.")
         if self.background_method not in ("uncovered", "median", "mog2"):

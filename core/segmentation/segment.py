@@ -23,8 +23,7 @@ Steps, per video (``segment_video``):
    plus weak ones connected to them), cast shadows removed (darker, same chromaticity), and
    skin-coloured pixels (a YCrCb rule after Chai and Ngan, the explicit-rule form of the skin
    models Jones and Rehg compare) that differ from a non-skin background. Morphological opening
-   and closing (the closing's radius scaled with the figure's height, ``_closing_for_figure``), then connected
-   components.
+   and closing, then connected components.
 4. Temporal consistency (``person_tracks``): components close to each other form one blob; blobs
    are linked across frames by bounding-box overlap into tracks. A person is a track that persists (a share of the
    frames), is large enough and moves (its mask changes between frames); static clutter and
@@ -52,7 +51,7 @@ parameters are at the working size.
 
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -239,11 +238,9 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
     timings["background_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    coarse_params, timings["figure_height_px"] = _closing_for_figure(small, background, seen, prior, params)
-    timings["close_radius_px"] = coarse_params.close_radius_px
     blobs, fg_max = [], 0.0
     for i, f in enumerate(small):  # frame by frame: only the blobs are kept
-        m = coarse_mask(f, background, coarse_params)
+        m = coarse_mask(f, background, params)
         if seen is not None:
             m &= seen[i]  # outside what the frame saw is no foreground
         if unknown is not None and prior is not None:
@@ -355,30 +352,6 @@ def _check_frames(frames_bgr):
     if len(frames) < 2:
         raise ParameterError(f"`frames_bgr` needs at least 2 frames to tell what moves, got {len(frames)}.")
     return frames
-
-
-def _closing_for_figure(small, background, seen, prior, params, n_sampled=9):
-    """(params, figure height px or None): ``params`` with the coarse mask's closing scaled to the figure's height in the working frames (the prior's,
-    else the largest component's of the mask closed as given, median over ``n_sampled`` frames; unclosed, a figure
-    falls apart and looks smaller): a closing sized for a large figure fills the gaps between a small one's limbs."""
-    if not params.close_scales_with_figure or params.close_radius_px == 0:
-        return params, None
-    idx = np.unique(np.linspace(0, len(small) - 1, min(len(small), n_sampled)).round().astype(int))
-    heights = []
-    for i in idx:
-        if prior is not None:
-            m = prior[i]
-        else:
-            m = coarse_mask(small[i], background, params)
-            if seen is not None:
-                m = m & seen[i]
-        n, _, stats, _ = cv2.connectedComponentsWithStats(m.astype(np.uint8), connectivity=8)
-        if n > 1:
-            heights.append(stats[1 + np.argmax(stats[1:, cv2.CC_STAT_AREA]), cv2.CC_STAT_HEIGHT])
-    if not heights:
-        return params, None
-    radius = int(params.close_radius_px * float(np.median(heights)) / params.close_reference_height_px)
-    return replace(params, close_radius_px=radius), float(np.median(heights))
 
 
 def _working_size(w, h, params):

@@ -206,36 +206,3 @@ def test_plain_backdrop_is_not_a_moving_camera():
     # The same performer over texture is checked (and found still).
     textured = segment_video(_scene()[0])
     assert np.isfinite(textured.frame_camera_shift_px).sum() >= 5
-
-
-def _two_limbs(n, height_px, gap_px, seed=0):
-    """A figure ``height_px`` tall (a trunk and an arm beside it, ``gap_px`` apart) moving over a texture."""
-    rng = np.random.default_rng(seed)
-    bg = _texture(rng)
-    frames, truth = [], []
-    for t in range(n):
-        tm = np.zeros((H, W), bool)
-        x, y0 = 30 + 4 * t, (H - height_px) // 2
-        tm[y0:y0 + height_px, x:x + height_px // 4] = True  # the trunk
-        arm = x + height_px // 4 + gap_px
-        tm[y0 + 4:y0 + height_px * 2 // 3, arm:arm + 4] = True  # the arm, hanging beside it
-        f = bg.copy()
-        f[tm] = (200, 40, 40)
-        f = f + 2.0 * rng.standard_normal(f.shape).astype(np.float32)
-        frames.append(np.clip(np.rint(f), 0, 255).astype(np.uint8))
-        truth.append(tm)
-    return np.stack(frames), np.stack(truth)
-
-
-def test_the_closing_scales_with_the_figure():
-    frames, truth = _two_limbs(16, 60, 3)
-    scaled = segment_video(frames)
-    fixed = segment_video(frames, SegmentationParams(close_scales_with_figure=False))
-    assert scaled.timings_s["close_radius_px"] == 0 and 55 <= scaled.timings_s["figure_height_px"] <= 62
-    assert fixed.timings_s["close_radius_px"] == 3
-    iou_scaled = np.median([mask_iou(m, t) for m, t in zip(scaled.masks, truth)])
-    iou_fixed = np.median([mask_iou(m, t) for m, t in zip(fixed.masks, truth)])
-    # A 3 px closing fills the 3 px gap between a 60 px figure's arm and trunk; scaled to the figure it stays open.
-    assert iou_scaled > 0.95 and iou_fixed < iou_scaled - 0.03, (iou_scaled, iou_fixed)
-    tall = segment_video(_two_limbs(12, 110, 3)[0], SegmentationParams(close_reference_height_px=100))
-    assert tall.timings_s["close_radius_px"] == 3  # a figure as tall as the reference keeps the radius
