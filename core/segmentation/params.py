@@ -45,6 +45,9 @@ class SegmentationParams:
     skin_cb_range_u8: tuple = (80, 128)  # YCrCb Cb range of skin
     open_radius_px: int = 0  # morphological opening (removes specks)
     close_radius_px: int = 3  # morphological closing (joins thin gaps)
+    # With a person prior (the later passes) the closing fills only inside it: between a small figure's limbs it
+    # filled background (the 320x240 phone clip 0.812 -> 0.834; docs/experiments.md)
+    close_inside_prior: bool = True
     group_gap_fraction: float = 0.025  # components with a gap below this share of the image height are one
     # blob (a hand the coarse mask detached stays with the body)
     min_component_area_fraction: float = 0.0005  # components smaller than this share of the image are noise

@@ -51,7 +51,7 @@ parameters are at the working size.
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -239,8 +239,15 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
 
     t0 = time.perf_counter()
     blobs, fg_max = [], 0.0
+    inside = prior is not None and params.close_inside_prior and params.close_radius_px > 0
+    unclosed = replace(params, close_radius_px=0)
     for i, f in enumerate(small):  # frame by frame: only the blobs are kept
-        m = coarse_mask(f, background, params)
+        if inside:
+            m = coarse_mask(f, background, unclosed)
+            closed = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, disk(params.close_radius_px)) > 0
+            m = m | (closed & prior[i])
+        else:
+            m = coarse_mask(f, background, params)
         if seen is not None:
             m &= seen[i]  # outside what the frame saw is no foreground
         if unknown is not None and prior is not None:

@@ -206,3 +206,40 @@ def test_plain_backdrop_is_not_a_moving_camera():
     # The same performer over texture is checked (and found still).
     textured = segment_video(_scene()[0])
     assert np.isfinite(textured.frame_camera_shift_px).sum() >= 5
+
+
+def _two_limbs(n, height_px, gap_px, seed=0):
+    """A figure ``height_px`` tall (a trunk and an arm beside it, ``gap_px`` apart) moving over a texture."""
+    rng = np.random.default_rng(seed)
+    bg = _texture(rng)
+    frames, truth = [], []
+    for t in range(n):
+        tm = np.zeros((H, W), bool)
+        x, y0 = 30 + 4 * t, (H - height_px) // 2
+        tm[y0:y0 + height_px, x:x + height_px // 4] = True  # the trunk
+        arm = x + height_px // 4 + gap_px
+        tm[y0 + 4:y0 + height_px * 2 // 3, arm:arm + 4] = True  # the arm, hanging beside it
+        f = bg.copy()
+        f[tm] = (200, 40, 40)
+        f = f + 2.0 * rng.standard_normal(f.shape).astype(np.float32)
+        frames.append(np.clip(np.rint(f), 0, 255).astype(np.uint8))
+        truth.append(tm)
+    return np.stack(frames), np.stack(truth)
+
+
+def test_with_a_prior_the_closing_fills_only_inside_it():
+    frames, truth = _two_limbs(16, 60, 3)
+    first = segment_video(frames)
+    inside = segment_video(frames, person_prior=truth, camera_motion=first.camera_motion)
+    everywhere = segment_video(frames, SegmentationParams(close_inside_prior=False), person_prior=truth,
+                               camera_motion=first.camera_motion)
+
+    def iou(res):
+        return np.median([mask_iou(m, t) for m, t in zip(res.masks, truth)])
+    # A 3 px closing fills the 3 px gap between a 60 px figure's arm and trunk; the prior keeps it open.
+    assert iou(inside) > 0.95 and iou(everywhere) < iou(inside) - 0.03, (iou(inside), iou(everywhere))
+    gap = np.zeros_like(truth)
+    for t in range(len(truth)):
+        x = 30 + 4 * t + 15
+        gap[t, 34:70, x:x + 3] = True
+    assert not (inside.masks & gap).any() and (everywhere.masks & gap).sum() > 0.5 * gap.sum()
