@@ -62,7 +62,8 @@ def prior_pass(run, ref, camera, masks, valid, video, matched, stage2_fn):
     segmentation_overlay(run, video[0], second)
     change = [1.0 - mask_iou(a, b) for a, b in zip(masks, new)]
     run.report["segmentation"]["prior_pass"] = {
-        "status": second.status, "message": second.message, "timings_s": second.timings_s, "rounds": rounds,
+        "status": second.status, "message": second.message, "timings_s": second.timings_s,
+        "rounds": second.timings_s.get("prior_rounds_done", rounds),
         "median_change": float(np.median(change)), "frames_flagged": second.frames_flagged}
     run.report["segmentation"]["frames_flagged"] = second.frames_flagged
     view = working_view(new, new_valid, job.working_person_height_px)
@@ -99,6 +100,7 @@ def _prior_rounds(run, ref, camera, masks, valid, matched, first, frames):
                      f"failed ({why}); the " + ("first pass's masks are kept." if done is None else
                                                 f"masks of pass {r} are kept."))
             return done
+        second.timings_s["prior_rounds_done"] = r + 1  # kept with the cached result: a later round may fail
         done, last = second, second.masks[:len(masks)]
         last_valid = _valid(run, last)
     return done

@@ -45,6 +45,7 @@ def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(c
     report = json.loads((out / "report.json").read_text())
     second = report["segmentation"]["prior_pass"]
     assert second["status"] in ("ok", "multiple_people") and 0 <= second["median_change"] < 0.5
+    assert second["rounds"] == 2  # both prior passes ran
     first = np.load(out / "masks_first_pass.npz")["silhouettes"]
     final = np.load(out / "masks.npz")["silhouettes"]
     truth = np.load(CASE / "truth.npz")["silhouettes"]
