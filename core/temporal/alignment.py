@@ -25,7 +25,7 @@ T_t' -> ``yaw_deg`` + ``translation_m`` per video frame. Pixel arrays are (row, 
 import logging
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -59,7 +59,11 @@ class AlignmentParams:
     yaw_refine_deg: float = 7.5  # with one_yaw: also try the best grid yaw +- this (0: no refinement)
     one_yaw: bool = True
     translation_smoothing_frames: float = 2.0
-    shift_search_px: int = 1  # also try centroid shifts this many pixels off in each direction
+    # T's image shift to 1 / subpixel_steps px (each reference frame rendered at that many times the resolution,
+    # sampled at every phase). It removes the whole-pixel noise of a small figure's costs, but on real pairs of
+    # different performers C gained 0.05 frames at 3.5x stage 2's time: off (docs/experiments.md).
+    subpixel_steps: int = 1
+    shift_search_px: int = 1  # also try centroid shifts this many whole pixels off in each direction
     step_penalty: float = 0.02  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
     curvature_penalty: float = 0.3  # see temporal.correspondence_dp; 0 is the paper's eq. 6 exactly
     # An open end's cost per mean step of reference motion it leaves out (temporal.correspondence_dp); off: it
@@ -89,6 +93,8 @@ class AlignmentParams:
                 raise ParameterError(f"`{name}` must be finite and >= 0, got {value}.")
         if not (isinstance(self.min_mean_step, (int, np.integer)) and 0 <= self.min_mean_step <= 8):
             raise ParameterError(f"`min_mean_step` must be an integer in 0..8, got {self.min_mean_step!r}.")
+        if not (isinstance(self.subpixel_steps, (int, np.integer)) and 1 <= self.subpixel_steps <= 8):
+            raise ParameterError(f"`subpixel_steps` must be an integer in 1..8, got {self.subpixel_steps!r}.")
         if self.shift_search_px < 0:
             raise ParameterError(f"`shift_search_px` must be >= 0, got {self.shift_search_px}.")
 
@@ -272,6 +278,39 @@ def _pair_costs(render, obs, frames, params, search_px=0, shift_rc=None):
     return cost[best, n_idx], shifts[best, n_idx]
 
 
+def _phase_renders(vertices_m, triangles, camera, steps):
+    """[(render (H, W) bool, its shift (row, col) px)]: the silhouette sampled at ``steps`` x ``steps`` sub-pixel
+    phases, all from one render at ``steps`` times the resolution (its pixel centres are the phases' sample points)."""
+    if steps == 1:
+        return [(rasterize_mask(vertices_m, triangles, camera), np.zeros(2))]
+    fine = replace(camera, fx_px=camera.fx_px * steps, fy_px=camera.fy_px * steps, cx_px=camera.cx_px * steps,
+                   cy_px=camera.cy_px * steps, width_px=camera.width_px * steps, height_px=camera.height_px * steps)
+    big = rasterize_mask(vertices_m, triangles, fine)
+    # Phase p samples pixel i at i + (p + 0.5) / steps: the image moved by 0.5 - (p + 0.5) / steps.
+    offset = 0.5 - (np.arange(steps) + 0.5) / steps
+    return [(big[pr::steps, pc::steps], np.array([offset[pr], offset[pc]]))
+            for pr in range(steps) for pc in range(steps)]
+
+
+def _phase_costs(phases, obs, frames, params):
+    """Least d_S over the phase renders, each centred on every frame's centroid, then the whole-pixel search
+    (``shift_search_px``) around each frame's best phase. Returns (costs (n,), shifts (n, 2) (row, col) px)."""
+    best, phase = np.full(len(frames), np.inf), np.zeros(len(frames), dtype=int)
+    shifts = np.zeros((len(frames), 2))
+    search = params.shift_search_px if len(phases) == 1 else 0
+    for i, (render, offset_rc) in enumerate(phases):
+        c, sh = _pair_costs(render, obs, frames, params.distance, search)
+        better = c < best
+        best[better], phase[better], shifts[better] = c[better], i, sh[better] + offset_rc
+    if len(phases) > 1 and params.shift_search_px > 0:
+        for i in np.unique(phase):
+            sel = np.nonzero(phase == i)[0]
+            render, offset_rc = phases[i]
+            c, sh = _pair_costs(render, obs, frames[sel], params.distance, params.shift_search_px)
+            best[sel], shifts[sel] = c, sh + offset_rc
+    return best, shifts
+
+
 def _feet_ground_point(masks, camera, floor_z_m):
     """Median floor point under the silhouettes' lowest pixels, or None if all are empty.
 
@@ -327,7 +366,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
         first_frame = np.searchsorted(hi, np.arange(n_ref), side="left")
         last_frame = np.searchsorted(lo, np.arange(n_ref), side="right")
         cost = np.full((n_video, n_ref), np.inf)
-        shifts = np.zeros((n_video, n_ref, 2), dtype=np.int32)
+        shifts = np.zeros((n_video, n_ref, 2))
         turned = transform_postures(skeleton, work, yaw_matrix(np.radians(yaw)), np.zeros(3), pivot)
         verts = body.posed_vertices(forward_kinematics(skeleton, turned))
         feet_ref = _feet_ground_point([rasterize_mask(verts[t], body.triangles, camera) for t in probe_frames],
@@ -340,10 +379,9 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
             if len(frames) == 0:
                 continue
             a = time.perf_counter()
-            render = rasterize_mask(verts[t], body.triangles, camera)
+            phases = _phase_renders(verts[t], body.triangles, camera, params.subpixel_steps)
             b = time.perf_counter()
-            cost[frames, t], shifts[frames, t] = _pair_costs(render, obs, frames, params.distance,
-                                                             params.shift_search_px)
+            cost[frames, t], shifts[frames, t] = _phase_costs(phases, obs, frames, params)
             timings["renders"] += b - a
             timings["costs"] += time.perf_counter() - b
         return cost, shifts, base

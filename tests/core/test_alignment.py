@@ -1,7 +1,10 @@
 import numpy as np
 import pytest
 
-from sportreg.core.temporal.alignment import AlignmentParams, _Observed, _pair_costs, align_time
+from dataclasses import replace
+
+from sportreg.core.temporal.alignment import (AlignmentParams, _Observed, _pair_costs, _phase_costs, _phase_renders,
+                                              align_time)
 from sportreg.core.body.model import mannequin
 from sportreg.core.camera.pinhole import look_at_camera
 from sportreg.core.errors import ParameterError
@@ -51,6 +54,39 @@ def test_pair_costs_equal_silhouette_distance_of_the_shifted_render():
         assert fixed[i] == pytest.approx(silhouette_distance(shifted(render, *given[i]), obs[i], params), abs=1e-6)
         assert searched[i] == pytest.approx(
             silhouette_distance(shifted(render, *s_shifts[i]), obs[i], params), abs=1e-6)
+
+
+def test_phase_renders_are_the_render_moved_by_their_sub_pixel_offsets():
+    sk = cmu_like_skeleton()
+    body = mannequin(sk)
+    verts = body.posed_vertices(forward_kinematics(sk, procedural_swing(sk, 3)))[1]
+    cam = look_at_camera((0.0, -6.0, 1.0), (0.0, 0.0, 0.9), fov_x_deg=40.0, width_px=64, height_px=48)
+    phases = _phase_renders(verts, body.triangles, cam, 4)
+    assert len(phases) == 16
+    offsets = sorted({float(o) for _, off in phases for o in off})
+    np.testing.assert_allclose(offsets, [-0.375, -0.125, 0.125, 0.375])
+    for render, (dr, dc) in phases:
+        moved = replace(cam, cx_px=cam.cx_px + dc, cy_px=cam.cy_px + dr)
+        np.testing.assert_array_equal(render, rasterize_mask(verts, body.triangles, moved))
+    # The phases differ: a figure this small changes pixels with a quarter-pixel move.
+    assert len({r.tobytes() for r, _ in phases}) > 8
+    (whole, off), = _phase_renders(verts, body.triangles, cam, 1)
+    np.testing.assert_array_equal(whole, rasterize_mask(verts, body.triangles, cam))
+    np.testing.assert_array_equal(off, [0, 0])
+
+
+def test_sub_pixel_costs_find_a_figure_moved_by_a_fraction_of_a_pixel(swing_case):
+    sk, body, ref, _, cam = swing_case[:5]
+    verts = body.posed_vertices(forward_kinematics(sk, ref))
+    true_r, true_c = 0.3, -0.2
+    moved = replace(cam, cx_px=cam.cx_px + true_c, cy_px=cam.cy_px + true_r)
+    obs = np.stack([rasterize_mask(v, body.triangles, moved) for v in verts[30:33]])
+    params = AlignmentParams(subpixel_steps=4, shift_search_px=0)
+    o = _Observed(obs, params.distance)
+    cost, shifts = _phase_costs(_phase_renders(verts[31], body.triangles, cam, 4), o, np.arange(3), params)
+    whole, _ = _pair_costs(rasterize_mask(verts[31], body.triangles, cam), o, np.arange(3), params.distance, 1)
+    assert cost[1] < whole[1]  # the whole-pixel search cannot reach the moved figure
+    np.testing.assert_allclose(shifts[1], [true_r, true_c], atol=0.26)
 
 
 @pytest.fixture(scope="module")
