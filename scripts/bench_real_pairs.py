@@ -6,7 +6,9 @@ filmed by a virtual camera from the performer's front and from other azimuths an
 motion on the full MPFB2 body, rendered in Blender (Workbench) through ``sportreg_addon.video``, on a plain
 backdrop (the render's exact masks given to the product) or on a real plate (the product segments the video,
 given the plate).
-Variants: a clip that starts late and ends early, and one filmed at twice the reference's frame rate (L' > L).
+Variants: a clip that starts late and ends early, one filmed at twice the reference's frame rate (L' > L), and a
+performer 0.9 times the expert's size (skeleton, body and root path scaled; ``performer_size_factor``: stage 2's
+estimate).
 The product is the batch's own job (``pipeline.run_job``, every default), on the expert's BVH.
 
 Truth: the performer's capture. C_oracle (``core.synthetic.real_pairs.oracle_correspondence``): the monotone path
@@ -38,7 +40,7 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +65,7 @@ class Case:
     warp: tuple | None = None  # (knots_out, knots_src) retiming the performer's frames (after the cut)
     faults: tuple = ()  # core.synthetic.real_pairs.JointFault specs (name, joint, component, delta_deg, first, last)
     fps_factor: int = 1  # the clip filmed at this multiple of the capture's rate (slerp between frames)
+    performer_scale: float = 1.0  # the performer this many times the expert's size (skeleton, body, root path)
     azimuth_deg: float = 0.0  # camera azimuth from the performer's front (90: their left)
     elevation_deg: float = 5.0
     distance_m: float = 5.5
@@ -82,6 +85,7 @@ CASES = (
     Case("golf_64_04_down_the_line_plate", GOLF, GOLF2, azimuth_deg=90.0, elevation_deg=15.0, plate=True),
     Case("golf_64_04_late_start_early_end", GOLF, GOLF2, performer_frames=(18, 84), azimuth_deg=30.0),
     Case("golf_64_04_60fps", GOLF, GOLF2, performer_frames=(10, 95), fps_factor=2, azimuth_deg=-30.0),
+    Case("golf_64_04_smaller_performer", GOLF, GOLF2, performer_scale=0.9, azimuth_deg=15.0),
     Case("bat_124_07_face_on", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272)),
     Case("bat_124_07_side_plate", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272),
          azimuth_deg=-70.0, elevation_deg=20.0, plate=True),
@@ -157,6 +161,11 @@ def case_motions(case, work):
         truth = with_faults(sk, truth, [JointFault(*f) for f in case.faults])
     if case.fps_factor > 1:
         truth = resample_postures(truth, (truth.n_frames - 1) * case.fps_factor + 1)
+    if case.performer_scale != 1.0:  # bone directions, the truth's measure, do not change with the size
+        f = case.performer_scale
+        perf_sk = replace(perf_sk, rest_offsets_m=perf_sk.rest_offsets_m * f,
+                          rest_tail_offsets_m=perf_sk.rest_tail_offsets_m * f)
+        truth = replace(truth, root_translation_m=truth.root_translation_m * f)
     return expert_path, sk, expert, truth, perf_sk
 
 
@@ -230,6 +239,7 @@ def run_case(case, work, size, body, plate, workers, quick=False):
     align = np.load(work / "out" / "alignment.npz")
     fig["stage2_mean_cost"] = float(res.figures["stage2"]["mean_cost"])
     fig["stage2_motion_contrast"] = float(res.figures["stage2"]["motion_contrast"])
+    fig["performer_size_factor"] = float(res.figures["stage2"]["performer_size_factor"])
     if case.plate:
         masks = np.load(work / "out" / "masks.npz")["silhouettes"]
         inter = (masks & true_masks).reshape(len(masks), -1).sum(1)

@@ -45,6 +45,9 @@ class ResultScene:
     phase_events: list | None = None  # report.json "phases" events: name, reference_frame, video_frame, source
     joint_angles_deg: dict | None = None  # {"performer"|"expert"|"difference": {key: (n_video,) deg}}
     per_bone_band_deg: np.ndarray | None = None  # (n_video, J) noise band of the per-bone error
+    # Stage 2's performer size relative to the expert's: the postures on video frames stand where the expert's body
+    # looks that size (along the camera ray); their armatures are scaled about the camera to stand where filmed.
+    size_factor: float = 1.0
 
 
 def _collection(name, parent):
@@ -148,6 +151,11 @@ def build_result_scene(rs, scene=None):
             objects[f"candidate_{k + 2}"] = _armature(rs, f"candidate_{k + 2}", postures, alt, False)
         alt.hide_viewport = True
         alt.hide_render = True
+    if rs.camera is not None and rs.size_factor != 1.0:
+        centre = np.asarray(rs.camera.center_world_m)
+        for role, ob in objects.items():
+            ob.scale = (rs.size_factor,) * 3
+            ob.location = tuple(centre * (1.0 - rs.size_factor))  # the camera's view of it unchanged
     if rs.camera is not None:
         cam_ob = bpy.data.objects.new("sportreg_camera", bpy.data.cameras.new("sportreg_camera"))
         root.objects.link(cam_ob)

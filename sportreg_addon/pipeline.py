@@ -273,7 +273,7 @@ def _stage2(run, ref, camera, masks, valid, video, solve):
     write_alignment(run, res, full_c, valid)
     fig = {"status": res.status, "mean_cost": res.mean_cost, "n_video_frames": int(len(masks)),
            "n_registered_frames": int(valid.sum()), "timings_s": res.timings_s,
-           "median_yaw_deg": float(np.median(res.yaw_deg))}
+           "median_yaw_deg": float(np.median(res.yaw_deg)), "performer_size_factor": res.size_factor}
     if job.truth_dir:
         truth, _ = load_truth(job.truth_dir)
         c_true = truth["correspondence"][:len(full_c)]
@@ -426,7 +426,7 @@ def _stage2_matched(ref, stage2, valid):
 def _outputs(run, ref, camera, video, staged):
     job = run.job
     run.video = video
-    reg = matched = None
+    reg = matched = stage2 = None
     if staged is not None:
         masks, valid, stage2, reg = staged
         corr = reg["correspondence"] if reg is not None else _interp_frames(stage2.correspondence, valid)
@@ -444,7 +444,8 @@ def _outputs(run, ref, camera, video, staged):
     rs = ResultScene(ref.skeleton, skinned_body(ref.skeleton) if "LeftUpLeg" in ref.skeleton.joint_names else None,
                      ref.postures, matched if matched is not None else ref.postures, camera=camera,
                      video_path=job.video_path if job.video_path and Path(job.video_path).is_file() else None,
-                     video_fps=run.report["video"].get("fps"), imported=ref.imported)
+                     video_fps=run.report["video"].get("fps"), imported=ref.imported,
+                     size_factor=stage2.size_factor if stage2 is not None else 1.0)
     if reg is not None:
         rs.performer = reg["performer"]
         rs.alternatives = _alternatives(reg["result"], valid)

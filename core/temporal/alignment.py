@@ -57,6 +57,10 @@ class AlignmentParams:
     initial_yaw_deg: float = 0.0  # performer's facing relative to the reference, degrees about +Z
     yaw_offsets_deg: tuple = (-30.0, -15.0, 0.0, 15.0, 30.0)
     yaw_refine_deg: float = 7.5  # with one_yaw: also try the best grid yaw +- this (0: no refinement)
+    # With one_yaw, then the performer's size relative to the expert's (a junior against a tall pro): each factor s
+    # moves the expert's body along the camera ray through where the feet stand, to where it looks s times as tall
+    # (the image of a body s times the size, exactly); the least-cost one kept. () : the expert's size only.
+    size_factors: tuple = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
     one_yaw: bool = True
     translation_smoothing_frames: float = 2.0
     # T's image shift to 1 / subpixel_steps px (each reference frame rendered at that many times the resolution,
@@ -86,6 +90,9 @@ class AlignmentParams:
         if len(self.yaw_offsets_deg) == 0:
             raise ParameterError("`yaw_offsets_deg` is empty: at least one yaw hypothesis is needed.")
         object.__setattr__(self, "yaw_offsets_deg", tuple(float(y) for y in self.yaw_offsets_deg))
+        object.__setattr__(self, "size_factors", tuple(float(f) for f in self.size_factors))
+        if not all(0.5 <= f <= 2.0 for f in self.size_factors):
+            raise ParameterError(f"`size_factors` must lie in [0.5, 2], got {self.size_factors}.")
         for name in ("yaw_refine_deg", "translation_smoothing_frames", "step_penalty", "curvature_penalty",
                      "end_penalty"):
             value = getattr(self, name)
@@ -103,7 +110,8 @@ class AlignmentParams:
         """Eq. 5-6 as written: no step or curvature penalty, no holds (unless L' > L), closed ends, T per pair."""
         exact = dict(step_penalty=0.0, curvature_penalty=0.0, end_penalty=0.0, allow_holds=False, open_begin=False,
                      open_end=False,
-                     one_yaw=False, yaw_refine_deg=0.0, translation_smoothing_frames=0.0, min_mean_step=0)
+                     one_yaw=False, yaw_refine_deg=0.0, translation_smoothing_frames=0.0, min_mean_step=0,
+                     size_factors=())
         return cls(**{**exact, **changes})
 
     @property
@@ -130,6 +138,10 @@ class AlignmentResult:
     open_begin: bool = False
     open_end: bool = False
     yaw_mean_cost: dict = field(default_factory=dict)  # with one_yaw: E_C of the DP at each yaw tried
+    # The performer's apparent size relative to the expert's (``AlignmentParams.size_factors``); the translation
+    # holds it as a shift along the camera ray (the expert's body where it looks this size).
+    size_factor: float = 1.0
+    size_mean_cost: dict = field(default_factory=dict)  # E_C at each size tried
     motion_contrast: float = float("nan")  # see ``motion_contrast``; ~0: the reference explains none of the motion
 
     def __post_init__(self):
@@ -359,9 +371,9 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
     lo, hi = reachable_band(n_video, n_ref, w, repeats, params.open_begin, params.open_end)
     timings = {"setup": time.perf_counter() - t0, "renders": 0.0, "costs": 0.0, "dp": 0.0}
 
-    def yaw_pass(yaw, lo=lo, hi=hi):
-        """d(t', t) at one yaw for t in [lo[t'], hi[t']], the centroid shift of each pair and the yaw's feet-on-feet
-        translation."""
+    def yaw_pass(yaw, lo=lo, hi=hi, size=1.0):
+        """d(t', t) at one yaw (the body at ``size``) for t in [lo[t'], hi[t']], the centroid shift of each pair and
+        the pass's translation (feet on feet, then along the camera ray for the size)."""
         # lo and hi never decrease with t', so the video frames that can reach t form one range.
         first_frame = np.searchsorted(hi, np.arange(n_ref), side="left")
         last_frame = np.searchsorted(lo, np.arange(n_ref), side="right")
@@ -373,6 +385,9 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
                                       camera, floor_z)
         base = (np.zeros(3) if feet_obs is None or feet_ref is None
                 else np.array([*(feet_obs - feet_ref)[:2], 0.0]))
+        if size != 1.0:  # a body s times the size standing there looks like this one 1/s times as far from the camera
+            stand = pivot + base
+            base = base + (stand - camera.center_world_m) * (1.0 / size - 1.0)
         verts = verts + base
         for t in range(n_ref):
             frames = np.arange(first_frame[t], last_frame[t])
@@ -395,7 +410,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
 
     grid = [params.initial_yaw_deg + o for o in params.yaw_offsets_deg]
     refine = (-params.yaw_refine_deg, params.yaw_refine_deg) if params.one_yaw and params.yaw_refine_deg > 0 else ()
-    n_passes = len(grid) + len(refine)
+    n_passes = len(grid) + len(refine) + (len(params.size_factors) if params.one_yaw else 0)
     passes = {}
     for yaw in grid:
         passes[yaw] = yaw_pass(yaw)
@@ -411,8 +426,8 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
         centre = best_yaw()
         # A refining yaw moves the path little: its costs are needed near the best grid path only (stage 4's band).
         c0 = paths[centre].correspondence
+        half = max(2 * w, 8)
         if paths[centre].status != PathStatus.NO_PATH:
-            half = max(2 * w, 8)
             near = (np.maximum(lo, c0 - half), np.minimum(hi, c0 + half))
         else:
             near = (lo, hi)
@@ -425,14 +440,26 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
                 progress("stage 2 costs", min(len(passes), n_passes), n_passes)
         chosen = best_yaw()
         full_cost = passes[chosen if chosen in grid else centre][0]  # refining yaws hold a band only
-        cost, shifts, base = passes[chosen]
-        dp = paths[chosen]
         yaw_mean_cost = {float(y): float(r.mean_cost) for y, r in sorted(paths.items())}
+        sized = {1.0: (passes[chosen], paths[chosen])}
+        if params.size_factors and paths[chosen].status != PathStatus.NO_PATH:
+            c1 = paths[chosen].correspondence
+            near = (np.maximum(lo, c1 - half), np.minimum(hi, c1 + half))
+            for f in params.size_factors:
+                if f not in sized:
+                    one = yaw_pass(chosen, *near, size=f)
+                    sized[f] = (one, path(one[0]))
+                if progress:
+                    progress("stage 2 costs", len(passes) + len(sized) - 1, n_passes)
+        size = min(sized, key=lambda f: (sized[f][1].total_cost, abs(np.log(f))))
+        size_mean_cost = {float(f): float(r.mean_cost) for f, (_, r) in sorted(sized.items())}
+        (cost, shifts, base), dp = sized[size]
         yaw_out = np.full(n_video, chosen)
         base_out = np.tile(base, (n_video, 1))
         ok = dp.status != PathStatus.NO_PATH
         shift_px = shifts[tv, dp.correspondence] if ok else np.zeros((n_video, 2))
     else:
+        size, size_mean_cost = 1.0, {}
         stack = np.stack([passes[y][0] for y in grid])  # (Y, n_video, n_ref)
         pick = np.argmin(stack, axis=0)  # per pair, the first of equal yaws
         cost = full_cost = np.take_along_axis(stack, pick[None], axis=0)[0]
@@ -461,6 +488,7 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
                            translation_m=translation, pivot_m=pivot, frame_cost=dp.frame_cost, mean_cost=dp.mean_cost,
                            cost=cost, timings_s=timings, k=params.k, allow_repeats=params.allow_repeats,
                            open_begin=params.open_begin, open_end=params.open_end, yaw_mean_cost=yaw_mean_cost,
+                           size_factor=float(size), size_mean_cost=size_mean_cost,
                            motion_contrast=contrast)
 
 

@@ -161,6 +161,28 @@ def registered():
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
+def test_a_smaller_performer_stands_where_filmed_in_result_blend(run_dir, clean_scene):
+    """Postures on video frames stand where the expert's body looks the performer's size; scaled about the camera,
+    the performer's armature keeps its image and stands where the performer stood."""
+    folder, _ = run_dir
+    res = ui_results.LoadedResults(folder)
+    cam = _camera(folder)
+    rs = ResultScene(res.skeleton, None, res.reference, res.matched_reference, performer=res.performer,
+                     frame_error_deg=res.frame_error_deg, per_bone_error_deg=res.per_bone_error_deg, camera=cam,
+                     size_factor=0.9)
+    objects = build_result_scene(rs, clean_scene)
+    clean_scene.frame_set(FIRST_FRAME)
+    bpy.context.view_layer.update()
+    centre = np.asarray(cam.center_world_m)
+    root = forward_kinematics(res.skeleton, res.performer).joint_xyz_m[0, 0]
+    ob = objects["performer"]
+    world = np.array(ob.matrix_world @ ob.pose.bones[res.skeleton.joint_names[0]].head)
+    np.testing.assert_allclose(world, centre + 0.9 * (root - centre), atol=1e-4)
+    uv, _ = cam.project(np.stack([world, root]))
+    np.testing.assert_allclose(uv[0], uv[1], atol=1e-3)  # the same image
+    assert tuple(objects["reference"].scale) == pytest.approx((0.9, 0.9, 0.9))
+
+
 def test_ui_phase_list_jump_band_and_export_video(run_dir, registered, tmp_path):
     out, _ = run_dir
     folder = tmp_path / "results"

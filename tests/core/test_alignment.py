@@ -144,6 +144,35 @@ def _render_case(sk, body, ref, truth, yaw_deg=10.0, shift=(0.3, 0.5, 0.0)):
     return np.stack([rasterize_mask(v, body.triangles, cam) for v in verts]), cam
 
 
+def test_alignment_finds_a_smaller_performer():
+    """A performer 0.9 times the expert's size, standing where the expert stands: stage 2 finds the size, and the
+    matched expert, moved along the camera ray by its translation, re-renders onto the masks."""
+    sk = cmu_like_skeleton()
+    ref = procedural_swing(sk, 60)
+    truth = np.round(np.linspace(0, 59, 25)).astype(int)
+    fk_ref = forward_kinematics(sk, ref)
+    pivot = np.array([*fk_ref.joint_xyz_m[:, 0, :2].mean(axis=0), fk_ref.joint_xyz_m[..., 2].min()])
+    small = replace(sk, rest_offsets_m=sk.rest_offsets_m * 0.9, rest_tail_offsets_m=sk.rest_tail_offsets_m * 0.9)
+    perf = ref.select(truth)
+    perf = replace(perf, root_translation_m=pivot + 0.9 * (perf.root_translation_m - pivot))
+    cam = look_at_camera([0.0, -5.0, 1.2], [0.0, 0.0, 0.9], fov_x_deg=40, width_px=160, height_px=120)
+    small_body = mannequin(small)
+    masks = np.stack([rasterize_mask(v, small_body.triangles, cam)
+                      for v in small_body.posed_vertices(forward_kinematics(small, perf))])
+    body = mannequin(sk)
+    params = AlignmentParams(yaw_offsets_deg=(0.0,), yaw_refine_deg=0.0)
+    res = align_time(sk, body, ref, masks, cam, params)
+    assert res.size_factor == pytest.approx(0.9)
+    assert res.size_mean_cost[0.9] < res.size_mean_cost[1.0]
+    assert np.abs(res.correspondence - truth).mean() <= 1.0
+    # Moved along the ray: the expert's root ends farther from the camera than the performer's.
+    moved = forward_kinematics(sk, res.transformed_postures(sk, ref)).joint_xyz_m[:, 0]
+    assert np.median(moved[:, 1]) > np.median(perf.root_translation_m[:, 1]) + 0.3
+    # The expert's size alone explains the masks worse.
+    fixed = align_time(sk, body, ref, masks, cam, replace(params, size_factors=()))
+    assert fixed.size_factor == 1.0 and fixed.mean_cost > res.mean_cost
+
+
 @pytest.fixture(scope="module")
 def held_case():
     """A performer who holds the top of the swing for 8 frames, in a clip that starts late and ends early."""
@@ -186,7 +215,8 @@ def test_paper_exact_alignment_cannot_hold(held_case):
 
 def test_alignment_params_are_checked_where_they_are_built():
     for bad in ({"k": 0}, {"yaw_offsets_deg": ()}, {"step_penalty": -1}, {"translation_smoothing_frames": np.nan},
-                {"yaw_refine_deg": -2}, {"shift_search_px": -1}, {"min_mean_step": -1}):
+                {"yaw_refine_deg": -2}, {"shift_search_px": -1}, {"min_mean_step": -1}, {"size_factors": (0.9, 3.0)},
+                {"subpixel_steps": 0}):
         with pytest.raises(ParameterError, match=next(iter(bad))):
             AlignmentParams(**bad)
 
