@@ -244,8 +244,8 @@ def headline(report):
     s2, s34 = figures.get("stage2", {}), figures.get("stages34", {})
     c_error = s34.get("mean_abs_correspondence_error_frames", s2.get("mean_abs_correspondence_error_frames"))
     return {"n_video_frames": s2.get("n_video_frames"), "stage2_mean_cost": s2.get("mean_cost"),
-            "median_yaw_deg": s2.get("median_yaw_deg"), "motion_contrast": s2.get("motion_contrast"),
-            "mean_posture_error_deg": s34.get("mean_posture_error_deg"),
+            "median_yaw_deg": s2.get("median_yaw_deg"), "performer_size_factor": s2.get("performer_size_factor"),
+            "motion_contrast": s2.get("motion_contrast"), "mean_posture_error_deg": s34.get("mean_posture_error_deg"),
             "posture_vs_truth_deg": s34.get("posture_vs_truth_deg"), "correspondence_error_frames": c_error,
             "n_warnings": len(report.get("warnings", []))}
 
