@@ -9,7 +9,10 @@ clip and on the faulty one, from the stage-2 start. Figures, per fault and in ``
   ``bench_faults``, with each clip's first candidate as the result (no stage 4);
 * ``posture_error_deg``: the faulty clip's first candidates against the faulty truth (d_B, mean over the window),
   and ``start_posture_error_deg``, the stage-2 start's: the baseline a stage 3 must beat;
+  ``clean_posture_error_deg`` / ``clean_start_posture_error_deg``: the same on the clean clip (a change must not
+  worsen it);
 * ``faulty_bone_error_deg``: the faulty bones' d_B alone; ``silhouette_distance``: the median d_S;
+* ``stage3_s_per_frame``: the wall time of one frame's stage 3 (one process), mean over all frames run;
 * ``--start-blend A`` moves each start a fraction A of the way to the truth (0: the product's start; 1: the truth),
   to see how far from the truth stage 3 still finds it.
 
@@ -84,14 +87,16 @@ def main(argv=None):
         masks = np.load(work / case / "masks.npz")["silhouettes"]
         firsts, dists = [], []
         for t in frames:
+            t3 = time.perf_counter()
             cs = _stage3_frame(sk, body, start.select([t]), masks[t], camera, params, limits, int(t))
+            stage3_s.append(time.perf_counter() - t3)
             firsts.append(cs.postures[0])
             dists.append(cs.distances[0])
         result = PostureSequence(np.concatenate([f.root_translation_m for f in firsts]),
                                  np.concatenate([f.local_rotations_wxyz for f in firsts]), clean.fps)
         return result, start.select(frames), float(np.median(dists))
 
-    t0 = time.perf_counter()
+    t0, stage3_s = time.perf_counter(), []
     figures = {"view": args.view, "start_blend": args.start_blend,
                "registration_overrides": {k: str(v) for k, v in overrides.items()}}
     for name in args.faults.split(","):
@@ -102,7 +107,7 @@ def main(argv=None):
             continue
         frames = np.arange(info.window[0], info.window[1] + 1)
         window = (0, len(frames) - 1)
-        res_c, _, _ = stage3("clean", frames, clean)
+        res_c, start_c, _ = stage3("clean", frames, clean)
         res_f, start_f, d_s = stage3(name, frames, faulty)
         tc, tf = clean.select(frames), faulty.select(frames)
         split = shown_share_split(sk, tc, tf, res_c, res_f, info.segments, window, camera)
@@ -112,24 +117,28 @@ def main(argv=None):
                "image_plane_fraction": split[0], "shown_share_in_image": split[1], "shown_share_in_depth": split[2],
                "posture_error_deg": float(np.mean(err.mean_deg)),
                "start_posture_error_deg": float(np.mean(posture_error_deg(sk, tf, start_f).mean_deg)),
+               "clean_posture_error_deg": float(np.mean(posture_error_deg(sk, tc, res_c).mean_deg)),
+               "clean_start_posture_error_deg": float(np.mean(posture_error_deg(sk, tc, start_c).mean_deg)),
                "faulty_bone_error_deg": float(np.mean(err.per_bone_deg[:, seg])), "silhouette_distance": d_s,
                "n_frames": len(frames)}
         figures[name] = row
         print(f"{name:20s} shown {row['shown_share']:.2f} (in the image {row['shown_share_in_image']:.2f} of its "
               f"{row['image_plane_fraction']:.2f}, in depth {row['shown_share_in_depth']:.2f}); posture "
-              f"{row['posture_error_deg']:.2f} deg (start {row['start_posture_error_deg']:.2f}), faulty bones "
+              f"{row['posture_error_deg']:.2f} deg (start {row['start_posture_error_deg']:.2f}, clean clip "
+              f"{row['clean_posture_error_deg']:.2f}), faulty bones "
               f"{row['faulty_bone_error_deg']:.1f} deg, d_S {d_s:.3f}", flush=True)
     rows = [v for v in figures.values() if isinstance(v, dict) and "shown_share" in v]
     keys = ("shown_share", "shown_share_in_image", "shown_share_in_depth", "posture_error_deg",
-            "start_posture_error_deg", "faulty_bone_error_deg", "silhouette_distance")
+            "start_posture_error_deg", "clean_posture_error_deg", "clean_start_posture_error_deg", "faulty_bone_error_deg", "silhouette_distance")
     figures["overall"] = {k: float(np.mean([r[k] for r in rows])) for k in keys} if rows else {}
     figures["overall"]["seconds"] = time.perf_counter() - t0
+    figures["overall"]["stage3_s_per_frame"] = float(np.mean(stage3_s)) if stage3_s else float("nan")
     o = figures["overall"]
     if rows:
         print(f"overall ({len(rows)} faults): shown {o['shown_share']:.3f} (in the image {o['shown_share_in_image']:.2f}, "
               f"in depth {o['shown_share_in_depth']:.2f}), posture {o['posture_error_deg']:.2f} deg (start "
               f"{o['start_posture_error_deg']:.2f}), faulty bones {o['faulty_bone_error_deg']:.1f} deg, "
-              f"{o['seconds']:.0f} s")
+              f"{o['seconds']:.0f} s, stage 3 {o['stage3_s_per_frame']:.2f} s per frame")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1))
     return 0

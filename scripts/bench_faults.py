@@ -109,7 +109,7 @@ def shown_share_split(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bo
 
 def registration_overrides(pairs):
     """``--set name=value`` pairs as RegistrationParams fields (values parsed as JSON; ``bp.name`` a BPParams
-    field)."""
+    field; ``bp.sweep`` a JSON object of LimbSweepParams fields)."""
     out, bp = {}, {}
     for pair in pairs or ():
         name, _, value = pair.partition("=")
@@ -119,6 +119,9 @@ def registration_overrides(pairs):
             out[name] = json.loads(value)
     if bp:
         from sportreg.core.postures.bp import BPParams
+        from sportreg.core.postures.sweep import LimbSweepParams
+        if isinstance(bp.get("sweep"), dict):  # bp.sweep={} or {"when": "before_bp", ...}
+            bp["sweep"] = LimbSweepParams(**bp["sweep"])
         out["bp"] = BPParams(**bp)
     return out
 

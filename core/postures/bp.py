@@ -53,6 +53,7 @@ from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, ima
                         segment_axes, turn_log_prior)
 from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
+from .sweep import LimbSweepParams, limb_sweep
 from ..body.rotations import quat_to_matrix, rotvec_to_quat
 from ..imaging.silhouette import PartSampleScorer, SilhouetteDistanceParams, silhouette_distance
 from ..body.skeleton import PostureSequence, forward_kinematics
@@ -97,6 +98,8 @@ class BPParams:
     # Independent runs (seeds ``seed``, ``seed`` + START_SEED_STEP, ...), the one whose final d_S is lowest kept:
     # n_starts times the time; 1 keeps stage 3 within 2 s per frame (docs/experiments.md).
     n_starts: int = 1
+    # The limbs swept in the image plane (``core.postures.sweep``; None: off), before BP or before the contour fit.
+    sweep: LimbSweepParams | None = None
     seed: int = 0
 
     def __post_init__(self):
@@ -197,6 +200,11 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     est_r, est_x = np.array(tree.r0), np.array(tree.x0)
     coverage = NodeCoverage(tree, camera)
     start_distance = silhouette_distance(coverage.mask(range(n_nodes), est_r, est_x), observed, params.distance)
+    sweep_before = params.sweep is not None and params.sweep.when == "before_bp" and observed.any()
+    if sweep_before:  # BP's particles start at the swept posture; the prior stays centred on the initial one
+        swept = limb_sweep(tree, est_r, est_x, observed, camera, params, limits, params.sweep)
+        est_r, est_x = swept.rotations, swept.positions
+        coverage = NodeCoverage(tree, camera)
     if not observed.any():  # nothing to fit: the initial posture is the only estimate
         ones = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
         return BPResult(status=BPStatus.EMPTY_OBSERVATION,
@@ -206,14 +214,14 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                         spread_deg=np.zeros(n_nodes), history=[start_distance], estimate_rotations=np.array(tree.r0),
                         estimate_positions=np.array(tree.x0), start_distance=start_distance,
                         final_distance=start_distance), tree
-    rot = [np.repeat(tree.r0[k][None], n_p, axis=0) for k in range(n_nodes)]
-    pos = [np.repeat(tree.x0[k][None], n_p, axis=0) for k in range(n_nodes)]
+    rot = [np.repeat(est_r[k][None], n_p, axis=0) for k in range(n_nodes)]
+    pos = [np.repeat(est_x[k][None], n_p, axis=0) for k in range(n_nodes)]
     w = [np.full(n_p, 1.0 / n_p) for _ in range(n_nodes)]
     msg = {}  # (src, dst) -> message values at dst's particles
     scorer = PartSampleScorer(observed, np.zeros_like(observed, dtype=bool), camera, params.distance)
     order = list(range(n_nodes))  # parents first
     history = []
-    best_r, best_x = np.array(tree.r0), np.array(tree.x0)
+    best_r, best_x = est_r.copy(), est_x.copy()
     for it in range(params.n_iterations):
         turn = np.radians(params.schedule("rotation_noise_deg", it))
         sigma = params.schedule("sigma_m", it)
@@ -283,9 +291,13 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
             best_r, best_x = est_r.copy(), est_x.copy()
     spread = np.array([_spread_deg(rot[k], w[k], est_r[k]) for k in range(n_nodes)])
     # The estimate is the iteration's whose silhouette fitted best (messages can trade fit for consistency).
-    estimate = tree.posture(best_r, best_x)
     final = min(history)
-    steps = []
+    steps = [f"sweep before BP (gain {swept.energy_gain:.2f})"] if sweep_before else []
+    if params.sweep is not None and params.sweep.when == "after_bp" and np.all(np.isfinite(history)):
+        swept = limb_sweep(tree, best_r, best_x, observed, camera, params, limits, params.sweep)
+        best_r, best_x = swept.rotations, swept.positions
+        steps.append(f"sweep (gain {swept.energy_gain:.2f})")
+    estimate = tree.posture(best_r, best_x)
     if params.contour_fit is not None and np.all(np.isfinite(history)):
         fit = contour_fit(tree, estimate, observed, camera, params, limits, params.contour_fit)
         estimate, final = fit.posture, fit.final_distance
