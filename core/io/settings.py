@@ -6,6 +6,7 @@ naming the file and the setting.
 
 import dataclasses
 import tomllib
+import typing
 from pathlib import Path
 
 from ..errors import InputFileError, ParameterError
@@ -24,12 +25,15 @@ def read_settings(path):
 def apply_settings(obj, settings, source, where=""):
     """A copy of dataclass ``obj`` with ``settings`` (nested tables for nested dataclasses); ``source`` names
     the file in messages."""
-    fields = {f.name for f in dataclasses.fields(obj)}
+    fields = {f.name: f for f in dataclasses.fields(obj)}
     changes = {}
     for key, value in settings.items():
         if key not in fields:
             raise ParameterError(f"{source}: unknown setting `{where}{key}` (known: {', '.join(sorted(fields))}).")
         current = getattr(obj, key)
+        if current is None and isinstance(value, dict):  # an optional step off by default (`X | None`): its defaults
+            kinds = [t for t in typing.get_args(fields[key].type) if dataclasses.is_dataclass(t)]
+            current = kinds[0]() if kinds else None
         if dataclasses.is_dataclass(current) and isinstance(value, dict):
             value = apply_settings(current, value, source, f"{where}{key}.")
         elif isinstance(current, tuple) and isinstance(value, list):

@@ -8,10 +8,11 @@ and optionally its middle node: upper arm + forearm, thigh + shin, the lower bac
 turn of the middle node about the viewing ray through its (moved) joint: the chain's subtree moves rigidly with
 each turn. Each combination is scored by stage 3's energy
 
-    E = d_S(S, S') / ``similarity_scale`` - log prior(root's turn) - log prior(middle's turn)
+    E = d_S(S, S') / ``similarity_scale`` - w (log prior(root's turn) + log prior(middle's turn))
 
-(the terms of ``bp.posture_energy`` that change; the prior centred on the initial posture), joint limits
-respected (``limits``); the lowest is kept when it lowers E. Chains go in the given order, parents first (the
+(w = ``prior_weight``, 1: the terms of ``bp.posture_energy`` that change; the prior centred on the initial
+posture), joint limits
+respected (``limits``); the lowest is kept when it lowers E (and, with ``lower_distance_only``, d_S). Chains go in the given order, parents first (the
 trunk before the limbs it carries), each seeing the others at their current estimate.
 """
 
@@ -37,14 +38,22 @@ class LimbSweepParams:
     chains: tuple = LIMB_CHAINS  # (root joint, middle joint or None), parents first
     # "before_bp": BP starts from the swept posture; "after_bp": the sweep starts the contour fit.
     when: str = "after_bp"
+    # Keep only turns that also lower d_S: the energy alone may move a limb back towards the expert (the prior's
+    # centre), which BP had moved where the silhouette shows it.
+    lower_distance_only: bool = True
+    # The prior's weight in the sweep's score (1: stage 3's energy; 0: d_S alone, the silhouette's hypothesis).
+    prior_weight: float = 1.0
 
     def __post_init__(self):
         if not (self.range_deg > 0 and self.step_deg > 0):
             raise ParameterError(f"`range_deg` and `step_deg` must be > 0, got {self.range_deg}, {self.step_deg}.")
         if self.when not in SWEEP_WHEN:
             raise ParameterError(f"`when` must be one of {SWEEP_WHEN}, got {self.when!r}.")
+        if not self.prior_weight >= 0:
+            raise ParameterError(f"`prior_weight` must be >= 0, got {self.prior_weight}.")
         if not all(len(c) == 2 for c in self.chains):
             raise ParameterError("`chains` must be (root joint, middle joint or None) pairs.")
+        object.__setattr__(self, "chains", tuple(tuple(c) for c in self.chains))  # lists from JSON
 
     def angles_rad(self):
         n = int(np.floor(self.range_deg / self.step_deg + 1e-9))
@@ -103,11 +112,11 @@ def limb_sweep(tree, est_r, est_x, observed, camera, bp_params, limits, params=L
         sub_v, sub_t = tree.combined_mesh(sub_m, est_r, est_x, frame=(est_r[m], est_x[m]))
         parent_r = est_r[tree.parents[a]] if tree.parents[a] >= 0 else np.eye(3)
         root_turns = _turns_about(_ray(est_x[a], camera), angles) if m != a else np.eye(3)[None]
-        best = (np.inf, 0, 0)
-        zero = np.inf
+        best, candidates = (np.inf, 0, 0), []
         for i, turn_a in enumerate(root_turns):
             r_a = turn_a @ est_r[a]
             if not _limit_ok(tree, limits, a, parent_r, r_a[None])[0] and not np.allclose(turn_a, np.eye(3)):
+                candidates.append((np.full(len(angles), np.inf), np.full(len(angles), np.inf)))
                 continue
             if m == a:
                 base, x_m, turns_m = rest, est_x[a], _turns_about(_ray(est_x[a], camera), angles)
@@ -126,12 +135,16 @@ def limb_sweep(tree, est_r, est_x, observed, camera, bp_params, limits, params=L
                 log_p = (turn_log_prior(tree, a, est_r, r_a[None], prior_rad, shape, image)[0] +
                          turn_log_prior(tree, m, trial_r, r_m, prior_rad, shape, image))
             d = scorer.rebased(base).distances(sub_v, sub_t, r_m, np.repeat(x_m[None], len(r_m), axis=0))
-            energy = d / scale - log_p
+            energy = d / scale - params.prior_weight * log_p
             centre = len(angles) // 2
             if np.allclose(turn_a, np.eye(3)):
-                zero = float(energy[centre])
+                zero, zero_d = float(energy[centre]), float(d[centre])
                 ok[centre] = True  # the current pose is always allowed
             energy = np.where(ok, energy, np.inf)
+            candidates.append((energy, d))
+        for i, (energy, d) in enumerate(candidates):
+            if params.lower_distance_only:
+                energy = np.where(d < zero_d - 1e-12, energy, np.inf)
             j = int(np.argmin(energy))
             if energy[j] < best[0]:
                 best = (float(energy[j]), i, j)

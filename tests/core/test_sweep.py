@@ -75,3 +75,13 @@ def test_bad_sweep_parameters_are_named(swing_frame):
     tree = BodyTree(sk, body, truth)
     with pytest.raises(ParameterError, match="chains"):
         limb_sweep(tree, tree.r0, tree.x0, obs, cam, BPParams(), None, LimbSweepParams(chains=(("Nose", None),)))
+
+
+def test_a_settings_table_turns_the_sweep_on():
+    from sportreg.core.io.settings import apply_settings
+    from sportreg.core.refinement.registration import RegistrationParams
+    params = apply_settings(RegistrationParams(), {"bp": {"sweep": {"when": "before_bp", "step_deg": 5.0}}}, "s.toml")
+    assert params.bp.sweep == LimbSweepParams(when="before_bp", step_deg=5.0)
+    assert RegistrationParams().bp.sweep is None
+    with pytest.raises(ParameterError, match="s.toml.*bp.sweep.steps"):
+        apply_settings(RegistrationParams(), {"bp": {"sweep": {"steps": 5.0}}}, "s.toml")
