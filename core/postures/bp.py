@@ -33,6 +33,8 @@ is a world rotation R_i and the world position x_i of its joint, held as P weigh
   ``similarity_scale`` -> ``similarity_scale_end``): loose while the particles search, sharp at the end.
 * After the iterations, ``contour_fit`` (``core.postures.contour_fit``, our addition) fits all nodes at once to
   the observed outline at sub-pixel precision, kept where it lowers d_S.
+* Optionally (``sweep``, off by default) whole limbs swept in the image plane on a grid, before BP or before the
+  contour fit (``core.postures.sweep``, our addition).
 * Then ``polish`` (``core.postures.polish``, our addition) descends from the estimate on the
   same unary energy, node by node, with shrinking steps: the estimate's fit is otherwise limited by
   the particle spacing (measured gain: docs/experiments.md). ``polish=None`` turns it off.
@@ -99,6 +101,7 @@ class BPParams:
     # n_starts times the time; 1 keeps stage 3 within 2 s per frame (docs/experiments.md).
     n_starts: int = 1
     # The limbs swept in the image plane (``core.postures.sweep``; None: off), before BP or before the contour fit.
+    # Off: no setting raised the fault shares without worsening the clean clip's posture (docs/experiments.md).
     sweep: LimbSweepParams | None = None
     seed: int = 0
 

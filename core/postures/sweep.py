@@ -41,6 +41,8 @@ class LimbSweepParams:
     # Keep only turns that also lower d_S: the energy alone may move a limb back towards the expert (the prior's
     # centre), which BP had moved where the silhouette shows it.
     lower_distance_only: bool = True
+    # With it, by at least this much: a limb moves only where the silhouette clearly shows it elsewhere.
+    min_distance_gain: float = 0.0
     # The prior's weight in the sweep's score (1: stage 3's energy; 0: d_S alone, the silhouette's hypothesis).
     prior_weight: float = 1.0
 
@@ -49,6 +51,8 @@ class LimbSweepParams:
             raise ParameterError(f"`range_deg` and `step_deg` must be > 0, got {self.range_deg}, {self.step_deg}.")
         if self.when not in SWEEP_WHEN:
             raise ParameterError(f"`when` must be one of {SWEEP_WHEN}, got {self.when!r}.")
+        if not self.min_distance_gain >= 0:
+            raise ParameterError(f"`min_distance_gain` must be >= 0, got {self.min_distance_gain}.")
         if not self.prior_weight >= 0:
             raise ParameterError(f"`prior_weight` must be >= 0, got {self.prior_weight}.")
         if not all(len(c) == 2 for c in self.chains):
@@ -144,7 +148,7 @@ def limb_sweep(tree, est_r, est_x, observed, camera, bp_params, limits, params=L
             candidates.append((energy, d))
         for i, (energy, d) in enumerate(candidates):
             if params.lower_distance_only:
-                energy = np.where(d < zero_d - 1e-12, energy, np.inf)
+                energy = np.where(d < zero_d - max(params.min_distance_gain, 1e-12), energy, np.inf)
             j = int(np.argmin(energy))
             if energy[j] < best[0]:
                 best = (float(energy[j]), i, j)
