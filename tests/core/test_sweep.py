@@ -85,3 +85,12 @@ def test_a_settings_table_turns_the_sweep_on():
     assert RegistrationParams().bp.sweep is None
     with pytest.raises(ParameterError, match="s.toml.*bp.sweep.steps"):
         apply_settings(RegistrationParams(), {"bp": {"sweep": {"steps": 5.0}}}, "s.toml")
+
+
+def test_a_limb_that_fits_is_not_pulled_back_to_the_prior(turned_arm):
+    sk, body, truth, cam, obs, start = turned_arm
+    tree = BodyTree(sk, body, start)  # the prior's centre is the turned arm, the estimate the truth
+    exact = BodyTree(sk, body, truth)
+    out = limb_sweep(tree, exact.r0, exact.x0, obs, cam, BPParams(), None, LimbSweepParams())
+    assert all(v == (0.0, 0.0) for v in out.turns_deg.values()) and out.energy_gain == 0.0
+    np.testing.assert_array_equal(out.rotations, exact.r0)
