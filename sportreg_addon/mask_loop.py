@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..core.body.skeleton import forward_kinematics
+from ..core.body.skeleton import PostureSequence, forward_kinematics
 from ..core.imaging.raster import rasterize_mask
 from ..core.imaging.working import working_view
 from ..core.io.atomic import atomic_savez
@@ -106,16 +106,19 @@ def _prior_rounds(run, ref, camera, masks, valid, matched, first, frames):
     return done
 
 
-def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_match=False):
+def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_match=False, candidates=None):
     """"mask_quality" in the report: each registered frame's mask (at the working view) against the render of
     ``postures`` (one per video frame: the performer's after stage 4, ``registered``; else stage 2's matched
     reference, whose overlap is the expert's pose against the performer's: then only the overlap against the clip's
     median, far and missing parts are judged; with the user's masks only far and missing parts); a warning names the
     flagged frames. With ``poor_match`` (stage 2 found
-    the reference a poor match for the video) the warning says the reference may be what does not fit."""
+    the reference a poor match for the video) the warning says the reference may be what does not fit.
+    ``candidates``: stage 3's CandidateSet per valid frame; each frame is judged against whichever of its posture and
+    candidates explains its mask best (``mask_quality``: stage 4's smoothness may pull a posture off a good mask)."""
     job = run.job
     solve_camera, solve_masks = solve
-    renders = run.timed("mask quality", body_renders, run.body, skeleton, postures, solve_camera)
+    renders = run.timed("mask quality", _alternative_renders, run.body, skeleton, postures, solve_camera, valid,
+                        candidates)
     params = job.mask_quality if registered else replace(job.mask_quality, min_render_iou=0.0)
     if job.masks_path:  # the user's masks: a low overlap is as likely the registration's, so only far and missing parts
         params = replace(params, min_render_iou=0.0, max_iou_drop=1.0)
@@ -133,6 +136,28 @@ def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_mat
                     "Their posture errors may be the segmentation's; check segmentation_overlay.png, or give a "
                     "clean plate or masks."))
     return quality
+
+
+def _alternative_renders(body, skeleton, postures, camera, valid, candidates):
+    """(N, K, H, W) bool: per frame the render of ``postures`` first, then of its stage-3 candidates (a frame with
+    fewer repeats its posture's render)."""
+    renders = body_renders(body, skeleton, postures, camera)[:, None]
+    if not candidates:
+        return renders
+    frames = np.nonzero(valid)[0]
+    sets = [[p for p in cs.postures] for cs in candidates]
+    flat = [p for ps in sets for p in ps]
+    if not flat:
+        return renders
+    stacked = PostureSequence(np.concatenate([p.root_translation_m for p in flat]),
+                              np.concatenate([p.local_rotations_wxyz for p in flat]), postures.fps)
+    drawn = body_renders(body, skeleton, stacked, camera)
+    out = np.repeat(renders, 1 + max(len(ps) for ps in sets), axis=1)
+    at = 0
+    for f, ps in zip(frames, sets):
+        out[f, 1:1 + len(ps)] = drawn[at:at + len(ps)]
+        at += len(ps)
+    return out
 
 
 def _why(quality, frames):

@@ -236,7 +236,8 @@ def _run_stages(run):
     if job.last_stage >= 4:
         reg = _stages34(run, ref, *solve, valid, stage2)
     judge_masks(run, ref.skeleton, reg["performer"] if reg else _stage2_matched(ref, stage2, valid), solve, valid,
-                registered=reg is not None, poor_match=not stage2.motion_contrast >= MIN_MOTION_CONTRAST)
+                registered=reg is not None, poor_match=not stage2.motion_contrast >= MIN_MOTION_CONTRAST,
+                candidates=reg["result"].candidates if reg else None)
     _outputs(run, ref, camera, video, (masks, valid, stage2, reg))
     n_skip = int((~valid).sum())
     result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
