@@ -125,8 +125,9 @@ class MaskQualityParams:
     """Parameters of ``quality.mask_quality``: when a frame's mask is doubtful, judged against the registered body's
     render (distances as shares of the person's height in the masks)."""
 
-    min_render_iou: float = 0.75  # a frame whose mask overlaps the render less than this is flagged (the
-    # benchmarks: 0.82-0.93 with the plate's masks, 0.58-0.70 with masks of true IoU 0.5-0.6)
+    min_render_iou: float = 0.77  # a frame whose mask overlaps the render that explains it best less than this is
+    # flagged (bench_phone_flags.py: that overlap runs a median 0.013 below the mask's true IoU, so a mask of true IoU
+    # 0.8 overlaps it by ~0.79; 0.75 missed 8 of 56 frames below 0.8 there, 0.77 3, false flags 2 of 64 either way)
     max_iou_drop: float = 0.1  # ... or less than the clip's median overlap minus this
     far_height_fraction: float = 0.06  # mask pixels farther than this from the render are "far" (a ghost, a
     # second person)
