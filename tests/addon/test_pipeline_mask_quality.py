@@ -65,3 +65,15 @@ def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(c
     assert again.status == "ok" and json.loads((out / "report.json").read_text())["cache"]["segmentation prior pass"] \
         == "reused"
     np.testing.assert_array_equal(np.load(out / "masks.npz")["silhouettes"], final)
+
+
+def test_after_stage_4_each_frame_is_judged_against_its_posture_or_a_stage3_candidate(clean_scene, tmp_path):
+    out = tmp_path / "out"
+    result = _run(small_job(out, save_blend=False, export_comparison=False, comparison_video=False))
+    assert result.status == "ok", result.message
+    report = json.loads((out / "report.json").read_text())
+    quality, n_cand = report["mask_quality"], report["frames"]["n_candidates"]
+    assert quality["judged_against"] == "performer" and len(quality["render_index"]) == len(n_cand)
+    assert all(0 <= i <= n for i, n in zip(quality["render_index"], n_cand))
+    # The true masks: every frame explained by its posture or a candidate, none flagged.
+    assert quality["flagged_frames"] == [] and min(quality["render_iou"]) >= 0.77, quality
