@@ -14,7 +14,8 @@ product (``pipeline.run_job``, every default), each with one thing a segmentatio
 Figures per clip and in ``overall`` (every frame of every clip): ``n_bad_frames`` (true mask IoU < 0.8, in the
 first frame's view), ``flag_recall`` (the share of those that the report's ``mask_quality`` flags),
 ``false_flag_rate`` (of the others), ``mask_iou_median``; ``<clip>_overlay.png`` in each clip's folder: frames in
-the first frame's view, the truth's outline green, the product's mask red, a red bar over flagged frames.
+the first frame's view cropped to the people, the truth's outline green, the product's mask red, a red bar over
+flagged frames, the true IoU written.
 """
 
 import argparse
@@ -131,6 +132,9 @@ def overlay_png(path, frames, truth, masks, flagged, iou, n=8):
     import cv2
     worst = list(np.argsort(iou)[: n // 2])
     picks = sorted(set(worst) | set(np.linspace(0, len(iou) - 1, n - len(worst)).round().astype(int).tolist()))
+    rows, cols = np.nonzero((truth | masks).any(axis=0))  # the people's box over the clip: the tiles' crop
+    top, left = max(rows.min() - 12, 0), max(cols.min() - 12, 0)
+    frames, truth, masks = (a[:, top:rows.max() + 12, left:cols.max() + 12] for a in (frames, truth, masks))
     tiles = []
     for k in picks:
         img = frames[k].copy()
@@ -139,8 +143,8 @@ def overlay_png(path, frames, truth, masks, flagged, iou, n=8):
             cv2.drawContours(img, contours, -1, colour, 1)
         if flagged[k]:
             img[:8] = (0, 0, 255)
-        cv2.putText(img, f"f{k} IoU {iou[k]:.2f}", (6, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
-        tiles.append(cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+        cv2.putText(img, f"f{k} {iou[k]:.2f}", (4, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+        tiles.append(img)
     rows = [cv2.hconcat(tiles[i:i + 4]) for i in range(0, len(tiles) - len(tiles) % 4, 4)]
     cv2.imwrite(str(path), cv2.vconcat(rows))
 
@@ -197,17 +201,22 @@ def main(argv=None):
     ran = [f for f in figures.values() if "n_bad_frames" in f]
     bad = sum(f["n_bad_frames"] for f in ran)
     good = sum(f["n_frames"] for f in ran) - bad
-    o = figures["overall"] = {"size_px": list(SIZE), "n_frames": sum(f["n_frames"] for f in ran),
+    figures["overall"] = {"size_px": list(SIZE), "n_frames": sum(f["n_frames"] for f in ran),
                               "n_bad_frames": bad,
                               "flag_recall": sum(f["n_bad_flagged"] for f in ran) / bad if bad else None,
                               "false_flag_rate": sum(f["n_good_flagged"] for f in ran) / good if good else None,
                               "mask_iou_median": (float(np.median(np.concatenate(
                                   [f["mask_iou_no_plate_frames"] for f in ran]))) if ran else None)}
-    print("overall: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in o.items()))
+    for key in ("n_bad_frames", "flag_recall", "false_flag_rate", "mask_iou_median"):  # a clip per column
+        print(f"{key:>16}: " + "  ".join(f"{n} {_fmt(f.get(key))}" for n, f in figures.items()), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
-    print(f"clip files in {work}" + (f"; figures in {args.json}" if args.json else ""))
+        print(f"figures in {args.json}; clip files in {work}")
     return figures
+
+
+def _fmt(v):
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
 
 
 if __name__ == "__main__":
