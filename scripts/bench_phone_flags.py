@@ -145,7 +145,8 @@ def overlay_png(path, frames, truth, masks, flagged, iou, n=8):
             img[:8] = (0, 0, 255)
         cv2.putText(img, f"f{k} {iou[k]:.2f}", (4, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
         tiles.append(img)
-    rows = [cv2.hconcat(tiles[i:i + 4]) for i in range(0, len(tiles) - len(tiles) % 4, 4)]
+    tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % 4)  # the last row filled out
+    rows = [cv2.hconcat(tiles[i:i + 4]) for i in range(0, len(tiles), 4)]
     cv2.imwrite(str(path), cv2.vconcat(rows))
 
 
