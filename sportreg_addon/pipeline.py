@@ -69,8 +69,7 @@ from .outputs import ResultScene, build_result_scene, export_comparison, save_bl
 from .job_inputs import load_camera, read_job_masks
 from .mask_loop import judge_masks, prior_pass
 from .progress import StageProgress
-from .result_files import (input_entry, write_alignment, write_error_tables, write_registration,
-                           write_report)
+from .result_files import input_entry, write_alignment, write_error_tables, write_registration, write_report
 
 log = logging.getLogger(__name__)
 
@@ -236,7 +235,8 @@ def _run_stages(run):
     if job.last_stage >= 4:
         reg = _stages34(run, ref, *solve, valid, stage2)
     judge_masks(run, ref.skeleton, reg["performer"] if reg else _stage2_matched(ref, stage2, valid), solve, valid,
-                registered=reg is not None, poor_match=not stage2.motion_contrast >= MIN_MOTION_CONTRAST)
+                registered=reg is not None, poor_match=not stage2.motion_contrast >= MIN_MOTION_CONTRAST,
+                candidates=reg["result"].candidates if reg else None)
     _outputs(run, ref, camera, video, (masks, valid, stage2, reg))
     n_skip = int((~valid).sum())
     result.message = (f"{ref.postures.n_frames} reference frames x {ref.skeleton.n_joints} joints from "
