@@ -61,6 +61,9 @@ class AlignmentParams:
     # moves the expert's body along the camera ray through where the feet stand, to where it looks s times as tall
     # (the image of a body s times the size, exactly); the least-cost one kept. () : the expert's size only.
     size_factors: tuple = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
+    # ... kept only when its E_C is lower than at the expert's size by more than this share: picks by noise and by a
+    # segmentation's halo gained 0.3-4 %, a performer 10 % smaller 13-20 % (docs/experiments.md).
+    size_min_gain: float = 0.03
     one_yaw: bool = True
     translation_smoothing_frames: float = 2.0
     # T's image shift to 1 / subpixel_steps px (each reference frame rendered at that many times the resolution,
@@ -94,7 +97,7 @@ class AlignmentParams:
         if not all(0.5 <= f <= 2.0 for f in self.size_factors):
             raise ParameterError(f"`size_factors` must lie in [0.5, 2], got {self.size_factors}.")
         for name in ("yaw_refine_deg", "translation_smoothing_frames", "step_penalty", "curvature_penalty",
-                     "end_penalty"):
+                     "end_penalty", "size_min_gain"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ParameterError(f"`{name}` must be finite and >= 0, got {value}.")
@@ -452,6 +455,8 @@ def align_time(skeleton, body, ref_postures, observed_masks, camera, params=Alig
                 if progress:
                     progress("stage 2 costs", len(passes) + len(sized) - 1, n_passes)
         size = min(sized, key=lambda f: (sized[f][1].total_cost, abs(np.log(f))))
+        if sized[size][1].mean_cost > (1.0 - params.size_min_gain) * sized[1.0][1].mean_cost:
+            size = 1.0
         size_mean_cost = {float(f): float(r.mean_cost) for f, (_, r) in sorted(sized.items())}
         (cost, shifts, base), dp = sized[size]
         yaw_out = np.full(n_video, chosen)

@@ -171,6 +171,11 @@ def test_alignment_finds_a_smaller_performer():
     # The expert's size alone explains the masks worse.
     fixed = align_time(sk, body, ref, masks, cam, replace(params, size_factors=()))
     assert fixed.size_factor == 1.0 and fixed.mean_cost > res.mean_cost
+    # A size is kept only when it explains the masks clearly better than the expert's.
+    gain = 1.0 - res.size_mean_cost[0.9] / res.size_mean_cost[1.0]
+    assert gain > params.size_min_gain
+    strict = align_time(sk, body, ref, masks, cam, replace(params, size_min_gain=min(1.0, gain + 0.01)))
+    assert strict.size_factor == 1.0 and strict.mean_cost == pytest.approx(fixed.mean_cost)
 
 
 @pytest.fixture(scope="module")
@@ -216,7 +221,7 @@ def test_paper_exact_alignment_cannot_hold(held_case):
 def test_alignment_params_are_checked_where_they_are_built():
     for bad in ({"k": 0}, {"yaw_offsets_deg": ()}, {"step_penalty": -1}, {"translation_smoothing_frames": np.nan},
                 {"yaw_refine_deg": -2}, {"shift_search_px": -1}, {"min_mean_step": -1}, {"size_factors": (0.9, 3.0)},
-                {"subpixel_steps": 0}):
+                {"subpixel_steps": 0}, {"size_min_gain": -0.1}):
         with pytest.raises(ParameterError, match=next(iter(bad))):
             AlignmentParams(**bad)
 
