@@ -2,6 +2,7 @@
 checked against each other; the report's input sections are filled as they are read."""
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -162,3 +163,15 @@ def read_job_masks(run, camera, video, ref, info):
                            "empty_mask_frames": np.nonzero(~valid)[0].tolist(),
                            "mask_area_px": area.tolist()}
     return masks, valid, video
+
+
+def stage2_params(run):
+    """Stage 2's settings for this run: no size search on masks segmented without a clean plate, whose ghosts and
+    halo make a figure look larger (a 320x240 phone clip: 1.15 chosen, posture 7.5 -> 8.3 deg; docs/experiments.md)."""
+    job = run.job
+    off = getattr(run, "first_segmentation", None) is not None and not job.clean_plate_path
+    run.report["stage2_size_search"] = {
+        "searched": bool(job.alignment.size_factors) and not off,
+        "why_not": "masks segmented without a clean plate" if off else (None if job.alignment.size_factors else
+                                                                         "`size_factors` is empty")}
+    return replace(job.alignment, size_factors=()) if off else job.alignment

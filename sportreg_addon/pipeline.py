@@ -66,7 +66,7 @@ from .coach_outputs import band_figures, check_phase_settings, coach_outputs
 from .comparison_video import ComparisonInputs, write_comparison_video
 from .figures import alignment_overlay, background_frames, plots, write_reference
 from .outputs import ResultScene, build_result_scene, export_comparison, save_blend
-from .job_inputs import load_camera, read_job_masks
+from .job_inputs import load_camera, read_job_masks, stage2_params
 from .mask_loop import judge_masks, prior_pass
 from .progress import StageProgress
 from .result_files import input_entry, write_alignment, write_error_tables, write_registration, write_report
@@ -250,7 +250,7 @@ def _stage2(run, ref, camera, masks, valid, video, solve):
     job = run.job
     solve_camera, solve_masks = solve
     body = run.body
-    params = job.alignment
+    params = stage2_params(run)
     masks_digest = stage_key("masks", solve_masks.shape, _array_digest(np.packbits(solve_masks)))
     run.masks_key = masks_digest
     run.ref_key = stage_key("reference", run.report["inputs"]["reference"]["sha256"], job.bvh_scale_m_per_unit,

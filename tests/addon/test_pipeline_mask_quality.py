@@ -36,6 +36,7 @@ def test_corrupted_masks_are_flagged_and_named(clean_scene, tmp_path):
     warning = [w for w in report["warnings"] if "doubtful" in w]
     assert len(warning) == 1 and "masks.npz" in warning[0] and "3" in warning[0] and "8" in warning[0]
     assert "check the masks you gave" in warning[0]  # not "give a clean plate": the user gave the masks
+    assert report["stage2_size_search"] == {"searched": True, "why_not": None}
 
 
 def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(clean_scene, tmp_path):
@@ -46,6 +47,9 @@ def test_without_a_plate_the_video_is_segmented_again_with_the_registered_body(c
     second = report["segmentation"]["prior_pass"]
     assert second["status"] in ("ok", "multiple_people") and 0 <= second["median_change"] < 0.5
     assert second["rounds"] == 2  # both prior passes ran
+    # Masks segmented without a plate look larger than the body (ghosts, halo): no size search on them.
+    assert report["stage2_size_search"] == {"searched": False, "why_not": "masks segmented without a clean plate"}
+    assert report["figures"]["stage2"]["performer_size_factor"] == 1.0
     first = np.load(out / "masks_first_pass.npz")["silhouettes"]
     final = np.load(out / "masks.npz")["silhouettes"]
     truth = np.load(CASE / "truth.npz")["silhouettes"]
