@@ -153,7 +153,7 @@ def build_result_scene(rs, scene=None):
         alt.hide_render = True
     if rs.camera is not None and rs.size_factor != 1.0:
         centre = np.asarray(rs.camera.center_world_m)
-        for role, ob in objects.items():
+        for ob in objects.values():
             ob.scale = (rs.size_factor,) * 3
             ob.location = tuple(centre * (1.0 - rs.size_factor))  # the camera's view of it unchanged
     if rs.camera is not None:
