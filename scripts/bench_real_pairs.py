@@ -211,7 +211,7 @@ def phase_figures(sk, truth, report):
     return {"phase_motion": found["motion"], "phase_error_frames": phase_timing_errors(true_phases, found["events"])}
 
 
-def run_case(case, work, size, body, plate, workers, quick=False):
+def run_case(case, work, size, body, plate, workers, quick=False, overrides=None):
     from sportreg.core.body.posture_error import posture_error_deg
     from sportreg.core.synthetic.real_pairs import STILL_MM_PER_FRAME, expert_speed_mm_per_frame, oracle_correspondence
     from sportreg.core.refinement.registration import RegistrationParams
@@ -225,7 +225,8 @@ def run_case(case, work, size, body, plate, workers, quick=False):
                           video_path=str(work / "video.mp4"),
                           masks_path=None if case.plate else str(work / "masks.npz"),
                           clean_plate_path=str(work / "plate.png") if case.plate else None,
-                          registration=quick_registration(workers) if quick else RegistrationParams(n_workers=workers),
+                          registration=(quick_registration(workers) if quick else
+                                        RegistrationParams(n_workers=workers, **(overrides or {}))),
                           last_stage=2 if case.mismatch else 4,
                           save_blend=False, export_comparison=False)
     res = run_job(job)
@@ -290,11 +291,15 @@ def main(argv=None):
     p.add_argument("--work", default=None, help="folder for the cases' files (default: a temporary one)")
     p.add_argument("--json", default=None)
     p.add_argument("--quick", action="store_true", help="a tiny BP, to check the code paths (figures meaningless)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a RegistrationParams field for the product, as bench_faults --set (e.g. bp.prior_deg=20)")
     args = p.parse_args(argv)
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="sportreg-blender-"))
     load_sportreg()
     import bpy
+    from bench_faults import registration_overrides
     from sportreg.sportreg_addon.adapter import load_reference
+    overrides = registration_overrides(args.set)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     cases = list(CASES) + (list(MISMATCHES) if args.mismatch else [])
     if args.cases:
@@ -309,7 +314,8 @@ def main(argv=None):
     plate = plate_image(*args.size)
     figures = {}
     for case in cases:
-        f = figures[case.name] = run_case(case, work / case.name, args.size, body, plate, args.workers, args.quick)
+        f = figures[case.name] = run_case(case, work / case.name, args.size, body, plate, args.workers, args.quick,
+                                              overrides)
         if f["status"] != "ok":
             print(f"{case.name}: {f['status']}: {f['message']}")
         elif case.mismatch:
@@ -333,6 +339,7 @@ def main(argv=None):
         o = figures["overall"] = {k: float(np.mean([figures[n][k] for n in done])) for k in KEYS}
         o["median_posture_error_deg"] = float(np.median([figures[n]["posture_error_deg"] for n in done]))
         o["n_cases"] = len(done)
+        o["registration_overrides"] = {k: str(v) for k, v in overrides.items()}
         o["product_c_minus_oracle_replay_deg"] = o["product_c_replay_deg"] - o["oracle_replay_deg"]
         timing = [e for n in done if figures[n]["phase_motion"] in ("golf", "pitch")
                   for e in figures[n]["phase_error_frames"].values()]
