@@ -80,11 +80,6 @@ class BodyTree:
                 out.append(int(d))
                 stack.extend(self.children[d])
             self.descendants.append(out)
-        # How far a turn of each node moves the body: the farthest vertex of its subtree from its joint, m.
-        world = [self.world_vertices(k, self.r0[k], self.x0[k]) for k in range(len(self.nodes))]
-        self.lever_m = np.array([max((float(np.linalg.norm(world[j] - self.x0[k], axis=1).max())
-                                      for j in [k] + self.descendants[k] if len(world[j])), default=0.0)
-                                 for k in range(len(self.nodes))])
 
     def world_vertices(self, k, rotation, position):
         return self.meshes[k][0] @ rotation.T + position
@@ -137,21 +132,6 @@ def segment_axes(tree, k, est_r, est_x, camera_centre):
 PRIOR_SHAPES = ("gaussian", "cauchy")
 
 
-def node_prior_rad(tree, prior_deg, full_lever_px, camera):
-    """(K,) each node's prior width, rad: ``prior_deg``, narrowed in proportion for a node whose turn moves no body
-    point more than ``full_lever_px`` in the image (its ``lever_m`` seen from the camera at its joint's depth): the
-    few pixels of a head or a toe say little against the silhouette's noise. None: ``prior_deg`` for every node."""
-    base = np.full(len(tree.nodes), np.radians(prior_deg))
-    if full_lever_px is None:
-        return base
-    depth = np.maximum((tree.x0 - camera.center_world_m) @ camera.rotation[2], 1e-6)
-    lever_px = tree.lever_m * 0.5 * (camera.fx_px + camera.fy_px) / depth
-    return base * np.clip(lever_px / full_lever_px, MIN_PRIOR_FACTOR, 1.0)
-
-
-MIN_PRIOR_FACTOR = 0.25  # a node with no lever still turns with clear evidence
-
-
 def prior_log_density(turn_rad, prior_rad, shape):
     """Log prior (up to a constant) of turns of ``turn_rad`` from the initial posture: "gaussian"
     -u^2 / 2, "cauchy" -log(1 + u^2 / 2), u = turn / prior. The two agree for small turns; the Cauchy one
@@ -198,7 +178,7 @@ def image_swing_axes(tree, k, est_r, image):
 def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape, image=None):
     """(P,) log of the prior (``prior_log_density``) on node k's rotations ``new_r`` (P, 3, 3): their turn
     relative to the parent's estimate, away from the initial posture's; with ``image`` (an ``ImageSwing``)
-    the turn's swing in the image weighs less. ``prior_rad``: one width, or one per node (``node_prior_rad``)."""
+    the turn's swing in the image weighs less."""
     p = tree.parents[k]
     parent_r = est_r[p] if p >= 0 else np.eye(3)
     parent_r0 = tree.r0[p] if p >= 0 else np.eye(3)
@@ -211,7 +191,7 @@ def turn_log_prior(tree, k, est_r, new_r, prior_rad, shape, image=None):
         # rel = rel0 exp(tau) in the joint's frame, so the world turn is parent rel0 tau.
         tau = quat_to_rotvec(matrix_to_quat(np.einsum("ji,pjk->pik", rel0, rel)))
         turn_rad = np.linalg.norm(tau @ (axes @ parent_r @ rel0).T, axis=1)
-    return prior_log_density(turn_rad, prior_rad if np.ndim(prior_rad) == 0 else prior_rad[k], shape)
+    return prior_log_density(turn_rad, prior_rad, shape)
 
 
 def prior_energy(tree, est_r, prior_rad, shape, image=None):

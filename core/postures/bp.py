@@ -51,8 +51,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..status import BPStatus
 from ..body.joint_limits import cmu_default_limits
-from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, image_swing, node_prior_rad,
-                        prior_energy, segment_axes, turn_log_prior)
+from .body_tree import (CMU_BP_JOINTS, PRIOR_SHAPES, BodyTree, NodeCoverage, image_swing, prior_energy,
+                        segment_axes, turn_log_prior)
 from .contour_fit import ContourFitParams, contour_fit
 from .polish import PolishParams, polish
 from .sweep import LimbSweepParams, limb_sweep
@@ -83,9 +83,6 @@ class BPParams:
     # body_tree.PRIOR_SHAPES; Cauchy lets a part the silhouette clearly shows elsewhere go there
     # (measurements: docs/experiments.md).
     prior_shape: str = "cauchy"
-    # A node whose turn moves the body less than this in the image gets a prior narrowed in proportion
-    # (``body_tree.node_prior_rad``; None: ``prior_deg`` everywhere).
-    prior_full_lever_px: float | None = None
     # The prior on a segment's swing in the image is this many times wider than on its turns in depth and
     # about itself, which one view hardly sees (1: the same prior on every turn).
     prior_image_factor: float = 1.0
@@ -119,14 +116,8 @@ class BPParams:
             raise ParameterError(f"`similarity_scale` must be positive, got {self.similarity_scale}.")
         if self.prior_shape not in PRIOR_SHAPES:
             raise ParameterError(f"`prior_shape` must be one of {PRIOR_SHAPES}, got {self.prior_shape!r}.")
-        if self.prior_full_lever_px is not None and not self.prior_full_lever_px > 0:
-            raise ParameterError(f"`prior_full_lever_px` must be positive or None, got {self.prior_full_lever_px}.")
         if self.similarity_scale_end is not None and not self.similarity_scale_end > 0:
             raise ParameterError(f"`similarity_scale_end` must be positive or None, got {self.similarity_scale_end}.")
-
-    def node_prior_rad(self, tree, camera):
-        """(K,) the prior's width per node, rad."""
-        return node_prior_rad(tree, self.prior_deg, self.prior_full_lever_px, camera)
 
     def schedule(self, name, it):
         return self.schedule_between(*getattr(self, name), it)
@@ -180,7 +171,7 @@ def posture_energy(tree, posture, observed, camera, params=BPParams()):
     est_x = fk.joint_xyz_m[0, list(tree.nodes)]
     d = silhouette_distance(NodeCoverage(tree, camera).mask(range(len(tree.nodes)), est_r, est_x),
                             np.asarray(observed, dtype=bool), params.distance)
-    prior = prior_energy(tree, est_r, params.node_prior_rad(tree, camera), params.prior_shape,
+    prior = prior_energy(tree, est_r, np.radians(params.prior_deg), params.prior_shape,
                          image_swing(params, est_x, camera))
     return d / params.similarity_scale + prior, d, prior
 
@@ -232,7 +223,6 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
     msg = {}  # (src, dst) -> message values at dst's particles
     scorer = PartSampleScorer(observed, np.zeros_like(observed, dtype=bool), camera, params.distance)
     order = list(range(n_nodes))  # parents first
-    prior_rad = params.node_prior_rad(tree, camera)
     history = []
     best_r, best_x = est_r.copy(), est_x.copy()
     for it in range(params.n_iterations):
@@ -283,7 +273,7 @@ def run_bp(skeleton, body, initial, observed, camera, params=BPParams(), limits=
                     psis[j] = _connection(tree, k, new_r, new_x, j, pos[j], sigma) * f[:, None]
             # A weak prior towards the initial (reference) joint angles: parts the silhouette does not
             # constrain (small feet, twists, depth) otherwise drift with the proposal noise.
-            log_prior = turn_log_prior(tree, k, est_r, new_r, prior_rad, params.prior_shape,
+            log_prior = turn_log_prior(tree, k, est_r, new_r, np.radians(params.prior_deg), params.prior_shape,
                                        image_swing(params, est_x, camera))
             w[k] = sum_product_update(k, log_phi + log_prior, psis, w, msg)
             # The other nodes see this node at its best particle: a weighted mean of a cloud spread in

@@ -242,7 +242,7 @@ class _Fitter:
         tree = self.tree
         parent_r = np.array([est_r[p] if p >= 0 else np.eye(3) for p in tree.parents])
         lin = np.einsum("kji,kjl->kil", self.rel0, np.transpose(parent_r, (0, 2, 1)))  # rel0^T parent^T
-        pr = quat_to_rotvec(matrix_to_quat(lin @ est_r)) / np.reshape(prior_rad, (-1, 1))  # (K, 3)
+        pr = quat_to_rotvec(matrix_to_quat(lin @ est_r)) / prior_rad  # (K, 3)
         # With ``image``, the turn in world axes weighted (``body_tree.image_swing_axes``): as the joint-frame turn
         # tau is rel0^T rel, the world turn is parent rel0 tau = lin^T tau, and its Jacobian the weighting rows.
         swing = [image_swing_axes(tree, k, est_r, image) for k in range(n_nodes)]
@@ -255,7 +255,7 @@ class _Fitter:
         pr = (pr * factor[:, None]).ravel()
         pj = np.zeros((3 * n_nodes, n_par))
         for k in range(n_nodes):
-            pj[3 * k:3 * k + 3, 3 + 3 * k:6 + 3 * k] = factor[k] * dpr[k] / (prior_rad if np.ndim(prior_rad) == 0 else prior_rad[k])
+            pj[3 * k:3 * k + 3, 3 + 3 * k:6 + 3 * k] = factor[k] * dpr[k] / prior_rad
         rows.append(pr)
         jac.append(pj)
         if self.stay_axes is not None:
@@ -320,7 +320,7 @@ def contour_fit(tree, posture, observed, camera, bp_params, limits, params=Conto
     fk = forward_kinematics(tree.skeleton, posture)
     est_r = np.array(fk.rotation_matrices[0, list(tree.nodes)])
     est_x = np.array(fk.joint_xyz_m[0, list(tree.nodes)])
-    prior_rad = bp_params.node_prior_rad(tree, camera)
+    prior_rad = np.radians(bp_params.prior_deg)
     fitter = _Fitter(tree, observed, camera, params)
     if params.depth_stay_deg > 0:
         fitter.hold_depth(est_r, est_x, params.depth_stay_deg)

@@ -48,7 +48,7 @@ def polish(tree, posture, observed, camera, bp_params, params=PolishParams()):
     est_r = np.array(fk.rotation_matrices[0, list(tree.nodes)])
     est_x = np.array(fk.joint_xyz_m[0, list(tree.nodes)])
     n_nodes = len(tree.nodes)
-    scale, prior_rad = bp_params.similarity_scale, bp_params.node_prior_rad(tree, camera)
+    scale, prior_rad = bp_params.similarity_scale, np.radians(bp_params.prior_deg)
     scorer = PartSampleScorer(observed, np.zeros_like(observed), camera, bp_params.distance)
     coverage = NodeCoverage(tree, camera)
 

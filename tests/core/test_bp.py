@@ -71,23 +71,3 @@ def test_similarity_scale_anneals_from_start_to_end():
     assert np.all(np.diff(values) < 0) and values[2] == pytest.approx(0.01)  # geometric: the middle is the mean
     with pytest.raises(ParameterError, match="similarity_scale_end"):
         BPParams(similarity_scale_end=0.0)
-
-
-def test_the_prior_narrows_on_nodes_that_move_few_pixels(swing_frame):
-    from sportreg.core.postures.body_tree import MIN_PRIOR_FACTOR, BodyTree
-    sk, body, truth, cam, _ = swing_frame
-    tree = BodyTree(sk, body, truth)
-    names = [sk.joint_names[j] for j in tree.nodes]
-    plain = BPParams().node_prior_rad(tree, cam)
-    np.testing.assert_allclose(plain, np.radians(10.0))
-    rad = BPParams(prior_full_lever_px=12.0).node_prior_rad(tree, cam)
-    depth = (tree.x0 - cam.center_world_m) @ cam.rotation[2]
-    lever_px = tree.lever_m * cam.fx_px / depth
-    expected = np.radians(10.0) * np.clip(lever_px / 12.0, MIN_PRIOR_FACTOR, 1.0)
-    np.testing.assert_allclose(rad, expected, rtol=1e-9)
-    # the whole body hangs on the hips, a toe on itself
-    assert rad[names.index("Hips")] == pytest.approx(np.radians(10.0))
-    assert rad[names.index("LeftToeBase")] < 0.5 * rad[names.index("LeftUpLeg")]
-    assert tree.lever_m[names.index("Head")] < tree.lever_m[names.index("Neck")] < tree.lever_m[names.index("Spine1")]
-    with pytest.raises(ParameterError, match="prior_full_lever_px"):
-        BPParams(prior_full_lever_px=0.0)
