@@ -6,9 +6,10 @@ filmed by a virtual camera from the performer's front and from other azimuths an
 motion on the full MPFB2 body, rendered in Blender (Workbench) through ``sportreg_addon.video``, on a plain
 backdrop (the render's exact masks given to the product) or on a real plate (the product segments the video,
 given the plate).
-Variants: a clip that starts late and ends early, one filmed at twice the reference's frame rate (L' > L), and a
+Variants: a clip that starts late and ends early, one filmed at twice the reference's frame rate (L' > L), a
 performer 0.9 times the expert's size (skeleton, body and root path scaled; ``performer_size_factor``: stage 2's
-estimate).
+estimate), the golf roles swapped (64_04 the expert) seen from 45 deg and 20 deg above, the golfer seen from the
+side opposite down-the-line at 7 m (the figure ~55 px tall at 160x120), the bat swing from an oblique view.
 The product is the batch's own job (``pipeline.run_job``, every default), on the expert's BVH.
 
 Truth: the performer's capture. C_oracle (``core.synthetic.real_pairs.oracle_correspondence``): the monotone path
@@ -93,6 +94,11 @@ CASES = (
          faults=PITCH_FAULTS, distance_m=7.0),
     Case("pitch_124_01_retimed_faults_side_plate", PITCH, PITCH, expert_frames=(20, 140), warp=PITCH_WARP,
          faults=PITCH_FAULTS, azimuth_deg=90.0, elevation_deg=10.0, distance_m=7.0, plate=True),
+    # Views and roles chosen without running the product first (session of 2026-12-21, seventh).
+    Case("golf_63_01_as_performer_oblique_high", GOLF2, GOLF, azimuth_deg=45.0, elevation_deg=20.0),
+    Case("golf_64_04_far_behind", GOLF, GOLF2, azimuth_deg=-90.0, elevation_deg=10.0, distance_m=7.0),
+    Case("bat_124_07_oblique", BAT, BAT, expert_frames=(55, 105), performer_frames=(228, 272), azimuth_deg=-45.0,
+         elevation_deg=12.0),
 )
 MISMATCHES = (
     Case("golf_swing_vs_still_address", STILL, GOLF2, mismatch=True),
