@@ -5,6 +5,9 @@ clean and with one coaching fault of ``core.synthetic.faults`` at a time (its up
 ``core.phases`` on the performer's motion, contacts kept). Each motion is filmed (Workbench, the full MPFB2 body,
 plain backdrop, the render's exact masks given to the product) from the standard views
 (``faults.standard_views``) at ``--size``; the product is the batch's own job (``pipeline.run_job``, every default).
+``--motion pitch``: the expert is the real pitch 124_01 (frames 20-140), the performer the same pitch retimed as in
+bench_real_pairs' pitch cases (a longer set, a held leg lift, a faster stride; its frames ``--frames``, 50-125: leg lift
+to follow-through), with one pitching fault at a time, filmed from 7 m.
 A fault is *visible* in a view when it moves some joint's projection by >= 3 px at that size; only visible
 (fault, view) pairs are run.
 
@@ -33,7 +36,7 @@ Figures (``overall`` holds the medians and shares over the visible pairs):
 ``--quick`` runs a tiny BP (10 particles, 3 iterations, 3 candidates) to check the code paths: its figures mean
 nothing.
 
-    .venv/bin/python scripts/bench_faults.py [--faults a,b] [--views face_on,down_the_line] --json out.json
+    .venv/bin/python scripts/bench_faults.py [--motion pitch] [--faults a,b] [--views face_on,down_the_line] --json out.json
 """
 
 import argparse
@@ -52,6 +55,8 @@ from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
 EXPERT = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh"
 PERFORMER = SHARED_DATA / "cmu_golf" / "64_04_30fps.bvh"
+PITCH = SHARED_DATA / "cmu_baseball" / "124_01_30fps.bvh"
+PITCH_EXPERT_FRAMES = (20, 140)  # as bench_real_pairs' pitch cases
 VISIBLE_PX = 3.0
 DEVIATING_DEG = 5.0
 
@@ -173,9 +178,11 @@ def filmed(sk, body, motion, camera, work, fps):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"))
-    p.add_argument("--frames", type=int, nargs=2, default=(20, 90), metavar=("FIRST", "LAST"),
-                   help="the performer's frames (64_04) filmed")
-    p.add_argument("--faults", default=None, help="comma-separated golf faults (default: all)")
+    p.add_argument("--motion", choices=("golf", "pitch"), default="golf")
+    p.add_argument("--frames", type=int, nargs=2, default=None, metavar=("FIRST", "LAST"),
+                   help="the performer's frames filmed (golf: 64_04's, default 20-90; pitch: the retimed pitch's, "
+                        "default 50-125)")
+    p.add_argument("--faults", default=None, help="comma-separated faults of the motion (default: all)")
     p.add_argument("--views", default="face_on,down_the_line,oblique")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--work", default=None, help="folder for the clips (default: a temporary one)")
@@ -195,29 +202,38 @@ def main(argv=None):
     from sportreg.core.body.posture_error import posture_error_deg
     from sportreg.core.body.skeleton import PostureSequence
     from sportreg.core.phases import detect_phases
-    from sportreg.core.synthetic.faults import (GOLF_FAULTS, apply_fault, fault_visibility_px, side_angle,
-                                                standard_views)
-    from sportreg.core.synthetic.real_pairs import oracle_correspondence
+    from sportreg.core.synthetic.faults import (GOLF_FAULTS, PITCH_FAULTS, apply_fault, fault_visibility_px,
+                                                side_angle, standard_views)
+    from sportreg.core.synthetic.real_pairs import oracle_correspondence, warped_motion
     from sportreg.sportreg_addon.adapter import load_reference
     import bench_real_pairs as rp
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     work = Path(args.work or tempfile.mkdtemp(prefix="sportreg-faults-"))
     work.mkdir(parents=True, exist_ok=True)
-    expert = load_reference(EXPERT)
+    if args.motion == "golf":
+        expert_path, frames, distance_m, catalogue = EXPERT, args.frames or (20, 90), 5.5, GOLF_FAULTS
+        perf = load_reference(PERFORMER).postures
+    else:  # the real pitch against itself retimed (bench_real_pairs' pitch cases, without their faults)
+        expert_path, frames, distance_m, catalogue = (rp.trim_bvh(PITCH, work / "expert.bvh", *PITCH_EXPERT_FRAMES),
+                                                      args.frames or (50, 125), 7.0, PITCH_FAULTS)
+        perf, _ = warped_motion(load_reference(PITCH).postures, *rp.PITCH_WARP)
+    expert = load_reference(expert_path)
     sk = expert.skeleton
-    perf = load_reference(PERFORMER).postures
-    truth = perf.select(np.arange(args.frames[0], args.frames[1] + 1))
-    phases = detect_phases(sk, truth, motion="golf")
+    truth = perf.select(np.arange(frames[0], frames[1] + 1))
+    phases = detect_phases(sk, truth, motion=args.motion)
     body = rp.body_for(sk)
-    views = {k: v for k, v in standard_views(sk, truth, phases.handedness, *args.size).items()
+    views = {k: v for k, v in standard_views(sk, truth, phases.handedness, *args.size, distance_m=distance_m).items()
              if k in args.views.split(",")}
-    faults = [GOLF_FAULTS[n] for n in (args.faults.split(",") if args.faults else GOLF_FAULTS)]
+    unknown = set(args.faults.split(",") if args.faults else ()) - set(catalogue)
+    if unknown:
+        p.error(f"unknown {args.motion} fault(s) {sorted(unknown)}")
+    faults = [catalogue[n] for n in (args.faults.split(",") if args.faults else catalogue)]
     fps = expert.postures.fps
     oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
     true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
     expert_angles = joint_angles_deg(sk, expert.postures.select(oracle))
-    figures, rows = {"phases": phases.frames(), "registration_overrides": {k: str(v) for k, v in overrides.items()},
+    figures, rows = {"motion": args.motion, "phases": phases.frames(), "registration_overrides": {k: str(v) for k, v in overrides.items()},
                      "job_overrides": job_overrides}, []
 
     def product_postures(reg):
@@ -225,7 +241,7 @@ def main(argv=None):
 
     for view, camera in views.items():
         clean_dir = work / view / "clean"
-        report, reg, seconds = run_product(EXPERT, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
+        report, reg, seconds = run_product(expert_path, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
                                            fps, args.workers, overrides, args.quick, job_overrides)
         prod_clean = product_postures(reg)
         reported = reg["per_bone_error_deg"]
@@ -248,7 +264,7 @@ def main(argv=None):
                    "segments": list(info.segments), "visibility_px": px, "visible": px >= VISIBLE_PX}
             if row["visible"]:
                 fdir = work / view / fault.name
-                _, freg, fsec = run_product(EXPERT, fdir, camera, filmed(sk, body, faulty, camera, fdir, fps), fps,
+                _, freg, fsec = run_product(expert_path, fdir, camera, filmed(sk, body, faulty, camera, fdir, fps), fps,
                                             args.workers, overrides, args.quick, job_overrides)
                 row["shown_share"] = shown_share(sk, truth, faulty, prod_clean, product_postures(freg),
                                                  info.segments, info.window)
