@@ -36,7 +36,8 @@ Figures (``overall`` holds the medians and shares over the visible pairs):
 ``--quick`` runs a tiny BP (10 particles, 3 iterations, 3 candidates) to check the code paths: its figures mean
 nothing.
 
-    .venv/bin/python scripts/bench_faults.py [--motion pitch] [--faults a,b] [--views face_on,down_the_line] --json out.json
+    .venv/bin/python scripts/bench_faults.py [--motion pitch] [--faults a,b] [--views face_on,down_the_line] \
+        --json out.json
 """
 
 import argparse
@@ -55,8 +56,6 @@ from sportreg_paths import SHARED_DATA, load_sportreg  # noqa: E402
 
 EXPERT = SHARED_DATA / "cmu_golf" / "63_01_30fps.bvh"
 PERFORMER = SHARED_DATA / "cmu_golf" / "64_04_30fps.bvh"
-PITCH = SHARED_DATA / "cmu_baseball" / "124_01_30fps.bvh"
-PITCH_EXPERT_FRAMES = (20, 140)  # as bench_real_pairs' pitch cases
 VISIBLE_PX = 3.0
 DEVIATING_DEG = 5.0
 
@@ -215,9 +214,10 @@ def main(argv=None):
         expert_path, frames, distance_m, catalogue = EXPERT, args.frames or (20, 90), 5.5, GOLF_FAULTS
         perf = load_reference(PERFORMER).postures
     else:  # the real pitch against itself retimed (bench_real_pairs' pitch cases, without their faults)
-        expert_path, frames, distance_m, catalogue = (rp.trim_bvh(PITCH, work / "expert.bvh", *PITCH_EXPERT_FRAMES),
-                                                      args.frames or (50, 125), 7.0, PITCH_FAULTS)
-        perf, _ = warped_motion(load_reference(PITCH).postures, *rp.PITCH_WARP)
+        pitch = next(c for c in rp.CASES if c.expert == rp.PITCH)
+        expert_path, frames, distance_m, catalogue = (rp.trim_bvh(rp.PITCH, work / "expert.bvh", *pitch.expert_frames),
+                                                      args.frames or (50, 125), pitch.distance_m, PITCH_FAULTS)
+        perf, _ = warped_motion(load_reference(rp.PITCH).postures, *pitch.warp)
     expert = load_reference(expert_path)
     sk = expert.skeleton
     truth = perf.select(np.arange(frames[0], frames[1] + 1))
@@ -233,7 +233,8 @@ def main(argv=None):
     oracle = oracle_correspondence(sk, expert.postures, truth).correspondence
     true_dev = posture_error_deg(sk, expert.postures.select(oracle), truth).per_bone_deg
     expert_angles = joint_angles_deg(sk, expert.postures.select(oracle))
-    figures, rows = {"motion": args.motion, "phases": phases.frames(), "registration_overrides": {k: str(v) for k, v in overrides.items()},
+    figures, rows = {"motion": args.motion, "phases": phases.frames(),
+                     "registration_overrides": {k: str(v) for k, v in overrides.items()},
                      "job_overrides": job_overrides}, []
 
     def product_postures(reg):
@@ -241,8 +242,9 @@ def main(argv=None):
 
     for view, camera in views.items():
         clean_dir = work / view / "clean"
-        report, reg, seconds = run_product(expert_path, clean_dir, camera, filmed(sk, body, truth, camera, clean_dir, fps),
-                                           fps, args.workers, overrides, args.quick, job_overrides)
+        masks = filmed(sk, body, truth, camera, clean_dir, fps)
+        report, reg, seconds = run_product(expert_path, clean_dir, camera, masks, fps, args.workers, overrides,
+                                           args.quick, job_overrides)
         prod_clean = product_postures(reg)
         reported = reg["per_bone_error_deg"]
         low = true_dev < DEVIATING_DEG
