@@ -30,6 +30,14 @@ class SegmentationParams:
     # the last pass's masks (the phone clips: 0.866 -> 0.897 -> 0.907 -> 0.914 by rounds at 1080x1920, flat at
     # 320x240; each round ~0.5 s per 1080p frame; docs/experiments.md)
     prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
+    # ... and those with less than this share within that reach of it; a part of a kept component outside the reach
+    # larger than ``prior_max_outside_fraction`` of the prior's area is cut off (a second person touching the
+    # performer in the image: ``segment.near_prior``)
+    prior_min_inside_share: float = 0.25
+    prior_max_outside_fraction: float = 0.1
+    # The masks the prior is fitted to keep, by the same rule, what lies within this share of the height of stage 2's
+    # matched reference (the expert, unfitted: farther from the performer than the fitted body) from its render
+    prior_fit_reach_fraction: float = 0.1
     held_max_change_u8: float = 14.0  # without a clean plate: a pixel of the performer's mask whose colour changes
     # by at most this to the next frame, joined to that frame's mask, is the performer there too (parts never
     # uncovered, ``held_parts``); 0: off
@@ -56,6 +64,9 @@ class SegmentationParams:
     min_motion: float = 0.02  # a person's mask changes by at least this (75th percentile of 1 - IoU of
     # consecutive frames: a performer who holds a pose for most of the clip still moves)
     link_min_iou: float = 0.05  # bounding-box IoU that links blobs of consecutive frames
+    # A piece split off a track's body is kept when it was body in the frame before and lies within this share of
+    # the body's height of it (a second person who crossed the performer in the image walks on beyond it)
+    split_max_gap_fraction: float = 0.15
     edge_band_px: int = 2  # edge refinement: pixels this close to the coarse edge are re-decided by alpha
     edge_window_px: int = 7  # window over which the local foreground colour is averaged
     edge_min_contrast_u8: float = 20.0  # below this foreground/background contrast the coarse label stays
@@ -106,7 +117,9 @@ class SegmentationParams:
         for name in ("min_component_area_fraction", "min_person_area_fraction", "min_track_fraction",
                      "min_motion", "link_min_iou", "group_gap_fraction", "max_hole_area_fraction",
                      "camera_max_moved_fraction", "camera_min_feature_cells", "camera_min_inlier_fraction",
-                     "camera_min_overlap", "background_min_support", "background_support_ratio"):
+                     "camera_min_overlap", "background_min_support", "background_support_ratio",
+                     "prior_min_inside_share", "prior_max_outside_fraction", "prior_fit_reach_fraction",
+                     "split_max_gap_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
         if self.camera_motion_model not in ("homography", "similarity"):

@@ -288,7 +288,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
             m = blob_mask(blobs[f][in_track[f]], size)
             m = refine_mask(small[f], m, params, background)
             if prior is not None:
-                m = near_prior(m, prior[f], params.prior_max_gap_px)
+                m = near_prior(m, prior[f], params.prior_max_gap_px, params.prior_min_inside_share,
+                               params.prior_max_outside_fraction)
             small_masks[f] = m
         if count[f] > 1:
             flags[f] = flags[f] + ("multiple_people",)
@@ -316,17 +317,27 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
                               camera_motion=motion)
 
 
-def near_prior(mask, prior, max_gap_px):
-    """``mask``'s components within ``max_gap_px`` of ``prior`` (a second person walking by is dropped); all of it
-    when the prior is empty."""
+def near_prior(mask, prior, max_gap_px, min_inside_share=0.0, max_outside_fraction=1.0):
+    """``mask`` without what the prior says is not the performer (a second person walking by); all of it when the
+    prior is empty. ``near``: the prior grown by ``max_gap_px``. A component of ``mask`` is kept when at least
+    ``min_inside_share`` of it (and at least one pixel) lies in ``near``; of a kept component, a part outside
+    ``near`` larger than ``max_outside_fraction`` of the prior's area is cut off (another body touching the
+    performer's; a limb the registered body misplaces is far smaller)."""
     if not prior.any():
         return mask
     n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     near = cv2.dilate(prior.astype(np.uint8), disk(max_gap_px)) > 0 if max_gap_px else prior
-    keep = np.zeros(n, bool)
-    keep[np.unique(labels[near & mask])] = True
+    inside = np.bincount(labels[near & mask], minlength=n)
+    total = np.bincount(labels.ravel(), minlength=n)
+    keep = (inside > 0) & (inside >= min_inside_share * total)
     keep[0] = False
-    return keep[labels]
+    out = keep[labels]
+    if max_outside_fraction < 1.0:
+        m, parts, stats, _ = cv2.connectedComponentsWithStats((out & ~near).astype(np.uint8), connectivity=8)
+        big = np.zeros(m, bool)
+        big[1:] = stats[1:, cv2.CC_STAT_AREA] > max_outside_fraction * np.count_nonzero(prior)
+        out &= ~big[parts]
+    return out
 
 
 def masks_from_files(path, n_frames=None, size_px=None):

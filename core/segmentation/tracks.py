@@ -103,8 +103,12 @@ def link_tracks(blobs, params):
         for f, js in sorted(per_frame.items()):
             js = sorted(js, key=lambda j: -blobs[f][j]["area"])
             # The largest blob, plus pieces that were body in the previous frame (a body the coarse
-            # mask split here); other pieces of the component (ghosts, flicker) stay out.
-            keep = [js[0]] + [j for j in js[1:] if prev is not None and _covered_share(blobs[f][j], prev) >= 0.3]
+            # mask split here) and lie near it; other pieces of the component (ghosts, flicker, a second person who
+            # crossed the performer and walks on) stay out.
+            main = blobs[f][js[0]]
+            reach = params.split_max_gap_fraction * (main["bbox"][3] - main["bbox"][1])
+            keep = [js[0]] + [j for j in js[1:] if prev is not None and _covered_share(blobs[f][j], prev) >= 0.3
+                              and _gap_px(blobs[f][j], main, reach) <= reach]
             if len(keep) > 1:
                 blobs[f].append(_merge_blobs([blobs[f][j] for j in keep]))
                 keep = [len(blobs[f]) - 1]
@@ -123,6 +127,19 @@ def _covered_share(blob, other):
     a = blob["crop"][y0 - blob["bbox"][1]:y1 - blob["bbox"][1], x0 - blob["bbox"][0]:x1 - blob["bbox"][0]]
     b = other["crop"][y0 - other["bbox"][1]:y1 - other["bbox"][1], x0 - other["bbox"][0]:x1 - other["bbox"][0]]
     return np.count_nonzero(a & b) / max(blob["area"], 1)
+
+
+def _gap_px(blob, other, limit):
+    """The smallest distance from ``blob``'s pixels to ``other``'s (px); > ``limit`` as soon as their bounding boxes
+    are farther apart than it."""
+    (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = blob["bbox"], other["bbox"]
+    if max(ax0 - bx1, bx0 - ax1, ay0 - by1, by0 - ay1) > limit:
+        return np.inf
+    x0, y0 = min(ax0, bx0), min(ay0, by0)
+    canvas = np.ones((max(ay1, by1) - y0, max(ax1, bx1) - x0), np.uint8)
+    canvas[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0][other["crop"]] = 0
+    dist = cv2.distanceTransform(canvas, cv2.DIST_L2, 3)
+    return float(dist[ay0 - y0:ay1 - y0, ax0 - x0:ax1 - x0][blob["crop"]].min())
 
 
 def _merge_blobs(parts):

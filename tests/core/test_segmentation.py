@@ -243,3 +243,49 @@ def test_with_a_prior_the_closing_fills_only_inside_it():
         x = 30 + 4 * t + 15
         gap[t, 34:70, x:x + 3] = True
     assert not (inside.masks & gap).any() and (everywhere.masks & gap).sum() > 0.5 * gap.sum()
+
+
+def test_near_prior_drops_a_second_person_and_keeps_the_performers_own_parts():
+    from sportreg.core.segmentation.segment import near_prior
+    prior = np.zeros((H, W), bool)
+    prior[20:100, 60:80] = True  # the registered body: 80 x 20 px
+    performer = prior.copy()
+    performer[40:46, 80:95] = True  # an arm the registered body misplaced: 90 px outside it
+    performer[101:106, 60:80] = True  # feet the coarse mask split off, 1 px below the prior
+    walker_apart = np.zeros_like(prior)
+    walker_apart[30:100, 100:116] = True  # a second body 8 px beyond the reach of 12 px, mostly far
+    walker_apart[50:54, 88:100] = True  # ... its hand reaching within the gap
+    kept = near_prior(performer | walker_apart, prior, 12, 0.25, 0.1)
+    assert (kept == performer).all()
+    # The old rule (any pixel near the prior keeps the component) keeps the walker.
+    assert near_prior(performer | walker_apart, prior, 12)[walker_apart].all()
+    touching = np.zeros_like(prior)
+    touching[30:100, 76:110] = True  # a second body overlapping the performer's side in the image
+    cut = near_prior(performer | touching, prior, 12, 0.25, 0.1)
+    reach = cv2.dilate(prior.astype(np.uint8), np.ones((25, 25), np.uint8)) > 0
+    assert cut[prior].all() and not cut[touching & ~reach].any()
+    assert near_prior(performer, np.zeros_like(prior), 12, 0.25, 0.1)[performer].all()
+
+
+def test_a_second_person_who_crosses_the_performer_is_not_kept_after():
+    rng = np.random.default_rng(3)
+    bg = _texture(rng)
+    frames, performer, walker = [], [], []
+    for t in range(30):
+        p = _ellipse_mask(80, 60, ax=10 + 3 * (t % 2), ay=30)  # the performer stays, moving in place
+        w = _ellipse_mask(14 + 4.5 * t, 66, ax=7, ay=24)  # the walker crosses from left to right
+        f = bg.copy()
+        f[w] = (40, 40, 200)
+        f[p] = (200, 40, 40)
+        frames.append(np.clip(np.rint(f + 2.0 * rng.standard_normal(f.shape)), 0, 255).astype(np.uint8))
+        performer.append(p)
+        walker.append(w & ~p)
+    # The clean plate: the performer, moving in place, would stay in a background estimated from the video.
+    res = segment_video(np.stack(frames), clean_plate_bgr=np.clip(np.rint(bg), 0, 255).astype(np.uint8))
+    performer, walker = np.stack(performer), np.stack(walker)
+    # Frames after the crossing where the walker is apart (beyond 0.15 of the performer's height, 9 px).
+    apart = [t for t in range(30) if 14 + 4.5 * t - 7 > 80 + 13 + 10]
+    assert len(apart) >= 8
+    for t in apart:
+        assert not (res.masks[t] & walker[t]).any(), t
+        assert mask_iou(res.masks[t], performer[t]) > 0.9, t
