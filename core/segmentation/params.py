@@ -30,11 +30,13 @@ class SegmentationParams:
     # the last pass's masks (the phone clips: 0.866 -> 0.897 -> 0.907 -> 0.914 by rounds at 1080x1920, flat at
     # 320x240; each round ~0.5 s per 1080p frame; docs/experiments.md)
     prior_max_gap_px: int = 12  # second pass: mask components farther than this from the prior are dropped
-    # ... and those with less than this share within that reach of it; a part of a kept component outside the reach
-    # larger than ``prior_max_outside_fraction`` of the prior's area is cut off (a second person touching the
-    # performer in the image: ``segment.near_prior``)
+    # ... and those with less than this share within that reach of it (``segment.near_prior``)
     prior_min_inside_share: float = 0.25
-    prior_max_outside_fraction: float = 0.1
+    # < 1: a part of a kept component outside the reach larger than this share of the prior's area is cut off (a
+    # second person touching the performer in the image). Off: where the prior fits the performer poorly it cut the
+    # performer (tests/addon/test_pipeline_video.py's ellipse); at 0.1 the runner clip's posture 7.5 deg, off 8.5
+    # (docs/experiments.md)
+    prior_max_outside_fraction: float = 1.0
     # The masks the prior is fitted to keep, by the same rule, what lies within this share of the height of stage 2's
     # matched reference (the expert, unfitted: farther from the performer than the fitted body) from its render
     prior_fit_reach_fraction: float = 0.1
