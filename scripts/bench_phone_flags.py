@@ -13,7 +13,9 @@ product (``pipeline.run_job``, every default), each with one thing a segmentatio
 
 Figures per clip and in ``overall`` (every frame of every clip): ``n_bad_frames`` (true mask IoU < 0.8, in the
 first frame's view), ``flag_recall`` (the share of those that the report's ``mask_quality`` flags),
-``false_flag_rate`` (of the others), ``mask_iou_median``; ``<clip>_overlay.png`` in each clip's folder: frames in
+``false_flag_rate`` (of the others), ``mask_iou_median``, ``posture_error_deg_no_plate`` (the product's posture
+against the athlete's truth; in ``overall`` the clips' median); ``--set NAME=VALUE`` changes a ``SegmentationParams``
+field of the product (``overall.segmentation_overrides``); ``<clip>_overlay.png`` in each clip's folder: frames in
 the first frame's view cropped to the people, the truth's outline green, the product's mask red, a red bar over
 flagged frames, the true IoU written.
 """
@@ -150,10 +152,10 @@ def overlay_png(path, frames, truth, masks, flagged, iou, n=8):
     cv2.imwrite(str(path), cv2.vconcat(rows))
 
 
-def run_flag_clip(name, sk, body, truth, work, workers):
+def run_flag_clip(name, sk, body, truth, work, workers, segmentation=None):
     from bench_phone_video import GOLF, no_plate_figures
     ref_masks, first_view = make_flag_clip(name, sk, body, truth, work, truth.fps)
-    fig = no_plate_figures(GOLF, work, ref_masks, workers, sk, truth)
+    fig = no_plate_figures(GOLF, work, ref_masks, workers, sk, truth, segmentation)
     out = work / "out_no_plate"
     if "mask_iou_no_plate_frames" in fig:
         report = json.loads((out / "report.json").read_text())
@@ -178,6 +180,8 @@ def main(argv=None):
     p.add_argument("--clips", default=",".join(CLIPS), help=f"comma-separated, of {', '.join(CLIPS)}")
     p.add_argument("--work", default=None, help="folder for the clips' files (default: a temporary one)")
     p.add_argument("--workers", type=int, default=2, help="stage-3 processes")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a SegmentationParams field for the product (value as JSON), e.g. prior_max_outside_fraction=0.1")
     args = p.parse_args(argv)
     from bench_phone_video import FRAMES, GOLF2
     work = Path(args.work or tempfile.mkdtemp(prefix="sportreg-flags-"))
@@ -191,11 +195,17 @@ def main(argv=None):
     sk = load_reference(GOLF).skeleton
     truth = load_reference(GOLF2).postures.select(np.arange(FRAMES[0], FRAMES[1] + 1))
     body = body_for(sk)
+    from sportreg.core.segmentation.params import SegmentationParams
+    overrides = {}
+    for pair in args.set or ():
+        key, _, value = pair.partition("=")
+        overrides[key] = json.loads(value)
+    segmentation = SegmentationParams(**overrides)
     figures = {}
     for name in args.clips.split(","):
         if name not in CLIPS:
             raise SystemExit(f"--clips: unknown clip {name!r} (one of {', '.join(CLIPS)})")
-        f = figures[name] = run_flag_clip(name, sk, body, truth, work / name, args.workers)
+        f = figures[name] = run_flag_clip(name, sk, body, truth, work / name, args.workers, segmentation)
         print(f"{name}: {f.get('no_plate_status')}; masks IoU median {f.get('mask_iou_median')}, "
               f"{f.get('n_bad_frames')} frames below 0.8, recall {f.get('flag_recall')}, false flags "
               f"{f.get('false_flag_rate')}; {f['no_plate_seconds']:.0f} s", flush=True)
@@ -207,9 +217,16 @@ def main(argv=None):
                               "flag_recall": sum(f["n_bad_flagged"] for f in ran) / bad if bad else None,
                               "false_flag_rate": sum(f["n_good_flagged"] for f in ran) / good if good else None,
                               "mask_iou_median": (float(np.median(np.concatenate(
-                                  [f["mask_iou_no_plate_frames"] for f in ran]))) if ran else None)}
+                                  [f["mask_iou_no_plate_frames"] for f in ran]))) if ran else None),
+                          "posture_error_deg_no_plate_median": (float(np.median(
+                              [f["posture_error_deg_no_plate"] for f in ran if "posture_error_deg_no_plate" in f]))
+                              if any("posture_error_deg_no_plate" in f for f in ran) else None),
+                          "segmentation_overrides": {k: str(v) for k, v in overrides.items()}}
     for key in ("n_bad_frames", "flag_recall", "false_flag_rate", "mask_iou_median"):  # a clip per column
         print(f"{key:>16}: " + "  ".join(f"{n} {_fmt(f.get(key))}" for n, f in figures.items()), flush=True)
+    print("   posture (deg): " + "  ".join(f"{n} {_fmt(f.get('posture_error_deg_no_plate'))}" for n, f in figures.items()
+                                       if n != "overall") + f"  overall (median) "
+          f"{_fmt(figures['overall']['posture_error_deg_no_plate_median'])}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
         print(f"figures in {args.json}; clip files in {work}")

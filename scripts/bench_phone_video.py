@@ -131,7 +131,7 @@ def flag_counts(iou, report, prefix=""):
             f"{prefix}mask_quality_render_iou": quality.get("render_iou")}
 
 
-def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
+def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth, segmentation=None):
     """The product's own run on the clip without its plate: the masks (the final ones, and the first pass before the
     registered body seeded the second), the quality flags against the true per-frame IoU (below 0.8: should be
     flagged), and the posture error; keys end in ``_no_plate`` where the plate run has the same figure."""
@@ -141,9 +141,11 @@ def no_plate_figures(expert_path, work, ref_masks, workers, sk, truth):
     from sportreg.core.refinement.registration import RegistrationParams
     from sportreg.sportreg_addon.pipeline import run_job
     out = work / "out_no_plate"
+    from sportreg.core.segmentation.params import SegmentationParams
     job = RegistrationJob(str(expert_path), str(out), camera_path=str(work / "camera.json"),
                           video_path=str(work / "video.mp4"), registration=RegistrationParams(n_workers=workers),
-                          save_blend=False, export_comparison=False, comparison_video=False)
+                          segmentation=segmentation or SegmentationParams(), save_blend=False,
+                          export_comparison=False, comparison_video=False)
     t0 = time.perf_counter()
     res = run_job(job)
     fig = {"no_plate_status": str(res.status), "no_plate_seconds": time.perf_counter() - t0}
