@@ -69,6 +69,10 @@ class SegmentationParams:
     # A piece split off a track's body is kept when it was body in the frame before and lies within this share of
     # the body's height of it (a second person who crossed the performer in the image walks on beyond it)
     split_max_gap_fraction: float = 0.15
+    # ... a piece left out that large and that tall against the body is another person in that frame
+    # (``multiple_people``); the feet a camouflaged leg detaches, a patch of floor, are smaller or lower
+    other_person_min_area_share: float = 0.3
+    other_person_min_height_share: float = 0.5
     edge_band_px: int = 2  # edge refinement: pixels this close to the coarse edge are re-decided by alpha
     edge_window_px: int = 7  # window over which the local foreground colour is averaged
     edge_min_contrast_u8: float = 20.0  # below this foreground/background contrast the coarse label stays
@@ -121,7 +125,7 @@ class SegmentationParams:
                      "camera_max_moved_fraction", "camera_min_feature_cells", "camera_min_inlier_fraction",
                      "camera_min_overlap", "background_min_support", "background_support_ratio",
                      "prior_min_inside_share", "prior_max_outside_fraction", "prior_fit_reach_fraction",
-                     "split_max_gap_fraction"):
+                     "split_max_gap_fraction", "other_person_min_area_share", "other_person_min_height_share"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ParameterError(f"`{name}` must be in [0, 1], got {getattr(self, name)}.")
         if self.camera_motion_model not in ("homography", "similarity"):

@@ -257,7 +257,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
     timings["coarse_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    tracks = link_tracks(blobs, params)
+    left_out = []
+    tracks = link_tracks(blobs, params, left_out)
     persons = [tr for tr in tracks if is_person(tr, blobs, n, size, params)]
     timings["tracks_s"] = time.perf_counter() - t0
     history = [{"first_frame": tr[0][0], "n_frames": len(tr), "first_bbox_px": blobs[tr[0][0]][tr[0][1]]["bbox"],
@@ -278,6 +279,12 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
                                   frame_camera_shift_px=shifts, frame_flags=flags, timings_s=timings,
                                   camera_motion=motion)
     performer = max(persons, key=lambda tr: sum(blobs[f][b]["area"] for f, b in tr))
+    # A body-sized piece of the performer's track left out (a second person who crossed the performer in the image
+    # and walks on) is another person in that frame.
+    apart = left_out[next(i for i, tr in enumerate(tracks) if tr is performer)]
+    for f, b in performer:
+        if any(_body_sized(blobs[f][j], blobs[f][b], params) for j in apart.get(f, ())):
+            count[f] += 1
     t0 = time.perf_counter()
     in_track = dict(performer)
     small_masks = np.zeros((n,) + small.shape[1:3], bool)
@@ -304,8 +311,8 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
     together = int((count > 1).sum())
     if together:
         status = SegmentationStatus.MULTIPLE_PEOPLE
-        msg = (f"{len(persons)} moving people found, together in {together} of {n} frames; the masks hold the "
-               f"largest one (seen in {len(performer)} frames).")
+        msg = (f"{max(len(persons), 2)} moving people found, together in {together} of {n} frames; the masks hold "
+               f"the largest one (seen in {len(performer)} frames).")
     else:
         status = SegmentationStatus.OK
         msg = f"performer found in {len(performer)} of {n} frames."
@@ -315,6 +322,13 @@ def _segment_working(small, full_size, params, plate_small, progress, timings, p
                               frame_person_count=count, frame_camera_shift_px=shifts, frame_flags=flags,
                               n_person_tracks=len(persons), timings_s=timings, history=history,
                               camera_motion=motion)
+
+
+def _body_sized(piece, body, params):
+    """Whether ``piece`` is as tall and as large as another person beside ``body`` would be (not a patch of floor)."""
+    piece_h, body_h = piece["bbox"][3] - piece["bbox"][1], body["bbox"][3] - body["bbox"][1]
+    return (piece["area"] >= params.other_person_min_area_share * body["area"]
+            and piece_h >= params.other_person_min_height_share * body_h)
 
 
 def near_prior(mask, prior, max_gap_px, min_inside_share=0.0, max_outside_fraction=1.0):

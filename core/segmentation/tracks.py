@@ -75,10 +75,11 @@ def _bbox_iou(a, b):
     return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
 
 
-def link_tracks(blobs, params):
+def link_tracks(blobs, params, left_out=None):
     """Tracks: space-time components of blobs whose bounding boxes overlap in consecutive frames
     (a body that splits and joins again stays one track). Each track is a list of (frame, blob
-    index), one blob per frame (merged pieces are appended to ``blobs``)."""
+    index), one blob per frame (merged pieces are appended to ``blobs``). ``left_out`` (a list, optional) receives
+    per track a {frame: [blob indices]} of the component's pieces that were not kept."""
     index = [(f, j) for f, fb in enumerate(blobs) for j in range(len(fb))]
     ids = {fj: k for k, fj in enumerate(index)}
     parent = list(range(len(index)))
@@ -99,7 +100,7 @@ def link_tracks(blobs, params):
         comps.setdefault(root(k), {}).setdefault(f, []).append(j)
     tracks = []
     for per_frame in comps.values():
-        track, prev = [], None
+        track, prev, dropped = [], None, {}
         for f, js in sorted(per_frame.items()):
             js = sorted(js, key=lambda j: -blobs[f][j]["area"])
             # The largest blob, plus pieces that were body in the previous frame (a body the coarse
@@ -109,12 +110,16 @@ def link_tracks(blobs, params):
             reach = params.split_max_gap_fraction * (main["bbox"][3] - main["bbox"][1])
             keep = [js[0]] + [j for j in js[1:] if prev is not None and _covered_share(blobs[f][j], prev) >= 0.3
                               and _gap_px(blobs[f][j], main, reach) <= reach]
+            if len(js) > len(keep):
+                dropped[f] = [j for j in js if j not in keep]
             if len(keep) > 1:
                 blobs[f].append(_merge_blobs([blobs[f][j] for j in keep]))
                 keep = [len(blobs[f]) - 1]
             track.append((f, keep[0]))
             prev = blobs[f][keep[0]]
         tracks.append(track)
+        if left_out is not None:
+            left_out.append(dropped)
     return tracks
 
 

@@ -289,3 +289,6 @@ def test_a_second_person_who_crosses_the_performer_is_not_kept_after():
     for t in apart:
         assert not (res.masks[t] & walker[t]).any(), t
         assert mask_iou(res.masks[t], performer[t]) > 0.9, t
+    # ... and the walker, apart, is reported as a second person in those frames
+    assert res.status == "multiple_people", res.message
+    assert set(apart) <= set(res.frames_flagged["multiple_people"])
