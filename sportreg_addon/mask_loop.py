@@ -22,7 +22,7 @@ from ..core.io.cache import stage_key
 from ..core.postures.mask_fit import fit_to_masks
 from ..core.segmentation import CameraMotion, SegmentationResult, segment_video
 from ..core.segmentation.quality import mask_quality
-from ..core.segmentation.segment import near_prior
+from ..core.segmentation.segment import performer_parts
 from ..core.segmentation.tracks import mask_iou
 from .figures import segmentation_overlay
 from .result_files import write_masks
@@ -83,7 +83,7 @@ def _prior_rounds(run, ref, camera, masks, valid, matched, first, frames):
     job = run.job
     rounds = job.segmentation.person_prior_rounds
     last, last_valid, done = masks, valid, None
-    matched_renders = run.timed("person prior", body_renders, run.body, ref.skeleton, matched, camera)
+    matched_renders = run.timed("person prior (matched)", body_renders, run.body, ref.skeleton, matched, camera)
     for r in range(rounds):
         stage = "segmentation: prior pass" + (f" {r + 1} of {rounds}" if rounds > 1 else "")
         run.begin(stage, 0, len(frames))
@@ -107,21 +107,6 @@ def _prior_rounds(run, ref, camera, masks, valid, matched, first, frames):
         done, last = second, second.masks[:len(masks)]
         last_valid = _valid(run, last)
     return done
-
-
-def performer_parts(masks, renders, params):
-    """The masks a prior is fitted to: each frame's mask without what lies apart from ``renders`` (stage 2's matched
-    reference: the expert's posture, unfitted), ``segment.near_prior`` at a reach of ``prior_fit_reach_fraction`` of
-    the render's height. A second person in the mask would pull the fitted body towards them (seen on
-    ``scripts/bench_phone_flags.py``'s runner: an arm and the trunk fitted across the gap between the two), and the
-    prior would then keep them."""
-    out = np.array(masks, dtype=bool, copy=True)
-    for f, (m, r) in enumerate(zip(out, renders)):
-        rows = np.nonzero(r.any(axis=1))[0]
-        if len(rows):
-            reach = max(1, int(round(params.prior_fit_reach_fraction * (rows[-1] - rows[0] + 1))))
-            out[f] = near_prior(m, r, reach, params.prior_min_inside_share, params.prior_max_outside_fraction)
-    return out
 
 
 def judge_masks(run, skeleton, postures, solve, valid, registered=True, poor_match=False, candidates=None):

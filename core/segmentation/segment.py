@@ -340,7 +340,8 @@ def near_prior(mask, prior, max_gap_px, min_inside_share=0.0, max_outside_fracti
     if not prior.any():
         return mask
     n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    near = cv2.dilate(prior.astype(np.uint8), disk(max_gap_px)) > 0 if max_gap_px else prior
+    # A distance transform, not a dilation: its cost does not grow with the reach (a 1080p prior fit's is ~100 px).
+    near = cv2.distanceTransform((~prior).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= max_gap_px
     inside = np.bincount(labels[near & mask], minlength=n)
     total = np.bincount(labels.ravel(), minlength=n)
     keep = (inside > 0) & (inside >= min_inside_share * total)
@@ -351,6 +352,20 @@ def near_prior(mask, prior, max_gap_px, min_inside_share=0.0, max_outside_fracti
         big = np.zeros(m, bool)
         big[1:] = stats[1:, cv2.CC_STAT_AREA] > max_outside_fraction * np.count_nonzero(prior)
         out &= ~big[parts]
+    return out
+
+
+def performer_parts(masks, renders, params):
+    """The masks a person prior is fitted to: each frame's mask ((N, H, W) bool) without what lies apart from
+    ``renders`` (stage 2's matched reference, the expert's posture unfitted), ``near_prior`` at a reach of
+    ``params.prior_fit_reach_fraction`` of the render's height. A second person left in the masks pulls the fitted
+    body towards them (an arm and the trunk drawn across the gap), and the prior then keeps them."""
+    out = np.array(masks, dtype=bool, copy=True)
+    for f, (m, r) in enumerate(zip(out, renders)):
+        rows = np.nonzero(r.any(axis=1))[0]
+        if len(rows):
+            reach = max(1, int(round(params.prior_fit_reach_fraction * (rows[-1] - rows[0] + 1))))
+            out[f] = near_prior(m, r, reach, params.prior_min_inside_share, params.prior_max_outside_fraction)
     return out
 
 
