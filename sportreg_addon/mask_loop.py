@@ -87,7 +87,7 @@ def _prior_rounds(run, ref, camera, masks, valid, matched, first, frames):
     for r in range(rounds):
         stage = "segmentation: prior pass" + (f" {r + 1} of {rounds}" if rounds > 1 else "")
         run.begin(stage, 0, len(frames))
-        target = run.timed("person prior fit", performer_parts, last, matched_renders, job.segmentation)
+        target = run.timed("person prior target", performer_parts, last, matched_renders, job.segmentation)
         fitted = run.timed("person prior fit", fit_to_masks, ref.skeleton, run.body, matched, target, last_valid,
                            camera, job.working_person_height_px, job.registration.bp)
         prior = run.timed("person prior", body_renders, run.body, ref.skeleton, fitted, camera)
