@@ -113,7 +113,7 @@ def shown_share_split(sk, truth_clean, truth_faulty, prod_clean, prod_faulty, bo
 
 def registration_overrides(pairs):
     """``--set name=value`` pairs as RegistrationParams fields (values parsed as JSON; ``bp.name`` a BPParams
-    field; ``bp.sweep`` a JSON object of LimbSweepParams fields)."""
+    field; ``bp.sweep`` a JSON object of LimbSweepParams fields, ``temporal_fit`` one of TemporalFitParams fields)."""
     out, bp = {}, {}
     for pair in pairs or ():
         name, _, value = pair.partition("=")
@@ -121,6 +121,13 @@ def registration_overrides(pairs):
             bp[name[3:]] = json.loads(value)
         else:
             out[name] = json.loads(value)
+    if isinstance(out.get("temporal_fit"), dict):  # temporal_fit={} or {"smooth_deg": 3, ...}
+        from sportreg.core.postures.contour_fit import ContourFitParams
+        from sportreg.core.refinement.temporal_fit import TemporalFitParams
+        tf = dict(out["temporal_fit"])
+        if isinstance(tf.get("contour"), dict):
+            tf["contour"] = ContourFitParams(**tf["contour"])
+        out["temporal_fit"] = TemporalFitParams(**tf)
     if bp:
         from sportreg.core.postures.bp import BPParams
         from sportreg.core.postures.sweep import LimbSweepParams

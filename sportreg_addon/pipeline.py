@@ -393,6 +393,8 @@ def _stages34(run, ref, camera, masks, valid, stage2):
     write_error_tables(run, valid, full_c, eps, per_bone, chosen_full, ncand_full, names, scored, summary, band)
     fig = {"status": res.status, "mean_posture_error_deg": float(np.nanmean(eps)), "timings_s": res.timings_s,
            "worst_bones_deg": {k: v["mean_deg"] for k, v in list(summary.items())[:5]}}
+    if res.temporal_fit is not None:
+        fig["temporal_fit"] = res.temporal_fit
     if job.truth_dir:
         truth, _ = load_truth(job.truth_dir)
         nv = len(valid)

@@ -31,6 +31,10 @@ def apply_settings(obj, settings, source, where=""):
         if key not in fields:
             raise ParameterError(f"{source}: unknown setting `{where}{key}` (known: {', '.join(sorted(fields))}).")
         current = getattr(obj, key)
+        optional = type(None) in typing.get_args(fields[key].type)
+        if value is False and optional and (current is None or dataclasses.is_dataclass(current)):
+            changes[key] = None  # `step = false`: an optional step turned off (TOML has no null)
+            continue
         if current is None and isinstance(value, dict):  # an optional step off by default (`X | None`): its defaults
             kinds = [t for t in typing.get_args(fields[key].type) if dataclasses.is_dataclass(t)]
             current = kinds[0]() if kinds else None

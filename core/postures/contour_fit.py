@@ -211,33 +211,56 @@ class _Fitter:
                 jac[sel, :, 3 + 3 * k:6 + 3 * k] = -_skew(points[sel] - est_x[k])
         return jac
 
-    def residuals(self, est_r, est_x, prior_rad, prior_shape, with_jacobian, image=None):
+    def outline_residuals(self, est_r, est_x, with_jacobian):
+        """The outline term alone: residuals (M,) and their Jacobian (M, 3 + 3K) (None without ``with_jacobian``)."""
         p = self.params
         pts, nodes, uv = self.contour_points(est_r, est_x)
+        n_par = 3 + 3 * len(self.tree.nodes)
+        if not (len(pts) and self.obs_kd is not None):
+            return np.zeros(0), (np.zeros((0, n_par)) if with_jacobian else None)
+        w = np.sqrt(p.data_weight) / p.sigma_px
+        # a: model contour -> nearest observed outline point.
+        da, ia = self.obs_kd.query(uv, distance_upper_bound=p.max_pair_px)
+        ka = np.nonzero(np.isfinite(da))[0]
+        # b: observed outline -> nearest model contour point.
+        db, ib = cKDTree(uv).query(self.obs_pts, distance_upper_bound=p.max_pair_px)
+        kb = np.nonzero(np.isfinite(db))[0]
+        model_idx = np.concatenate([ka, ib[kb]])
+        obs_idx = np.concatenate([ia[ka], kb])
+        weight = np.concatenate([np.full(len(ka), w / np.sqrt(max(len(ka), 1))),
+                                 np.full(len(kb), w / np.sqrt(max(len(kb), 1)))])
+        normal = self.obs_normals[obs_idx]
+        r = weight * np.einsum("ij,ij->i", normal, uv[model_idx] - self.obs_pts[obs_idx])
+        if not with_jacobian:
+            return r, None
+        x3 = pts[model_idx]
+        _, dproj = _project_with_jacobian(x3, self.camera)
+        g = weight[:, None] * np.einsum("ij,ijk->ik", normal, dproj)  # d r / d world point
+        return r, np.einsum("ij,ijk->ik", g, self.point_jacobian(x3, nodes[model_idx], est_x))
+
+    def depth_residuals(self, est_r):
+        """The depth hold (``hold_depth``): residuals (2H,) and their Jacobian (2H, 3 + 3K) over the H held nodes."""
+        n_par = 3 + 3 * len(self.tree.nodes)
+        held = [k for k, axes in enumerate(self.stay_axes or ()) if axes is not None]
+        if not held:
+            return np.zeros(0), np.zeros((0, n_par))
+        turns = quat_to_rotvec(matrix_to_quat(est_r[held] @ np.transpose(self.input_r[held], (0, 2, 1))))
+        sr, sj = [], []
+        for k, turn in zip(held, turns):
+            axes = self.stay_axes[k]
+            sr.append(axes @ turn / self.stay_rad)
+            j = np.zeros((2, n_par))
+            # its world turn: the sum of its ancestors' (first order)
+            for a in np.nonzero(self.member[:, k])[0]:
+                j[:, 3 + 3 * a:6 + 3 * a] = axes / self.stay_rad
+            sj.append(j)
+        return np.concatenate(sr), np.vstack(sj)
+
+    def residuals(self, est_r, est_x, prior_rad, prior_shape, with_jacobian, image=None):
         n_nodes = len(self.tree.nodes)
         n_par = 3 + 3 * n_nodes
-        rows, jac = [], []
-        if len(pts) and self.obs_kd is not None:
-            w = np.sqrt(p.data_weight) / p.sigma_px
-            # a: model contour -> nearest observed outline point.
-            da, ia = self.obs_kd.query(uv, distance_upper_bound=p.max_pair_px)
-            ka = np.nonzero(np.isfinite(da))[0]
-            # b: observed outline -> nearest model contour point.
-            db, ib = cKDTree(uv).query(self.obs_pts, distance_upper_bound=p.max_pair_px)
-            kb = np.nonzero(np.isfinite(db))[0]
-            model_idx = np.concatenate([ka, ib[kb]])
-            obs_idx = np.concatenate([ia[ka], kb])
-            weight = np.concatenate([np.full(len(ka), w / np.sqrt(max(len(ka), 1))),
-                                     np.full(len(kb), w / np.sqrt(max(len(kb), 1)))])
-            normal = self.obs_normals[obs_idx]
-            r = weight * np.einsum("ij,ij->i", normal, uv[model_idx] - self.obs_pts[obs_idx])
-            rows.append(r)
-            if with_jacobian:
-                x3 = pts[model_idx]
-                _, dproj = _project_with_jacobian(x3, self.camera)
-                g = weight[:, None] * np.einsum("ij,ijk->ik", normal, dproj)  # d r / d world point
-                j = np.einsum("ij,ijk->ik", g, self.point_jacobian(x3, nodes[model_idx], est_x))
-                jac.append(j)
+        r_out, j_out = self.outline_residuals(est_r, est_x, with_jacobian)
+        rows, jac = [r_out], [j_out]
         # Prior on each node's turn relative to its parent, away from the initial posture.
         tree = self.tree
         parent_r = np.array([est_r[p] if p >= 0 else np.eye(3) for p in tree.parents])
@@ -259,20 +282,9 @@ class _Fitter:
         rows.append(pr)
         jac.append(pj)
         if self.stay_axes is not None:
-            held = [k for k, axes in enumerate(self.stay_axes) if axes is not None]
-            if held:
-                turns = quat_to_rotvec(matrix_to_quat(est_r[held] @ np.transpose(self.input_r[held], (0, 2, 1))))
-                sr, sj = [], []
-                for k, turn in zip(held, turns):
-                    axes = self.stay_axes[k]
-                    sr.append(axes @ turn / self.stay_rad)
-                    j = np.zeros((2, n_par))
-                    # its world turn: the sum of its ancestors' (first order)
-                    for a in np.nonzero(self.member[:, k])[0]:
-                        j[:, 3 + 3 * a:6 + 3 * a] = axes / self.stay_rad
-                    sj.append(j)
-                rows.append(np.concatenate(sr))
-                jac.append(np.vstack(sj))
+            rd, jd = self.depth_residuals(est_r)
+            rows.append(rd)
+            jac.append(jd)
         r = np.concatenate(rows)
         return r, (np.vstack(jac) if with_jacobian else None)
 

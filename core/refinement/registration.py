@@ -35,6 +35,7 @@ from ..postures.candidates import make_candidates
 from ..body.joint_limits import cmu_default_limits
 from ..body.posture_error import posture_error_deg
 from .dp import default_band_half_width, refinement_dp
+from .temporal_fit import TemporalFitParams, temporal_fit
 from ..body.rotations import quat_conjugate, quat_make_continuous, quat_multiply, quat_normalize
 from ..body.skeleton import PostureSequence
 from ..temporal.dp import window_size
@@ -57,6 +58,8 @@ class RegistrationParams:
     n_passes: int = 1
     pass_smoothing_frames: float = 3.0
     n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)
+    # After stage 4, every frame's deviation fitted to the outlines together (``temporal_fit``); None: off
+    temporal_fit: TemporalFitParams | None = field(default_factory=TemporalFitParams)
 
     def __post_init__(self):
         if self.n_passes < 1:
@@ -85,6 +88,7 @@ class RegistrationResult:
     frame_error_deg: np.ndarray  # eps_t': d_B of the chosen posture against B_C(t')
     per_bone_error_deg: np.ndarray  # (n_video, J)
     timings_s: dict = field(default_factory=dict)
+    temporal_fit: dict | None = None  # the temporal fit's figures (``RegistrationParams.temporal_fit``), None when off
 
     def __post_init__(self):
         self.status = PathStatus(self.status)  # also checks it
@@ -113,6 +117,18 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
         t0 = t4
         if p + 1 < params.n_passes:
             starts = smooth_deviation(reference.select(res.correspondence), chosen_raw, params.pass_smoothing_frames)
+    if params.temporal_fit is not None:
+        expert = replace(alignment, correspondence=res.correspondence).transformed_postures(skeleton, reference)
+        fit = temporal_fit(skeleton, body, res.performer, expert, masks, camera, params.bp, limits,
+                           params.temporal_fit)
+        log.info("temporal fit: %s", fit.message)
+        err = posture_error_deg(skeleton, reference.select(res.correspondence), fit.performer)
+        res.performer, res.frame_error_deg, res.per_bone_error_deg = fit.performer, err.mean_deg, err.per_bone_deg
+        res.message += f"; temporal fit: {fit.message}"
+        res.temporal_fit = {"message": fit.message, "iterations": fit.iterations, "kept_iteration": fit.kept_iteration,
+                            "mean_distance_start": float(fit.start_distance.mean()),
+                            "mean_distance_final": float(fit.final_distance.mean())}
+        timings["temporal_fit"] = time.perf_counter() - t0
     res.timings_s = timings
     return res
 
