@@ -95,12 +95,13 @@ class RegistrationResult:
 
 
 def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
-             frame_store=None, scheduler=None):
+             frame_store=None, scheduler=None, video_fps=None):
     """Stages 3 and 4, ``params.n_passes`` times. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``, or a
     callable giving pass p's store): ``load(i)`` gives frame i's candidates when already computed (else None) and
     ``save(i, candidates)`` keeps them as they come, so an interrupted run resumes at the next frame.
     ``scheduler``: None (stage 3 in ``params.n_workers`` local processes), "local" or a Dask scheduler address
-    (frames as Dask tasks; ``core.executors``)."""
+    (frames as Dask tasks; ``core.executors``). ``video_fps``: the masks' frame rate, for the temporal fit's
+    smoothing (None: its ``rate_hz``)."""
     t0 = time.perf_counter()
     limits = cmu_default_limits(skeleton)
     starts = alignment.transformed_postures(skeleton, reference)
@@ -120,7 +121,7 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
     if params.temporal_fit is not None:
         expert = replace(alignment, correspondence=res.correspondence).transformed_postures(skeleton, reference)
         fit = temporal_fit(skeleton, body, res.performer, expert, masks, camera, params.bp, limits,
-                           params.temporal_fit)
+                           params.temporal_fit, video_fps)
         log.info("temporal fit: %s", fit.message)
         err = posture_error_deg(skeleton, reference.select(res.correspondence), fit.performer)
         res.performer, res.frame_error_deg, res.per_bone_error_deg = fit.performer, err.mean_deg, err.per_bone_deg

@@ -41,7 +41,10 @@ from ..postures.contour_fit import ContourFitParams, _Fitter
 class TemporalFitParams:
     n_iterations: int = 8
     order: int = 2  # 1: the deviation's change per frame costs; 2: its change of rate (ramps are free)
-    smooth_deg: float = 2.0  # std of the deviation's D per frame (per frame^order)
+    smooth_deg: float = 2.0  # std of the deviation's D per frame (per frame^order) at ``rate_hz``
+    # At another frame rate f the std becomes smooth_deg (rate_hz / f)^(order - 1/2): a deviation's smoothing cost per
+    # second stays the same (D ~ derivative / f^order, f terms a second)
+    rate_hz: float = 30.0
     smooth_m: float = 0.01  # the same for the root's offset
     # Std of each segment's turn in depth and about itself away from the input (``contour_fit``'s hold); 0: none.
     # Held over time the depth is seen from the turning body, and a hold only kept the expert's (docs/experiments.md)
@@ -65,8 +68,8 @@ class TemporalFitParams:
             raise ParameterError(f"`accept_on` must be 'distance' or 'proxy', got {self.accept_on!r}.")
         if self.prior_deg is not None and not self.prior_deg > 0:
             raise ParameterError(f"`prior_deg` must be positive or None, got {self.prior_deg}.")
-        if not (self.smooth_deg > 0 and self.smooth_m > 0):
-            raise ParameterError("`smooth_deg` and `smooth_m` must be positive.")
+        if not (self.smooth_deg > 0 and self.smooth_m > 0 and self.rate_hz > 0):
+            raise ParameterError("`smooth_deg`, `smooth_m` and `rate_hz` must be positive.")
 
 
 @dataclass(kw_only=True)
@@ -145,8 +148,8 @@ def _difference_weights(order):
     return np.array([1.0, -1.0]) if order == 1 else np.array([1.0, -2.0, 1.0])
 
 
-def _assemble(terms, params):
-    """Cost, gradient and (sparse) normal matrix of the whole clip."""
+def _assemble(terms, params, scale=1.0):
+    """Cost, gradient and (sparse) normal matrix of the whole clip (the temporal stds times ``scale``)."""
     n = len(terms)
     n_par = terms[0][1].shape[1]
     k = (n_par - 3) // 3
@@ -162,7 +165,7 @@ def _assemble(terms, params):
         grad[t * n_par:(t + 1) * n_par] += jac.T @ res
         add(t, t, jac.T @ jac)
     wts = _difference_weights(params.order)
-    s_rad, s_m = np.radians(params.smooth_deg), params.smooth_m
+    s_rad, s_m = np.radians(params.smooth_deg) * scale, params.smooth_m * scale
     for t0 in range(n - len(wts) + 1):
         idx = range(t0, t0 + len(wts))
         # The deviations' difference, per node, and the root offset's.
@@ -193,9 +196,11 @@ def _assemble(terms, params):
     return cost, grad, h
 
 
-def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, limits, params=TemporalFitParams()):
+def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, limits, params=TemporalFitParams(),
+                 video_fps=None):
     """``performer`` (F frames, in the camera's world) fitted to ``masks`` (F, H, W) with its deviation from
-    ``expert`` (F frames: the reference at C under T) smooth over the frames: a TemporalFitResult."""
+    ``expert`` (F frames: the reference at C under T) smooth over the frames: a TemporalFitResult. ``video_fps``:
+    the frames' rate (None: ``params.rate_hz``)."""
     n = performer.n_frames
     if expert.n_frames != n or len(masks) != n:
         raise ParameterError(f"`performer` has {n} frames, `expert` {expert.n_frames}, `masks` {len(masks)}.")
@@ -207,7 +212,11 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
         return TemporalFitResult(performer=performer, start_distance=d_start, final_distance=d_start,
                                  start_cost=np.nan, final_cost=np.nan, iterations=0, kept_iteration=0,
                                  message=f"{n} frames: too few to fit over time; kept the input")
-    cost, grad, h = _assemble(_terms(frames, states, bp_params, params), params)
+    rate = params.rate_hz if video_fps is None else float(video_fps)
+    if not (np.isfinite(rate) and rate > 0):
+        raise ParameterError(f"`video_fps` must be positive, got {video_fps}.")
+    scale = (params.rate_hz / rate) ** (params.order - 0.5)
+    cost, grad, h = _assemble(_terms(frames, states, bp_params, params), params, scale)
     start_cost = cost
     best = (d_start.mean(), states, cost, 0)
     lam = params.damping
@@ -221,7 +230,7 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
         n_par = len(delta) // n
         trial = [f.fitter.apply(r, x, delta[t * n_par:(t + 1) * n_par])
                  for t, (f, (r, x)) in enumerate(zip(frames, states))]
-        cost_new, grad_new, h_new = _assemble(_terms(frames, trial, bp_params, params), params)
+        cost_new, grad_new, h_new = _assemble(_terms(frames, trial, bp_params, params), params, scale)
         if cost_new < cost:
             states, cost, grad, h = trial, cost_new, grad_new, h_new
             lam = max(lam / 3, 1e-6)

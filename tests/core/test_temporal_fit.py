@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -191,3 +193,22 @@ def test_registration_runs_it_after_stage_4():
     assert off.temporal_fit is None and fig["mean_distance_final"] <= fig["mean_distance_start"]
     assert fig["kept_iteration"] > 0 or np.array_equal(on.performer.local_rotations_wxyz,
                                                        off.performer.local_rotations_wxyz)
+
+
+def test_the_smoothing_is_per_second_whatever_the_frame_rate(clip):
+    """At 60 fps the per-frame std is smooth_deg (30 / 60)^1.5: the same fit as 30 fps with that std."""
+    sk, body, expert, cam = clip
+    n = 6
+    expert = expert.select(list(range(n)))
+    rng = np.random.default_rng(5)
+    noisy = turned(sk, expert, "LeftForeArm", [0.0, 0.0, 1.0], rng.normal(scale=6.0, size=n))
+    masks = masks_of(sk, body, expert, cam)
+    args = (sk, body, noisy, expert, masks, cam, BPParams(), cmu_default_limits(sk))
+    at60 = temporal_fit(*args, MECHANICS, video_fps=60.0)
+    scaled = temporal_fit(*args, replace(MECHANICS, smooth_deg=MECHANICS.smooth_deg * 0.5 ** 1.5,
+                                         smooth_m=MECHANICS.smooth_m * 0.5 ** 1.5))
+    np.testing.assert_allclose(at60.performer.local_rotations_wxyz, scaled.performer.local_rotations_wxyz, atol=1e-9)
+    at30 = temporal_fit(*args, MECHANICS, video_fps=30.0)
+    assert np.abs(at30.performer.local_rotations_wxyz - at60.performer.local_rotations_wxyz).max() > 1e-6
+    with pytest.raises(ParameterError, match="video_fps"):
+        temporal_fit(*args, MECHANICS, video_fps=0.0)
