@@ -51,7 +51,7 @@ class TemporalFitParams:
     depth_stay_deg: float = 0.0
     # The prior's width on the deviation (None: BP's ``prior_deg``); twice BP's, as the frames hold each other
     prior_deg: float | None = 20.0
-    contour: ContourFitParams = ContourFitParams()
+    contour: ContourFitParams = ContourFitParams()  # the outline term's weight, scale and reach (not its hold)
     damping: float = 1e-3
     # "distance": of the accepted iterates (the input included) the one with the lowest mean d_S over the frames is
     # returned, as the per-frame fit keeps its best by d_S; "proxy": the last, by the cost above alone
