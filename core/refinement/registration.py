@@ -60,6 +60,9 @@ class RegistrationParams:
     n_workers: int = 1  # stage-3 processes (frames are independent; results do not depend on it)
     # After stage 4, every frame's deviation fitted to the outlines together (``temporal_fit``); None: off
     temporal_fit: TemporalFitParams | None = field(default_factory=TemporalFitParams)
+    # Stage 4's DP once more after the temporal fit, the fitted performer its one candidate per frame: C then
+    # follows the performer as recovered in 3D, not only stage 3's candidates near the start (docs/experiments.md)
+    retime_after_fit: bool = True
 
     def __post_init__(self):
         if self.n_passes < 1:
@@ -123,12 +126,18 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
         fit = temporal_fit(skeleton, body, res.performer, expert, masks, camera, params.bp, limits,
                            params.temporal_fit, video_fps)
         log.info("temporal fit: %s", fit.message)
-        err = posture_error_deg(skeleton, reference.select(res.correspondence), fit.performer)
-        res.performer, res.frame_error_deg, res.per_bone_error_deg = fit.performer, err.mean_deg, err.per_bone_deg
+        res.performer = fit.performer
         res.message += f"; temporal fit: {fit.message}"
         res.temporal_fit = {"message": fit.message, "iterations": fit.iterations, "kept_iteration": fit.kept_iteration,
                             "mean_distance_start": float(fit.start_distance.mean()),
                             "mean_distance_final": float(fit.final_distance.mean())}
+        if params.retime_after_fit:
+            corr = retime(skeleton, reference, alignment, res.performer, params, fallback=res.correspondence)
+            res.temporal_fit["retimed_frames"] = int(np.sum(corr != res.correspondence))
+            res.temporal_fit["retime_mean_shift_frames"] = float(np.mean(np.abs(corr - res.correspondence)))
+            res.correspondence = corr
+        err = posture_error_deg(skeleton, reference.select(res.correspondence), res.performer)
+        res.frame_error_deg, res.per_bone_error_deg = err.mean_deg, err.per_bone_deg
         timings["temporal_fit"] = time.perf_counter() - t0
     res.timings_s = timings
     return res
@@ -143,22 +152,8 @@ def _pass_progress(progress, p, n_passes):
 
 def _stage4(skeleton, reference, alignment, cand_sets, params):
     """The refinement DP over ``cand_sets``; (RegistrationResult, the chosen candidates before the smoothing)."""
-    n_video, n_ref = len(cand_sets), reference.n_frames
-    # Stage 4's paths obey stage 2's rules (k, holds, open ends): they are in ``alignment``.
-    w = window_size(n_ref, n_video, alignment.k)
-    half = default_band_half_width(w) if params.band_half_width is None else params.band_half_width
-    n_cand = max(len(c.postures) for c in cand_sets)
-    eps = np.full((n_video, n_ref, n_cand), np.inf)
+    dp = _refinement(skeleton, reference, alignment, [cs.postures for cs in cand_sets], params)
     c2 = alignment.correspondence
-    for i, cs in enumerate(cand_sets):
-        ts = np.arange(max(c2[i] - half, 0), min(c2[i] + half, n_ref - 1) + 1)
-        for l, cand in enumerate(cs.postures):
-            perf = PostureSequence(np.repeat(cand.root_translation_m, len(ts), axis=0),
-                                   np.repeat(cand.local_rotations_wxyz, len(ts), axis=0), reference.fps)
-            eps[i, ts, l] = posture_error_deg(skeleton, reference.select(ts), perf).mean_deg
-    dp = refinement_dp(eps, params.smoothness_per_deg, alignment.k, alignment.open_begin, alignment.open_end,
-                       alignment.allow_repeats, stage2_correspondence=c2, band_half_width=half,
-                       stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
     chosen = dp.candidate
     raw = PostureSequence(np.concatenate([cand_sets[i].postures[max(l, 0)].root_translation_m
                                           for i, l in enumerate(chosen)]),
@@ -170,6 +165,38 @@ def _stage4(skeleton, reference, alignment, cand_sets, params):
     return RegistrationResult(status=dp.status, message=dp.message, candidates=cand_sets, chosen=chosen,
                               correspondence=corr, performer=performer, frame_error_deg=err.mean_deg,
                               per_bone_error_deg=err.per_bone_deg), raw
+
+
+def retime(skeleton, reference, alignment, performer, params, fallback):
+    """C by stage 4's DP with ``performer``'s posture as each frame's one candidate; ``fallback`` (n_video,) where
+    the DP finds no path (logged) or has none to choose (one frame)."""
+    dp = _refinement(skeleton, reference, alignment, [[performer.select([i])] for i in range(performer.n_frames)],
+                     params)
+    if dp.status != PathStatus.OK:
+        if dp.status != PathStatus.DEGENERATE:
+            log.warning("retiming on the recovered performer failed (%s); the earlier C kept", dp.message)
+        return np.asarray(fallback)
+    return np.where(dp.correspondence >= 0, dp.correspondence, fallback)
+
+
+def _refinement(skeleton, reference, alignment, postures, params):
+    """The refinement DP (eq. 9-13) over ``postures`` (per video frame, a list of single-frame PostureSequences),
+    each scored against the reference frames within the band around stage 2's C."""
+    n_video, n_ref = len(postures), reference.n_frames
+    # Stage 4's paths obey stage 2's rules (k, holds, open ends): they are in ``alignment``.
+    w = window_size(n_ref, n_video, alignment.k)
+    half = default_band_half_width(w) if params.band_half_width is None else params.band_half_width
+    eps = np.full((n_video, n_ref, max(len(p) for p in postures)), np.inf)
+    c2 = alignment.correspondence
+    for i, cands in enumerate(postures):
+        ts = np.arange(max(c2[i] - half, 0), min(c2[i] + half, n_ref - 1) + 1)
+        for l, cand in enumerate(cands):
+            perf = PostureSequence(np.repeat(cand.root_translation_m, len(ts), axis=0),
+                                   np.repeat(cand.local_rotations_wxyz, len(ts), axis=0), reference.fps)
+            eps[i, ts, l] = posture_error_deg(skeleton, reference.select(ts), perf).mean_deg
+    return refinement_dp(eps, params.smoothness_per_deg, alignment.k, alignment.open_begin, alignment.open_end,
+                         alignment.allow_repeats, stage2_correspondence=c2, band_half_width=half,
+                         stage2_pull_deg_per_frame=params.stage2_pull_deg_per_frame)
 
 
 def smooth_deviation(reference, performer, sigma_frames):

@@ -121,3 +121,28 @@ def test_a_second_pass_starts_from_the_first_passes_performer():
     for i in range(4):
         np.testing.assert_allclose(seen[4 + i].local_rotations_wxyz[0], expected.local_rotations_wxyz[i], atol=1e-12)
     assert any(not np.allclose(seen[i].local_rotations_wxyz, seen[4 + i].local_rotations_wxyz) for i in range(4))
+
+
+def test_retime_finds_the_path_on_which_the_performer_is_the_reference():
+    # The performer is the reference at a known C with a hold and faster steps; the C it starts from (stage 2's)
+    # is two frames late. The DP over the performer as its one candidate must return the true C exactly: eps is
+    # 0 along it and > 0 off it (without the pull towards stage 2's C, which trades a little eps for nearness).
+    from sportreg.core.temporal.alignment import AlignmentResult
+    from sportreg.core.refinement.registration import retime
+    sk = cmu_like_skeleton()
+    ref = procedural_swing(sk, 40)
+    true_c = np.concatenate([np.arange(3, 12), [12, 12, 12, 12], np.arange(13, 38, 2)])
+    n = len(true_c)
+    start = np.minimum(true_c + 2, ref.n_frames - 1)
+    stage2 = AlignmentResult(status="ok", message="", correspondence=start, yaw_deg=np.zeros(n),
+                             translation_m=np.zeros((n, 3)), pivot_m=np.zeros(3), frame_cost=np.zeros(n),
+                             mean_cost=0.0, cost=np.zeros((n, ref.n_frames)), k=3.0, allow_repeats=True,
+                             open_begin=True, open_end=True)
+    params = RegistrationParams(stage2_pull_deg_per_frame=0.0)
+    got = retime(sk, ref, stage2, ref.select(true_c), params, fallback=start)
+    np.testing.assert_array_equal(got, true_c)
+    # One frame: nothing to choose, the fallback comes back.
+    one = AlignmentResult(**{**stage2.__dict__, "correspondence": start[:1], "yaw_deg": np.zeros(1),
+                             "translation_m": np.zeros((1, 3)), "frame_cost": np.zeros(1), "cost": np.zeros((1, 40))})
+    np.testing.assert_array_equal(retime(sk, ref, one, ref.select(true_c[:1]), params,
+                                         fallback=start[:1]), start[:1])
