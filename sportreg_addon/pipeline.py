@@ -375,7 +375,7 @@ def _stages34(run, ref, camera, masks, valid, stage2):
             run.progress("stage 3: posture candidates", i, n_)
     res = run.timed("stages 3-4", register, ref.skeleton, body, ref.postures, masks[valid], camera, stage2,
                     reg_params, forward, frame_store=stores.__getitem__, scheduler=job.dask_scheduler,
-                    video_fps=run.report["video"].get("fps"))
+                    video_fps=run.report["video"].get("fps"), frame_index=np.flatnonzero(valid))
     run.begin("stage 4 outputs")
     full_c = _interp_frames(res.correspondence, valid)
     eps = _nan_frames(res.frame_error_deg, valid)

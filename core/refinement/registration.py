@@ -98,13 +98,14 @@ class RegistrationResult:
 
 
 def register(skeleton, body, reference, masks, camera, alignment, params=RegistrationParams(), progress=None,
-             frame_store=None, scheduler=None, video_fps=None):
+             frame_store=None, scheduler=None, video_fps=None, frame_index=None):
     """Stages 3 and 4, ``params.n_passes`` times. ``frame_store`` (optional, e.g. ``stage_cache.FrameStore``, or a
     callable giving pass p's store): ``load(i)`` gives frame i's candidates when already computed (else None) and
     ``save(i, candidates)`` keeps them as they come, so an interrupted run resumes at the next frame.
     ``scheduler``: None (stage 3 in ``params.n_workers`` local processes), "local" or a Dask scheduler address
     (frames as Dask tasks; ``core.executors``). ``video_fps``: the masks' frame rate, for the temporal fit's
-    smoothing (None: its ``rate_hz``)."""
+    smoothing (None: its ``rate_hz``); ``frame_index``: the masks' video frame numbers, so the fit does not couple
+    frames across a gap (None: consecutive)."""
     t0 = time.perf_counter()
     limits = cmu_default_limits(skeleton)
     starts = alignment.transformed_postures(skeleton, reference)
@@ -124,7 +125,7 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
     if params.temporal_fit is not None:
         expert = replace(alignment, correspondence=res.correspondence).transformed_postures(skeleton, reference)
         fit = temporal_fit(skeleton, body, res.performer, expert, masks, camera, params.bp, limits,
-                           params.temporal_fit, video_fps)
+                           params.temporal_fit, video_fps, frame_index)
         log.info("temporal fit: %s", fit.message)
         res.performer = fit.performer
         res.message += f"; temporal fit: {fit.message}"

@@ -148,8 +148,17 @@ def _difference_weights(order):
     return np.array([1.0, -1.0]) if order == 1 else np.array([1.0, -2.0, 1.0])
 
 
-def _assemble(terms, params, scale=1.0):
-    """Cost, gradient and (sparse) normal matrix of the whole clip (the temporal stds times ``scale``)."""
+def _windows(frame_index, order):
+    """The first frames of the difference windows: only runs of consecutive video frames are coupled (a frame
+    left out, e.g. with no person, is a gap the deviation may change across)."""
+    m = len(_difference_weights(order))
+    idx = np.asarray(frame_index)
+    return [t0 for t0 in range(len(idx) - m + 1) if idx[t0 + m - 1] - idx[t0] == m - 1]
+
+
+def _assemble(terms, params, scale=1.0, windows=None):
+    """Cost, gradient and (sparse) normal matrix of the whole clip (the temporal stds times ``scale``), the
+    differences over ``windows`` (None: every run of consecutive terms)."""
     n = len(terms)
     n_par = terms[0][1].shape[1]
     k = (n_par - 3) // 3
@@ -166,7 +175,7 @@ def _assemble(terms, params, scale=1.0):
         add(t, t, jac.T @ jac)
     wts = _difference_weights(params.order)
     s_rad, s_m = np.radians(params.smooth_deg) * scale, params.smooth_m * scale
-    for t0 in range(n - len(wts) + 1):
+    for t0 in (range(n - len(wts) + 1) if windows is None else windows):
         idx = range(t0, t0 + len(wts))
         # The deviations' difference, per node, and the root offset's.
         d_dev = sum(w * terms[t][2] for w, t in zip(wts, idx)) / s_rad  # (K, 3)
@@ -197,26 +206,32 @@ def _assemble(terms, params, scale=1.0):
 
 
 def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, limits, params=TemporalFitParams(),
-                 video_fps=None):
+                 video_fps=None, frame_index=None):
     """``performer`` (F frames, in the camera's world) fitted to ``masks`` (F, H, W) with its deviation from
     ``expert`` (F frames: the reference at C under T) smooth over the frames: a TemporalFitResult. ``video_fps``:
-    the frames' rate (None: ``params.rate_hz``)."""
+    the frames' rate (None: ``params.rate_hz``). ``frame_index`` (F,): each frame's video frame number, increasing;
+    frames are coupled only to their consecutive neighbours (None: the F frames are consecutive)."""
     n = performer.n_frames
     if expert.n_frames != n or len(masks) != n:
         raise ParameterError(f"`performer` has {n} frames, `expert` {expert.n_frames}, `masks` {len(masks)}.")
+    frame_index = np.arange(n) if frame_index is None else np.asarray(frame_index)
+    if frame_index.shape != (n,) or np.any(np.diff(frame_index) <= 0):
+        raise ParameterError(f"`frame_index` must be {n} increasing video frame numbers, got {frame_index!r}.")
+    windows = _windows(frame_index, params.order)
     frames = [_Frame(skeleton, body, performer.select([t]), expert.select([t]), masks[t], camera, params,
                      bp_params.joints) for t in range(n)]
     states = [(f.r, f.x) for f in frames]
     d_start = np.array([f.distance(r, x, bp_params) for f, (r, x) in zip(frames, states)])
-    if n < len(_difference_weights(params.order)):
+    if not windows:
         return TemporalFitResult(performer=performer, start_distance=d_start, final_distance=d_start,
                                  start_cost=np.nan, final_cost=np.nan, iterations=0, kept_iteration=0,
-                                 message=f"{n} frames: too few to fit over time; kept the input")
+                                 message=f"{n} frames, no {len(_difference_weights(params.order))} consecutive: too "
+                                         "few to fit over time; kept the input")
     rate = params.rate_hz if video_fps is None else float(video_fps)
     if not (np.isfinite(rate) and rate > 0):
         raise ParameterError(f"`video_fps` must be positive, got {video_fps}.")
     scale = (params.rate_hz / rate) ** (params.order - 0.5)
-    cost, grad, h = _assemble(_terms(frames, states, bp_params, params), params, scale)
+    cost, grad, h = _assemble(_terms(frames, states, bp_params, params), params, scale, windows)
     start_cost = cost
     best = (d_start.mean(), states, cost, 0)
     lam = params.damping
@@ -230,7 +245,7 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
         n_par = len(delta) // n
         trial = [f.fitter.apply(r, x, delta[t * n_par:(t + 1) * n_par])
                  for t, (f, (r, x)) in enumerate(zip(frames, states))]
-        cost_new, grad_new, h_new = _assemble(_terms(frames, trial, bp_params, params), params, scale)
+        cost_new, grad_new, h_new = _assemble(_terms(frames, trial, bp_params, params), params, scale, windows)
         if cost_new < cost:
             states, cost, grad, h = trial, cost_new, grad_new, h_new
             lam = max(lam / 3, 1e-6)

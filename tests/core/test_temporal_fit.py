@@ -13,7 +13,8 @@ from sportreg.core.errors import ParameterError
 from sportreg.core.imaging.raster import rasterize_mask
 from sportreg.core.imaging.silhouette import silhouette_distance
 from sportreg.core.postures.bp import BPParams
-from sportreg.core.refinement.temporal_fit import TemporalFitParams, _assemble, _Frame, _terms, temporal_fit
+from sportreg.core.refinement.temporal_fit import (TemporalFitParams, _assemble, _Frame, _terms, _windows,
+                                                   temporal_fit)
 from sportreg.core.synthetic.sample_motion import cmu_like_skeleton, procedural_swing
 
 
@@ -80,6 +81,12 @@ def test_the_normal_equations_match_finite_differences_of_the_cost(clip):
     np.testing.assert_allclose(dense, dense.T, atol=1e-9)
     assert np.linalg.eigvalsh(dense).min() > -1e-6
     assert not dense[:n_par, 3 * n_par:].any()  # order 2: frame 0 meets frames 1 and 2, not 3
+    # Video frames 0-2 and 7-8 (frames 3-6 left out): nothing couples the two runs, each run's own frames are.
+    windows = _windows([0, 1, 2, 7, 8], params.order)
+    assert windows == [0]
+    gap = _assemble(_terms(frames, states, bp, params), params, windows=windows)[2].toarray()
+    assert not gap[:3 * n_par, 3 * n_par:].any() and gap[:n_par, 2 * n_par:3 * n_par].any()
+    assert _windows([0, 1, 2, 7, 8], 1) == [0, 1, 3]
 
 
 def test_it_follows_a_deviation_the_outlines_show_and_leaves_the_rest(clip):
@@ -156,6 +163,14 @@ def test_bad_parameters_and_inputs_are_named(clip):
     res = temporal_fit(sk, body, one, one, masks[:1], cam, BPParams(), cmu_default_limits(sk))
     assert "too few" in res.message
     np.testing.assert_array_equal(res.performer.local_rotations_wxyz, one.local_rotations_wxyz)
+    # Three frames, none consecutive with two others: nothing to couple either.
+    three = expert.select([0, 1, 2])
+    res = temporal_fit(sk, body, three, three, masks_of(sk, body, three, cam), cam, BPParams(),
+                       cmu_default_limits(sk), frame_index=[0, 5, 9])
+    assert "too few" in res.message
+    with pytest.raises(ParameterError, match="frame_index"):
+        temporal_fit(sk, body, three, three, masks_of(sk, body, three, cam), cam, BPParams(),
+                     cmu_default_limits(sk), frame_index=[0, 2, 2])
 
 
 def test_a_settings_file_turns_the_fit_on_tunes_it_or_off():
