@@ -197,9 +197,18 @@ def test_registration_runs_it_after_stage_4():
     base = RegistrationParams(bp=BPParams(n_particles=8, n_iterations=2), n_candidates=4, temporal_fit=None)
     off = register(sk, body, ref, case.silhouettes, case.camera, stage2, base)
     on = register(sk, body, ref, case.silhouettes, case.camera, stage2,
-                  RegistrationParams(bp=base.bp, n_candidates=4, temporal_fit=TemporalFitParams()))
+                  RegistrationParams(bp=base.bp, n_candidates=4, temporal_fit=TemporalFitParams(),
+                                     retime_after_fit=False))
     assert "temporal fit" in on.message and "temporal_fit" in on.timings_s and "temporal_fit" not in off.timings_s
-    np.testing.assert_array_equal(on.correspondence, off.correspondence)  # the fit leaves C and the candidates
+    np.testing.assert_array_equal(on.correspondence, off.correspondence)  # the fit alone leaves C and the candidates
+    # Retimed, in two rounds: C is stage 4's DP on the last round's performer (the same path rules), each round said.
+    from sportreg.core.refinement.registration import retime
+    two = register(sk, body, ref, case.silhouettes, case.camera, stage2,
+                   RegistrationParams(bp=base.bp, n_candidates=4, temporal_fit=TemporalFitParams(), fit_rounds=2))
+    assert len(two.temporal_fit["rounds"]) == 2 and "retimed_frames" in two.temporal_fit
+    np.testing.assert_array_equal(two.correspondence, retime(sk, ref, stage2, two.performer, base,
+                                                             fallback=off.correspondence))
+    assert np.all(np.diff(two.correspondence) >= 0)
     # Its errors are those of its performer against the matched reference.
     again = posture_error_deg(sk, ref.select(on.correspondence), on.performer)
     np.testing.assert_allclose(on.frame_error_deg, again.mean_deg)
