@@ -54,7 +54,8 @@ class TemporalFitParams:
     contour: ContourFitParams = ContourFitParams()  # the outline term's weight, scale and reach (not its hold)
     damping: float = 1e-3
     # "distance": of the accepted iterates (the input included) the one with the lowest mean d_S over the frames is
-    # returned, as the per-frame fit keeps its best by d_S; "proxy": the last, by the cost above alone
+    # returned, as the per-frame fit keeps its best by d_S; "frame": each frame's own lowest-d_S iterate (no frame's
+    # match gets worse); "proxy": the last, by the cost above alone
     accept_on: str = "distance"
 
     def __post_init__(self):
@@ -64,8 +65,8 @@ class TemporalFitParams:
             raise ParameterError(f"`order` must be 1 or 2, got {self.order}.")
         if self.depth_stay_deg < 0:
             raise ParameterError(f"`depth_stay_deg` must be >= 0 (0: no hold), got {self.depth_stay_deg}.")
-        if self.accept_on not in ("distance", "proxy"):
-            raise ParameterError(f"`accept_on` must be 'distance' or 'proxy', got {self.accept_on!r}.")
+        if self.accept_on not in ("distance", "frame", "proxy"):
+            raise ParameterError(f"`accept_on` must be 'distance', 'frame' or 'proxy', got {self.accept_on!r}.")
         if self.prior_deg is not None and not self.prior_deg > 0:
             raise ParameterError(f"`prior_deg` must be positive or None, got {self.prior_deg}.")
         if not (self.smooth_deg > 0 and self.smooth_m > 0 and self.rate_hz > 0):
@@ -234,6 +235,7 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
     cost, grad, h = _assemble(_terms(frames, states, bp_params, params), params, scale, windows)
     start_cost = cost
     best = (d_start.mean(), states, cost, 0)
+    frame_best = (d_start.copy(), list(states), np.zeros(n, int))  # per frame: lowest d_S, its state, its iterate
     lam = params.damping
     it = -1
     for it in range(params.n_iterations):
@@ -252,9 +254,14 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
             if params.accept_on == "proxy":
                 best = (np.nan, states, cost, it + 1)
             else:
-                d = np.mean([f.distance(r, x, bp_params) for f, (r, x) in zip(frames, states)])
-                if d < best[0]:
-                    best = (d, states, cost, it + 1)
+                d_frames = np.array([f.distance(r, x, bp_params) for f, (r, x) in zip(frames, states)])
+                if d_frames.mean() < best[0]:
+                    best = (d_frames.mean(), states, cost, it + 1)
+                better = np.flatnonzero(d_frames < frame_best[0])
+                frame_best[0][better] = d_frames[better]
+                frame_best[2][better] = it + 1
+                for t in better:
+                    frame_best[1][t] = states[t]
             if np.abs(delta).max() < 1e-5:
                 break
         else:
@@ -262,8 +269,14 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
             if lam > 1e4:
                 break
     _, states, cost, kept = best
+    from_input = np.zeros(n, bool) if kept else np.ones(n, bool)
+    if params.accept_on == "frame":
+        states, kept, from_input = frame_best[1], int(frame_best[2].max()), frame_best[2] == 0
     postures = []
     for t, (f, (r, x)) in enumerate(zip(frames, states)):
+        if from_input[t]:
+            postures.append(performer.select([t]))
+            continue
         fitted = f.tree.posture(r, x)
         local = np.array(fitted.local_rotations_wxyz)
         # only the joints the fit pushed out: the input's own violations stay, as in the per-frame fit
@@ -281,4 +294,5 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
     return TemporalFitResult(performer=result, start_distance=d_start, final_distance=d_final, start_cost=start_cost,
                              final_cost=cost, iterations=it + 1, kept_iteration=kept,
                              message=f"cost {start_cost:.1f} -> {cost:.1f}, mean d_S {d_start.mean():.3f} -> "
-                                     f"{d_final.mean():.3f}")
+                                     f"{d_final.mean():.3f}" + (f", {int(from_input.sum())} of {n} frames kept as they "
+                                                                "were" if params.accept_on == "frame" else ""))
