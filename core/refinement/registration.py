@@ -63,14 +63,10 @@ class RegistrationParams:
     # Stage 4's DP once more after the temporal fit, the fitted performer its one candidate per frame: C then
     # follows the performer as recovered in 3D, not only stage 3's candidates near the start (docs/experiments.md)
     retime_after_fit: bool = True
-    # The fit (and the retiming) again, its prior centred on the expert at the new C
-    fit_rounds: int = 1
 
     def __post_init__(self):
         if self.n_passes < 1:
             raise ParameterError(f"`n_passes` must be >= 1, got {self.n_passes}.")
-        if self.fit_rounds < 1:
-            raise ParameterError(f"`fit_rounds` must be >= 1, got {self.fit_rounds}.")
         if self.n_workers < 1:
             raise ParameterError(f"`n_workers` must be >= 1, got {self.n_workers}.")
         for name in ("smoothness_per_deg", "stage2_pull_deg_per_frame", "deviation_smoothing_frames",
@@ -127,26 +123,20 @@ def register(skeleton, body, reference, masks, camera, alignment, params=Registr
         if p + 1 < params.n_passes:
             starts = smooth_deviation(reference.select(res.correspondence), chosen_raw, params.pass_smoothing_frames)
     if params.temporal_fit is not None:
-        res.temporal_fit = {"rounds": []}  # per round: the fit's figures and the retiming's
-        for _ in range(params.fit_rounds):
-            expert = replace(alignment, correspondence=res.correspondence).transformed_postures(skeleton, reference)
-            fit = temporal_fit(skeleton, body, res.performer, expert, masks, camera, params.bp, limits,
-                               params.temporal_fit, video_fps, frame_index)
-            log.info("temporal fit: %s", fit.message)
-            res.performer = fit.performer
-            res.message += f"; temporal fit: {fit.message}"
-            figures = {"message": fit.message, "iterations": fit.iterations, "kept_iteration": fit.kept_iteration,
-                       "mean_distance_start": float(fit.start_distance.mean()),
-                       "mean_distance_final": float(fit.final_distance.mean())}
-            if params.retime_after_fit:
-                corr = retime(skeleton, reference, alignment, res.performer, params, fallback=res.correspondence)
-                figures["retimed_frames"] = int(np.sum(corr != res.correspondence))
-                figures["retime_mean_shift_frames"] = float(np.mean(np.abs(corr - res.correspondence)))
-                res.correspondence = corr
-            res.temporal_fit["rounds"].append(figures)
-        # the last round's figures, the clip's d_S from before the first
-        rounds = res.temporal_fit["rounds"]
-        res.temporal_fit.update({**rounds[-1], "mean_distance_start": rounds[0]["mean_distance_start"]})
+        expert = replace(alignment, correspondence=res.correspondence).transformed_postures(skeleton, reference)
+        fit = temporal_fit(skeleton, body, res.performer, expert, masks, camera, params.bp, limits,
+                           params.temporal_fit, video_fps, frame_index)
+        log.info("temporal fit: %s", fit.message)
+        res.performer = fit.performer
+        res.message += f"; temporal fit: {fit.message}"
+        res.temporal_fit = {"message": fit.message, "iterations": fit.iterations, "kept_iteration": fit.kept_iteration,
+                            "mean_distance_start": float(fit.start_distance.mean()),
+                            "mean_distance_final": float(fit.final_distance.mean())}
+        if params.retime_after_fit:
+            corr = retime(skeleton, reference, alignment, res.performer, params, fallback=res.correspondence)
+            res.temporal_fit["retimed_frames"] = int(np.sum(corr != res.correspondence))
+            res.temporal_fit["retime_mean_shift_frames"] = float(np.mean(np.abs(corr - res.correspondence)))
+            res.correspondence = corr
         err = posture_error_deg(skeleton, reference.select(res.correspondence), res.performer)
         res.frame_error_deg, res.per_bone_error_deg = err.mean_deg, err.per_bone_deg
         timings["temporal_fit"] = time.perf_counter() - t0

@@ -18,9 +18,9 @@ directions. This fit moves every frame's posture together by Levenberg-Marquardt
 * the Jacobians are those of the per-frame fit (a node's turn carries its subtree, so its relative rotation
   depends on its own turn alone); the normal matrix is block-banded over the frames and solved sparse.
 
-Each accepted iterate lowers the proxy cost above; as in the per-frame fit, the cost is a proxy, so by default the
-accepted iterate (the input included) with the lowest mean d_S over the frames is returned (``accept_on``). Every
-frame's joints the fit pushed out of their limits are clipped back.
+Each accepted iterate lowers the proxy cost above; as in the per-frame fit, the cost is a proxy, so by default each
+frame gets the accepted iterate (the input included) with its own lowest d_S (``accept_on``): no frame's match is
+made worse. Every frame's joints the fit pushed out of their limits are clipped back.
 """
 
 from dataclasses import dataclass
@@ -53,10 +53,11 @@ class TemporalFitParams:
     prior_deg: float | None = 20.0
     contour: ContourFitParams = ContourFitParams()  # the outline term's weight, scale and reach (not its hold)
     damping: float = 1e-3
-    # "distance": of the accepted iterates (the input included) the one with the lowest mean d_S over the frames is
-    # returned, as the per-frame fit keeps its best by d_S; "frame": each frame's own lowest-d_S iterate (no frame's
-    # match gets worse); "proxy": the last, by the cost above alone
-    accept_on: str = "distance"
+    # "frame": each frame's own lowest-d_S accepted iterate (the input included), so no frame's match gets worse
+    # (by the clip's mean alone, a still address fitted at d_S 0.05 went to 0.085 and 1.3 -> 6 deg off the truth, for
+    # gains elsewhere: docs/experiments.md); "distance": the iterate with the lowest mean d_S over the frames; "proxy":
+    # the last, by the cost above alone
+    accept_on: str = "frame"
 
     def __post_init__(self):
         if self.n_iterations < 1:

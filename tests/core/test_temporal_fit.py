@@ -113,6 +113,16 @@ def test_it_follows_a_deviation_the_outlines_show_and_leaves_the_rest(clip):
     others = [i for i in range(sk.n_joints) if i != j and np.isfinite(after.per_bone_deg[:, i]).all()
               and sk.joint_names[i] not in ("LeftForeArm", "LeftHand")]
     assert after.per_bone_deg[:, others].mean() < 2.0
+    # Each frame its own lowest-d_S iterate: no frame's match is worse than its start's, the frames outside the
+    # swing (exact masks of the start, d_S = 0) come back as they were, and the swing is still followed.
+    per_frame = temporal_fit(sk, body, expert, expert, masks, cam, BPParams(), cmu_default_limits(sk),
+                             replace(MECHANICS, accept_on="frame"))
+    assert np.all(per_frame.final_distance <= per_frame.start_distance + 1e-12)
+    still = per_frame.start_distance == 0
+    assert still.any() and (~still).any()
+    np.testing.assert_array_equal(per_frame.performer.local_rotations_wxyz[still], expert.local_rotations_wxyz[still])
+    framed = posture_error_deg(sk, truth, per_frame.performer)
+    assert framed.per_bone_deg[full, j].mean() < 0.5 * before.per_bone_deg[full, j].mean()
     assert fit.final_distance[full].mean() < 0.9 * fit.start_distance[full].mean()
     # The result's own silhouettes are what final_distance says.
     redone = [silhouette_distance(m, o) for m, o in zip(masks_of(sk, body, fit.performer, cam), masks)]
@@ -201,14 +211,14 @@ def test_registration_runs_it_after_stage_4():
                                      retime_after_fit=False))
     assert "temporal fit" in on.message and "temporal_fit" in on.timings_s and "temporal_fit" not in off.timings_s
     np.testing.assert_array_equal(on.correspondence, off.correspondence)  # the fit alone leaves C and the candidates
-    # Retimed, in two rounds: C is stage 4's DP on the last round's performer (the same path rules), each round said.
+    # Retimed (the default): C is stage 4's DP on the fitted performer (the same path rules).
     from sportreg.core.refinement.registration import retime
-    two = register(sk, body, ref, case.silhouettes, case.camera, stage2,
-                   RegistrationParams(bp=base.bp, n_candidates=4, temporal_fit=TemporalFitParams(), fit_rounds=2))
-    assert len(two.temporal_fit["rounds"]) == 2 and "retimed_frames" in two.temporal_fit
-    np.testing.assert_array_equal(two.correspondence, retime(sk, ref, stage2, two.performer, base,
-                                                             fallback=off.correspondence))
-    assert np.all(np.diff(two.correspondence) >= 0)
+    timed = register(sk, body, ref, case.silhouettes, case.camera, stage2,
+                     RegistrationParams(bp=base.bp, n_candidates=4, temporal_fit=TemporalFitParams()))
+    assert "retimed_frames" in timed.temporal_fit
+    np.testing.assert_array_equal(timed.correspondence, retime(sk, ref, stage2, timed.performer, base,
+                                                               fallback=off.correspondence))
+    assert np.all(np.diff(timed.correspondence) >= 0)
     # Its errors are those of its performer against the matched reference.
     again = posture_error_deg(sk, ref.select(on.correspondence), on.performer)
     np.testing.assert_allclose(on.frame_error_deg, again.mean_deg)
