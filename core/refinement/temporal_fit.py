@@ -18,9 +18,10 @@ directions. This fit moves every frame's posture together by Levenberg-Marquardt
 * the Jacobians are those of the per-frame fit (a node's turn carries its subtree, so its relative rotation
   depends on its own turn alone); the normal matrix is block-banded over the frames and solved sparse.
 
-Each accepted iterate lowers the proxy cost above; as in the per-frame fit, the cost is a proxy, so by default each
-frame gets the accepted iterate (the input included) with its own lowest d_S (``accept_on``): no frame's match is
-made worse. Every frame's joints the fit pushed out of their limits are clipped back.
+Each accepted iterate lowers the proxy cost above; as in the per-frame fit, the cost is a proxy, so by default the
+accepted iterate (the input included) with the lowest mean d_S over the frames is returned (``accept_on``), and each
+frame whose d_S it raises keeps its input (``frame_guard``): no frame's match is made worse. Every frame's joints the
+fit pushed out of their limits are clipped back.
 """
 
 from dataclasses import dataclass
@@ -53,11 +54,13 @@ class TemporalFitParams:
     prior_deg: float | None = 20.0
     contour: ContourFitParams = ContourFitParams()  # the outline term's weight, scale and reach (not its hold)
     damping: float = 1e-3
-    # "frame": each frame's own lowest-d_S accepted iterate (the input included), so no frame's match gets worse
-    # (by the clip's mean alone, a still address fitted at d_S 0.05 went to 0.085 and 1.3 -> 6 deg off the truth, for
-    # gains elsewhere: docs/experiments.md); "distance": the iterate with the lowest mean d_S over the frames; "proxy":
-    # the last, by the cost above alone
-    accept_on: str = "frame"
+    # "distance": of the accepted iterates (the input included) the one with the lowest mean d_S over the frames is
+    # returned, as the per-frame fit keeps its best by d_S; "proxy": the last, by the cost above alone
+    accept_on: str = "distance"
+    # With "distance": each frame whose d_S the kept iterate raises keeps its input (by the clip's mean alone, a still
+    # address fitted at d_S 0.05 went to 0.085 and 1.3 -> 6 deg off the truth, for gains elsewhere; each frame's own
+    # best iterate instead picked d_S noise on segmented masks: docs/experiments.md)
+    frame_guard: bool = True
 
     def __post_init__(self):
         if self.n_iterations < 1:
@@ -66,8 +69,8 @@ class TemporalFitParams:
             raise ParameterError(f"`order` must be 1 or 2, got {self.order}.")
         if self.depth_stay_deg < 0:
             raise ParameterError(f"`depth_stay_deg` must be >= 0 (0: no hold), got {self.depth_stay_deg}.")
-        if self.accept_on not in ("distance", "frame", "proxy"):
-            raise ParameterError(f"`accept_on` must be 'distance', 'frame' or 'proxy', got {self.accept_on!r}.")
+        if self.accept_on not in ("distance", "proxy"):
+            raise ParameterError(f"`accept_on` must be 'distance' or 'proxy', got {self.accept_on!r}.")
         if self.prior_deg is not None and not self.prior_deg > 0:
             raise ParameterError(f"`prior_deg` must be positive or None, got {self.prior_deg}.")
         if not (self.smooth_deg > 0 and self.smooth_m > 0 and self.rate_hz > 0):
@@ -235,8 +238,7 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
     scale = (params.rate_hz / rate) ** (params.order - 0.5)
     cost, grad, h = _assemble(_terms(frames, states, bp_params, params), params, scale, windows)
     start_cost = cost
-    best = (d_start.mean(), states, cost, 0)
-    frame_best = (d_start.copy(), list(states), np.zeros(n, int))  # per frame: lowest d_S, its state, its iterate
+    best = (d_start.mean(), states, cost, 0, d_start)
     lam = params.damping
     it = -1
     for it in range(params.n_iterations):
@@ -253,26 +255,20 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
             states, cost, grad, h = trial, cost_new, grad_new, h_new
             lam = max(lam / 3, 1e-6)
             if params.accept_on == "proxy":
-                best = (np.nan, states, cost, it + 1)
+                best = (np.nan, states, cost, it + 1, None)
             else:
                 d_frames = np.array([f.distance(r, x, bp_params) for f, (r, x) in zip(frames, states)])
                 if d_frames.mean() < best[0]:
-                    best = (d_frames.mean(), states, cost, it + 1)
-                better = np.flatnonzero(d_frames < frame_best[0])
-                frame_best[0][better] = d_frames[better]
-                frame_best[2][better] = it + 1
-                for t in better:
-                    frame_best[1][t] = states[t]
+                    best = (d_frames.mean(), states, cost, it + 1, d_frames)
             if np.abs(delta).max() < 1e-5:
                 break
         else:
             lam *= 4
             if lam > 1e4:
                 break
-    _, states, cost, kept = best
-    from_input = np.zeros(n, bool) if kept else np.ones(n, bool)
-    if params.accept_on == "frame":
-        states, kept, from_input = frame_best[1], int(frame_best[2].max()), frame_best[2] == 0
+    _, states, cost, kept, d_kept = best
+    # frames whose match the kept iterate makes worse keep their input
+    from_input = (d_kept > d_start) if (kept and params.frame_guard and d_kept is not None) else np.full(n, not kept)
     postures = []
     for t, (f, (r, x)) in enumerate(zip(frames, states)):
         if from_input[t]:
@@ -296,4 +292,4 @@ def temporal_fit(skeleton, body, performer, expert, masks, camera, bp_params, li
                              final_cost=cost, iterations=it + 1, kept_iteration=kept,
                              message=f"cost {start_cost:.1f} -> {cost:.1f}, mean d_S {d_start.mean():.3f} -> "
                                      f"{d_final.mean():.3f}" + (f", {int(from_input.sum())} of {n} frames kept as they "
-                                                                "were" if params.accept_on == "frame" else ""))
+                                                                "were" if from_input.any() else ""))

@@ -113,10 +113,11 @@ def test_it_follows_a_deviation_the_outlines_show_and_leaves_the_rest(clip):
     others = [i for i in range(sk.n_joints) if i != j and np.isfinite(after.per_bone_deg[:, i]).all()
               and sk.joint_names[i] not in ("LeftForeArm", "LeftHand")]
     assert after.per_bone_deg[:, others].mean() < 2.0
-    # Each frame its own lowest-d_S iterate: no frame's match is worse than its start's, the frames outside the
-    # swing (exact masks of the start, d_S = 0) come back as they were, and the swing is still followed.
+    # Kept by the clip's mean d_S with the frame guard (the default acceptance): no frame's match is worse than its
+    # start's, the frames outside the swing (exact masks of the start, d_S = 0) come back as they were, and the
+    # swing is still followed.
     per_frame = temporal_fit(sk, body, expert, expert, masks, cam, BPParams(), cmu_default_limits(sk),
-                             replace(MECHANICS, accept_on="frame"))
+                             replace(MECHANICS, accept_on="distance"))
     assert np.all(per_frame.final_distance <= per_frame.start_distance + 1e-12)
     still = per_frame.start_distance == 0
     assert still.any() and (~still).any()
