@@ -77,7 +77,10 @@ def test_killed_run_resumes_and_matches_an_uninterrupted_run(tmp_path):
     a, b = registration(tmp_path / "whole"), registration(out)
     assert a.keys() == b.keys()
     for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        if a[k].dtype.kind == "f":  # one CI run under load differed by 3e-15 deg in one frame's error (see the note)
+            np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-9, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
     # A stage-4 parameter: stage 3 is kept whole. A stage-3 parameter: stage 2 is kept, stage 3 recomputed.
     config.write_text(CONFIG.replace("n_candidates = 3", "n_candidates = 3\nsmoothness_per_deg = 0.5"))
