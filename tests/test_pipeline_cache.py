@@ -77,7 +77,7 @@ def test_killed_run_resumes_and_matches_an_uninterrupted_run(tmp_path):
     a, b = registration(tmp_path / "whole"), registration(out)
     assert a.keys() == b.keys()
     for k in a:
-        if a[k].dtype.kind == "f":  # one CI run under load differed by 3e-15 deg in one frame's error (see the note)
+        if a[k].dtype.kind == "f":  # a CI run under load once differed by 3e-15 deg (docs/experiments.md)
             np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-9, err_msg=k)
         else:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
